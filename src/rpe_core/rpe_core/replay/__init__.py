@@ -1,0 +1,1 @@
+"""Replay: storage (ring buffer), sampler (sum trees + strategies), and the buffer facade."""

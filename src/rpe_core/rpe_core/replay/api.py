@@ -1,0 +1,96 @@
+"""The contracts between replay storage, replay strategies and the agents.
+
+These types are the seam between the replay node (which stores and samples) and the
+learner node (which computes losses and new priorities): both sides instantiate the
+same strategy class by name, the replay node uses its *sampling half*, the learner its
+*learning half*. In the in-process trainer one object plays both parts.
+"""
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import numpy as np
+
+# Role of each sampled row. Most strategies return one batch whose rows train both the
+# critic and the actor. LA3P splits its rows: a uniform half and a prioritised half for
+# the critic, and an inverse-priority batch for the actor.
+ROLE_CRITIC_AND_ACTOR = 0
+ROLE_CRITIC_UNIFORM = 1
+ROLE_CRITIC_PRIORITISED = 2
+ROLE_ACTOR = 3
+
+
+@dataclass
+class TransitionBatch:
+    """Flat float32 arrays of B transitions (terminated/truncated as float32 0/1)."""
+
+    obs: np.ndarray          # (B, obs_dim) float32
+    action: np.ndarray       # (B, act_dim) float32, in [-1, 1] (normalised action space)
+    reward: np.ndarray       # (B,) float32
+    next_obs: np.ndarray     # (B, obs_dim) float32
+    terminated: np.ndarray   # (B,) float32: 1 = no bootstrap
+    truncated: np.ndarray    # (B,) float32: time limit; still bootstraps
+
+    def __len__(self) -> int:
+        return int(self.reward.shape[0])
+
+
+@dataclass
+class SampledBatch:
+    """What a sample returns: the data plus what the learner needs to send priorities back."""
+
+    data: TransitionBatch
+    indices: np.ndarray      # (B,) int64 buffer slots
+    weights: np.ndarray      # (B,) float32 importance-sampling weights (ones if unweighted)
+    roles: np.ndarray        # (B,) uint8, ROLE_* above
+    generation: int          # buffer insert count when sampled (stale-update detection)
+
+
+@dataclass
+class CriticErrors:
+    """Per-sample errors of the twin critics on the critic rows of a batch (numpy, float32).
+
+    ``td`` is Q_k(s,a) - y; ``reward_err`` is R_k(s,a) - r (signed); ``state_err`` is the
+    mean over state dims of (T_k(s,a) - s')^2. First axis: critic k in {0, 1}.
+    ``reward_err``/``state_err`` are None for critics without model heads.
+    """
+
+    td: np.ndarray                       # (2, B)
+    reward_err: np.ndarray | None = None  # (2, B)
+    state_err: np.ndarray | None = None   # (2, B)
+
+
+class ReplayStrategy(ABC):
+    """One replay strategy: how to sample, how to weight, how to score, which TD loss.
+
+    Sampling half (replay side): ``on_insert``, ``sample``, ``update_priorities``.
+    Learning half (learner side): ``compute_priorities``, ``td_loss``, and the flags
+    ``uses_model_heads`` / ``q_target_uses_predicted_reward`` that pick the critic.
+    """
+
+    name: str = ''
+    prioritised: bool = True          # False: priorities are ignored (uniform)
+    uses_model_heads: bool = False    # critic predicts reward + next state (EMCN / MaCN)
+    q_target_uses_predicted_reward: bool = False  # MaCN (MaPER): y uses R(s,a), not r
+
+    @abstractmethod
+    def on_insert(self, indices: np.ndarray) -> None:
+        """New transitions were written at ``indices`` (give them the running max priority)."""
+
+    @abstractmethod
+    def sample(self, size: int, batch_size: int, actor_batch_size: int,
+               rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Return (indices int64, weights float32, roles uint8) over slots [0, size)."""
+
+    @abstractmethod
+    def update_priorities(self, indices: np.ndarray, priorities: np.ndarray) -> None:
+        """Set final priorities (already exponentiated by alpha) for ``indices``."""
+
+    @abstractmethod
+    def compute_priorities(self, errors: CriticErrors) -> np.ndarray:
+        """Final (B,) float32 priorities of the critic rows from the critics' errors."""
+
+    @abstractmethod
+    def td_loss(self, td, roles):
+        """Per-sample TD loss (torch tensor (B,)) for the critic rows; MSE by default."""
