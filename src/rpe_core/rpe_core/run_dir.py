@@ -1,0 +1,253 @@
+"""The run-directory format shared by ``rpe-train`` and the ROS stack.
+
+Layout of a run directory::
+
+    RUN/
+      config.yaml          fully resolved configuration (TrainConfig.to_dict() + extras)
+      eval.csv             one row per evaluation (EVAL_COLUMNS)
+      train.csv            one row per logging interval (TRAIN_COLUMNS)
+      tb/                  TensorBoard scalars (only when tensorboard is importable)
+      checkpoints/         step_<N>/ + `latest` (see rpe_core.checkpoint)
+      summary.json         written at the end of a run
+
+CSV files are append-safe: opening an existing run keeps its rows; ``truncate_after(step)``
+(called on resume) drops rows past the resumed step so a resumed run never duplicates or
+leaves stale rows. Each row is flushed when written. Columns not known to the file's
+header are ignored; missing values are written empty.
+"""
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+EVAL_COLUMNS = ['step', 'return_mean', 'return_std', 'episodes', 'wall_time', 'updates',
+                'return_min', 'return_max']
+TRAIN_COLUMNS = ['step', 'updates', 'episodes', 'episode_return', 'critic_loss', 'actor_loss',
+                 'q_mean', 'rpe_mean', 'td_abs_mean', 'priority_mean', 'priority_max',
+                 'buffer_size', 'updates_per_s', 'steps_per_s', 'wall_time']
+# Columns whose values legitimately differ between two identical runs (timing).
+TIMING_COLUMNS = ('wall_time', 'updates_per_s', 'steps_per_s')
+
+
+def _fmt(value):
+    if value is None:
+        return ''
+    if isinstance(value, (bool, np.bool_)):
+        return int(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, str):
+        return value
+    try:
+        f = float(value)
+    except (TypeError, ValueError):
+        return str(value)
+    if math.isnan(f):
+        return ''
+    return repr(f)  # shortest round-trip representation: exact reproducibility on reload
+
+
+class CsvLog:
+    """An append-only CSV file with a fixed header."""
+
+    def __init__(self, path: Path, columns: list[str]):
+        self.path = Path(path)
+        self.columns = list(columns)
+        if self.path.exists() and self.path.stat().st_size > 0:
+            with open(self.path, newline='') as fh:
+                header = next(csv.reader(fh), None)
+            if header:
+                self.columns = header  # keep the file's header (older/newer column sets)
+        else:
+            with open(self.path, 'w', newline='') as fh:
+                csv.writer(fh).writerow(self.columns)
+
+    def append(self, row: dict) -> None:
+        with open(self.path, 'a', newline='') as fh:
+            csv.writer(fh).writerow([_fmt(row.get(c)) for c in self.columns])
+            fh.flush()
+
+    def rows(self) -> list[dict]:
+        return read_csv(self.path)
+
+    def truncate_after(self, step: int) -> int:
+        """Drop rows whose ``step`` > step; returns the number dropped. Atomic rewrite."""
+        with open(self.path, newline='') as fh:
+            reader = csv.reader(fh)
+            header = next(reader, None)
+            rows = list(reader)
+        if header is None:
+            return 0
+        i = header.index('step')
+        keep = [r for r in rows if r and int(float(r[i])) <= step]
+        dropped = len(rows) - len(keep)
+        if dropped:
+            tmp = self.path.with_suffix(self.path.suffix + '.tmp')
+            with open(tmp, 'w', newline='') as fh:
+                w = csv.writer(fh)
+                w.writerow(header)
+                w.writerows(keep)
+            os.replace(tmp, self.path)
+        return dropped
+
+
+def read_csv(path) -> list[dict]:
+    """Rows of a run CSV as dicts of floats (empty cells -> nan; non-numeric kept as str)."""
+    out = []
+    with open(path, newline='') as fh:
+        for row in csv.DictReader(fh):
+            conv = {}
+            for k, v in row.items():
+                if v is None or v == '':
+                    conv[k] = float('nan')
+                    continue
+                try:
+                    conv[k] = float(v)
+                except ValueError:
+                    conv[k] = v
+            out.append(conv)
+    return out
+
+
+class _TensorBoard:
+    def __init__(self, log_dir: Path, purge_step: int | None):
+        self.writer = None
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+        except Exception:  # tensorboard not installed: logging is optional
+            return
+        try:
+            self.writer = SummaryWriter(str(log_dir), purge_step=purge_step)
+        except Exception:
+            self.writer = None
+
+    def scalars(self, prefix: str, row: dict, step: int) -> None:
+        if self.writer is None:
+            return
+        for k, v in row.items():
+            if k == 'step' or v is None or isinstance(v, (str, bool)):
+                continue
+            try:
+                f = float(v)
+            except (TypeError, ValueError):
+                continue
+            if math.isfinite(f):
+                self.writer.add_scalar(f'{prefix}/{k}', f, step)
+
+    def flush(self):
+        if self.writer is not None:
+            self.writer.flush()
+
+    def close(self):
+        if self.writer is not None:
+            self.writer.close()
+            self.writer = None
+
+
+class RunDir:
+    """A run directory (see the module docstring for the layout).
+
+    ``resume_step``: when reopening a run to continue from a checkpoint at that step, rows
+    past it are dropped from eval.csv/train.csv and TensorBoard events past it are purged.
+    ``tensorboard``: None = on when importable; False = off.
+    """
+
+    CONFIG = 'config.yaml'
+    EVAL = 'eval.csv'
+    TRAIN = 'train.csv'
+    SUMMARY = 'summary.json'
+
+    def __init__(self, path, resume_step: int | None = None, tensorboard: bool | None = None,
+                 eval_columns=None, train_columns=None):
+        self.path = Path(path)
+        self.path.mkdir(parents=True, exist_ok=True)
+        self.checkpoints_dir = self.path / 'checkpoints'
+        self.eval_log = CsvLog(self.path / self.EVAL, eval_columns or EVAL_COLUMNS)
+        self.train_log = CsvLog(self.path / self.TRAIN, train_columns or TRAIN_COLUMNS)
+        if resume_step is not None:
+            self.eval_log.truncate_after(resume_step)
+            self.train_log.truncate_after(resume_step)
+        self._tb = None
+        if tensorboard is None or tensorboard:
+            purge = resume_step + 1 if resume_step is not None else None
+            self._tb = _TensorBoard(self.path / 'tb', purge)
+        self._t0 = time.perf_counter()
+        self._wall_offset = 0.0
+
+    # --- wall clock (continues across resumes) ---
+    def set_wall_offset(self, seconds: float) -> None:
+        self._wall_offset = float(seconds)
+        self._t0 = time.perf_counter()
+
+    def wall_time(self) -> float:
+        return self._wall_offset + (time.perf_counter() - self._t0)
+
+    @property
+    def tensorboard_enabled(self) -> bool:
+        return self._tb is not None and self._tb.writer is not None
+
+    # --- config ---
+    def write_config(self, config: dict) -> None:
+        tmp = self.path / (self.CONFIG + '.tmp')
+        with open(tmp, 'w') as fh:
+            yaml.safe_dump(config, fh, sort_keys=False, default_flow_style=False)
+        os.replace(tmp, self.path / self.CONFIG)
+
+    def read_config(self) -> dict:
+        return read_config(self.path)
+
+    # --- logs ---
+    def log_eval(self, step: int, return_mean: float, return_std: float, episodes: int,
+                 wall_time: float | None = None, **extra) -> dict:
+        row = {'step': int(step), 'return_mean': float(return_mean),
+               'return_std': float(return_std), 'episodes': int(episodes),
+               'wall_time': self.wall_time() if wall_time is None else float(wall_time)}
+        row.update(extra)
+        self.eval_log.append(row)
+        if self._tb is not None:
+            self._tb.scalars('eval', {'return_mean': row['return_mean'],
+                                      'return_std': row['return_std']}, int(step))
+            self._tb.flush()
+        return row
+
+    def log_train(self, row: dict) -> dict:
+        row = dict(row)
+        row.setdefault('wall_time', self.wall_time())
+        self.train_log.append(row)
+        if self._tb is not None:
+            self._tb.scalars('train', row, int(row['step']))
+        return row
+
+    def eval_rows(self) -> list[dict]:
+        return read_csv(self.path / self.EVAL)
+
+    def train_rows(self) -> list[dict]:
+        return read_csv(self.path / self.TRAIN)
+
+    def write_summary(self, summary: dict) -> None:
+        tmp = self.path / (self.SUMMARY + '.tmp')
+        with open(tmp, 'w') as fh:
+            json.dump(summary, fh, indent=2, sort_keys=True, default=float)
+        os.replace(tmp, self.path / self.SUMMARY)
+
+    def close(self) -> None:
+        if self._tb is not None:
+            self._tb.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def read_config(path) -> dict:
+    with open(Path(path) / RunDir.CONFIG) as fh:
+        return yaml.safe_load(fh) or {}

@@ -1,0 +1,82 @@
+"""rpe-report: per-seed metric, mean and 95% CI across seeds, files written."""
+from __future__ import annotations
+
+import csv
+import math
+
+import numpy as np
+import pytest
+
+from rpe_core import report
+from rpe_core.run_dir import RunDir
+
+
+def _fake_run(path, env, algo, buf, seed, returns, eval_every=1000):
+    rd = RunDir(path, tensorboard=False)
+    rd.write_config({'algo': algo, 'buffer': buf, 'env': env, 'seed': seed})
+    for i, r in enumerate(returns):
+        rd.log_eval(step=(i + 1) * eval_every, return_mean=r, return_std=1.0, episodes=10,
+                    wall_time=float(i))
+    rd.close()
+
+
+def test_t_quantiles_match_tables():
+    # Student t, 0.975 quantile, from standard tables.
+    for df, ref in [(1, 12.7062), (2, 4.3027), (4, 2.7764), (9, 2.2622), (30, 2.0423)]:
+        assert report.t_ppf(0.975, df) == pytest.approx(ref, abs=1e-4)
+    assert report.t_ppf(0.025, 3) == pytest.approx(-report.t_ppf(0.975, 3))
+
+
+def test_two_seeds_mean_and_ci(tmp_path, capsys):
+    # seed 0: two early evaluations at 0 then ten at 100 -> last-10 mean 100
+    # seed 1: two early evaluations at 1000 then ten at 200 -> last-10 mean 200
+    _fake_run(tmp_path / 'runs' / 's0', 'Hopper-v5', 'td3', 'rpe', 0, [0, 0] + [100] * 10)
+    _fake_run(tmp_path / 'runs' / 's1', 'Hopper-v5', 'td3', 'rpe', 1, [1000, 1000] + [200] * 10)
+    # a single-seed group: CI n/a; its last-10 mean is mean(3..12) = 7.5
+    _fake_run(tmp_path / 'runs' / 'u0', 'Hopper-v5', 'td3', 'uniform', 0, list(range(1, 13)))
+    out = tmp_path / 'out'
+    assert report.main([str(tmp_path / 'runs'), '--out', str(out)]) == 0
+    printed = capsys.readouterr()
+    res = report.report([tmp_path / 'runs'], None)
+    by = {r['buffer']: r for r in res['summary']}
+    rpe = by['rpe']
+    assert rpe['n_seeds'] == 2 and rpe['scores'] == [100.0, 200.0]
+    assert rpe['mean'] == pytest.approx(150.0)
+    # hand-computed: s = std([100, 200], ddof=1) = 70.7107, s / sqrt(2) = 50,
+    # t_{0.975, 1} = 12.7062 -> half-width 635.31
+    assert rpe['std'] == pytest.approx(50 * math.sqrt(2))
+    assert rpe['ci95'] == pytest.approx(12.7062 * 50, abs=0.01)
+    uni = by['uniform']
+    assert uni['n_seeds'] == 1 and uni['mean'] == pytest.approx(7.5) and uni['ci95'] is None
+    md = (out / 'report.md').read_text()
+    assert '150.0 ± 635.3 (n=2)' in md and '7.5 ± n/a (n=1)' in md
+    assert '150.0 ± 635.3' in printed.out
+    with open(out / 'report.csv') as fh:
+        rows = list(csv.DictReader(fh))
+    assert {r['buffer'] for r in rows} == {'rpe', 'uniform'}
+    r = next(r for r in rows if r['buffer'] == 'rpe')
+    assert float(r['mean']) == 150.0 and float(r['ci95']) == pytest.approx(635.31, abs=0.01)
+    assert r['seeds'] == '0 1'
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        assert 'matplotlib is not installed' in printed.err
+        assert not list(out.glob('*.png'))
+    else:
+        pngs = list(out.glob('*.png'))
+        assert [p.name for p in pngs] == ['curves_Hopper-v5.png']
+        assert pngs[0].read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+
+
+def test_curve_smoothing_and_band():
+    assert report.smooth(np.arange(1, 13, dtype=float), 10).tolist()[:3] == [1.0, 1.5, 2.0]
+    assert report.smooth(np.arange(1, 13, dtype=float), 10)[-1] == pytest.approx(7.5)
+    runs = [{'steps': np.array([1., 2., 3.]), 'returns': np.array([0., 0., 0.])},
+            {'steps': np.array([1., 2., 3., 4.]), 'returns': np.array([2., 2., 2., 9.])}]
+    steps, mean, std = report.curve(runs, 10)
+    assert steps.tolist() == [1, 2, 3]           # steps all seeds share
+    assert mean.tolist() == [1, 1, 1] and std.tolist() == [1, 1, 1]
+
+
+def test_no_runs_is_an_error(tmp_path):
+    assert report.main([str(tmp_path)]) == 2
