@@ -16,7 +16,6 @@ setup(
     maintainer_email='maintainers@rpe-ros.dev',
     description='ROS-free learning core of rpe-ros (RPE-PER, baselines, EMCN, TD3, SAC).',
     license='Apache-2.0',
-    tests_require=['pytest'],
     entry_points={
         'console_scripts': [
             'rpe-train = rpe_core.trainer:main',

@@ -1,0 +1,10 @@
+# The paper's evaluation: deterministic episodes on a separately seeded env.
+std_msgs/Header header
+string env_id
+string sim_id
+uint64 env_steps           # environment steps of the training sim at evaluation time
+uint64 policy_version
+uint32 episodes
+float32 return_mean
+float32 return_std
+float32[] returns

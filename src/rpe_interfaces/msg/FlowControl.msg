@@ -1,0 +1,10 @@
+# Published by the replay node whenever its counters move: the rate limiter's state.
+# A sim node may send a transition while inserts + (its own sends since this message)
+# < allowed_inserts; the learner may sample while sampling_allowed is true.
+# (Reverb's SampleToInsertRatio: min_size_to_sample, samples_per_insert, error_buffer.)
+std_msgs/Header header
+uint64 inserts             # transitions stored so far
+uint64 allowed_inserts     # stored transitions the limiter allows before sims must wait
+uint64 batches_served
+bool sampling_allowed
+float32 samples_per_insert # target: batches per inserted transition (1 = paper)

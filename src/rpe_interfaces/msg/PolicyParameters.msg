@@ -1,0 +1,14 @@
+# The actor's weights, published by the learner for the sim nodes. Plain arrays, never a
+# pickled object: layer i has name names[i], rank shape_ranks[i], and its dims are the
+# next shape_ranks[i] entries of shape_dims; data is all layers flattened in order.
+std_msgs/Header header
+uint64 version             # increases with every publication
+string algorithm           # td3 | sac
+string env_id
+uint32 obs_dim
+uint32 act_dim
+uint64 updates             # gradient updates done when published
+string[] names
+uint32[] shape_ranks
+uint32[] shape_dims
+float32[] data

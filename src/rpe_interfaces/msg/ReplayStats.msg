@@ -1,0 +1,22 @@
+# Replay node statistics, published periodically.
+std_msgs/Header header
+string strategy
+uint64 size
+uint64 capacity
+uint64 inserts             # transitions ever stored
+uint64 sampled             # transitions ever sampled (critic rows)
+uint64 batches_served
+float32 insert_rate        # transitions/s over the last period
+float32 sample_rate        # transitions/s over the last period
+float32 sample_insert_ratio        # sampled / inserts since learning started (one value per batch row)
+float32 target_ratio
+bool rate_limited          # true when samples are being held back
+float32 priority_min
+float32 priority_max
+float32 priority_mean
+uint64 nbytes
+uint64 rejected_transitions
+uint64 rejected_requests
+uint64 stale_priority_updates
+uint64 rejected_priority_updates
+string last_rejection      # reason for the most recent rejection

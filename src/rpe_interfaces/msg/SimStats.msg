@@ -1,0 +1,12 @@
+# Sim node statistics, published periodically.
+std_msgs/Header header
+string env_id
+string sim_id
+uint64 env_steps
+uint64 episodes
+uint64 policy_version
+float32 steps_per_s
+bool warming_up            # still acting randomly
+bool paused                # held back by the replay node's rate limiter
+uint64 rejected_policies
+string last_rejection

@@ -1,0 +1,18 @@
+# A batch of K consecutive environment steps from one sim node.
+# Flat row-major float32 arrays (not per-transition sub-messages): one copy in, one
+# np.frombuffer out. Actions are normalised to [-1, 1]; the env wrapper scales them.
+std_msgs/Header header
+string env_id              # Gymnasium id, e.g. Hopper-v5
+string sim_id              # which sim node produced these steps (its node name)
+uint32 obs_dim
+uint32 act_dim
+uint32 count               # K, the number of steps in this message
+uint64 policy_version      # version of the policy that acted (0 = random warm-up)
+uint64[] episode_id        # (K) episode counter of the sim node
+uint32[] step_index        # (K) step within the episode
+float32[] obs              # (K * obs_dim)
+float32[] action           # (K * act_dim)
+float32[] reward           # (K)
+float32[] next_obs         # (K * obs_dim)
+uint8[] terminated         # (K) 1 = true terminal state: no bootstrap
+uint8[] truncated          # (K) 1 = time limit: the target still bootstraps

@@ -1,0 +1,1 @@
+"""Replay node: stores transitions, keeps RPE-PER and baseline priorities, serves sampled batches through a service, rate-limits sampling; bag recorder."""

@@ -1,0 +1,1 @@
+"""MuJoCo (Gymnasium) simulation node: acts with the latest published policy and publishes transitions, episode returns and evaluations."""

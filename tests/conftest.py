@@ -1,0 +1,96 @@
+"""Shared fixtures: graph hygiene for tests that start real nodes over real DDS.
+
+Every test that touches ROS gets its own ROS_DOMAIN_ID (so parallel or repeated runs
+never cross-talk) and localhost-only discovery. Processes started with ``spawn`` are
+stopped (SIGINT, then SIGKILL) when the test ends, and their output is kept in a log
+file that failing assertions can print.
+"""
+from __future__ import annotations
+
+import itertools
+import os
+import pathlib
+import random
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+REPO = pathlib.Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / 'tests'))
+
+os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+
+# Domain ids 1..100 are valid on Linux with the default port mapping. Start at a random
+# offset so two pytest sessions on one machine are unlikely to share a domain.
+_DOMAINS = itertools.cycle(random.Random(os.getpid() ^ int(time.time())).sample(range(1, 101), 100))
+
+
+@pytest.fixture
+def ros_domain(monkeypatch) -> int:
+    domain = next(_DOMAINS)
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(domain))
+    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    return domain
+
+
+@pytest.fixture
+def ros_context(ros_domain):
+    """An initialised rclpy context on the test's own domain (in this process)."""
+    import rclpy
+    from rclpy.context import Context
+
+    context = Context()
+    rclpy.init(context=context, domain_id=ros_domain)
+    yield context
+    context.try_shutdown()
+
+
+class Process:
+    def __init__(self, popen: subprocess.Popen, log_path: pathlib.Path):
+        self.popen = popen
+        self.log_path = log_path
+
+    def log(self) -> str:
+        return self.log_path.read_text(errors='replace') if self.log_path.exists() else ''
+
+    def alive(self) -> bool:
+        return self.popen.poll() is None
+
+    def stop(self, sig=signal.SIGINT, timeout: float = 10.0) -> int:
+        if self.popen.poll() is None:
+            try:
+                os.killpg(self.popen.pid, sig)
+            except ProcessLookupError:
+                pass
+            try:
+                self.popen.wait(timeout)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.popen.pid, signal.SIGKILL)
+                self.popen.wait(5)
+        return self.popen.returncode
+
+
+@pytest.fixture
+def spawn(ros_domain, tmp_path):
+    """Start a command in its own process group on the test's domain; stopped at teardown."""
+    started: list[Process] = []
+    counter = itertools.count()
+
+    def _spawn(cmd: list[str], env: dict | None = None, name: str | None = None) -> Process:
+        log_path = tmp_path / f'{name or pathlib.Path(cmd[0]).name}-{next(counter)}.log'
+        full_env = dict(os.environ)
+        full_env.update(env or {})
+        full_env['PYTHONUNBUFFERED'] = '1'
+        with open(log_path, 'wb') as log:
+            popen = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=full_env,
+                                     cwd=str(REPO), start_new_session=True)
+        proc = Process(popen, log_path)
+        started.append(proc)
+        return proc
+
+    yield _spawn
+    for proc in reversed(started):
+        proc.stop()
