@@ -54,11 +54,14 @@ class CriticErrors:
     ``td`` is Q_k(s,a) - y; ``reward_err`` is R_k(s,a) - r (signed); ``state_err`` is the
     mean over state dims of (T_k(s,a) - s')^2. First axis: critic k in {0, 1}.
     ``reward_err``/``state_err`` are None for critics without model heads.
+    ``xi`` = (xi1, xi2, xi3), the critic's loss weights (eq. 12); MaPER's priority uses
+    xi2 and xi3 (None: all 1).
     """
 
     td: np.ndarray                       # (2, B)
     reward_err: np.ndarray | None = None  # (2, B)
     state_err: np.ndarray | None = None   # (2, B)
+    xi: tuple | None = None              # (xi1, xi2, xi3) or None
 
 
 class ReplayStrategy(ABC):
