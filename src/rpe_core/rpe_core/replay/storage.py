@@ -1,0 +1,124 @@
+"""Preallocated ring buffer of transitions (float32 / uint8 arrays only).
+
+Preallocating keeps memory flat and predictable (1M HalfCheetah transitions: ~170 MB),
+and plain typed arrays make checkpoints simple ``np.savez`` files with no pickling.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .api import TransitionBatch
+
+
+class TransitionStorage:
+    """Fixed-capacity FIFO of transitions; the oldest slot is overwritten when full.
+
+    ``write_stamp[slot]`` is the value of ``inserts`` right after the transition in that
+    slot was written. A learner that sampled when ``inserts == g`` can tell that a slot
+    was overwritten since (and its new priority would be stale) by ``write_stamp > g``.
+    """
+
+    def __init__(self, capacity: int, obs_dim: int, act_dim: int):
+        if capacity <= 0 or obs_dim <= 0 or act_dim <= 0:
+            raise ValueError(f'capacity, obs_dim and act_dim must be positive, got '
+                             f'{capacity}, {obs_dim}, {act_dim}')
+        self.capacity = int(capacity)
+        self.obs_dim = int(obs_dim)
+        self.act_dim = int(act_dim)
+        self.obs = np.zeros((capacity, obs_dim), dtype=np.float32)
+        self.action = np.zeros((capacity, act_dim), dtype=np.float32)
+        self.reward = np.zeros(capacity, dtype=np.float32)
+        self.next_obs = np.zeros((capacity, obs_dim), dtype=np.float32)
+        self.terminated = np.zeros(capacity, dtype=np.uint8)
+        self.truncated = np.zeros(capacity, dtype=np.uint8)
+        self.write_stamp = np.zeros(capacity, dtype=np.int64)
+        self.pos = 0          # next slot to write
+        self.size = 0         # filled slots
+        self.inserts = 0      # transitions ever written
+
+    _ARRAYS = ('obs', 'action', 'reward', 'next_obs', 'terminated', 'truncated', 'write_stamp')
+
+    @property
+    def nbytes(self) -> int:
+        return int(sum(getattr(self, name).nbytes for name in self._ARRAYS))
+
+    # ------------------------------------------------------------------ writing
+    def add(self, obs, action, reward, next_obs, terminated, truncated) -> np.ndarray:
+        """Write one transition (1-D obs) or a batch (2-D obs); return the slots (int64)."""
+        obs = np.asarray(obs, dtype=np.float32)
+        single = obs.ndim == 1
+        obs = np.atleast_2d(obs)
+        n = obs.shape[0]
+        action = np.asarray(action, dtype=np.float32).reshape(n, -1) if single else \
+            np.asarray(action, dtype=np.float32)
+        next_obs = np.asarray(next_obs, dtype=np.float32).reshape(n, -1) if single else \
+            np.asarray(next_obs, dtype=np.float32)
+        reward = np.asarray(reward, dtype=np.float32).reshape(-1)
+        terminated = np.asarray(terminated).reshape(-1)
+        truncated = np.asarray(truncated).reshape(-1)
+        self._validate(n, obs, action, reward, next_obs, terminated, truncated)
+
+        slots = (self.pos + np.arange(n, dtype=np.int64)) % self.capacity
+        self.obs[slots] = obs
+        self.action[slots] = action
+        self.reward[slots] = reward
+        self.next_obs[slots] = next_obs
+        self.terminated[slots] = terminated.astype(np.uint8)
+        self.truncated[slots] = truncated.astype(np.uint8)
+        self.write_stamp[slots] = self.inserts + 1 + np.arange(n, dtype=np.int64)
+        self.inserts += n
+        self.pos = (self.pos + n) % self.capacity
+        self.size = min(self.size + n, self.capacity)
+        return slots
+
+    def _validate(self, n, obs, action, reward, next_obs, terminated, truncated) -> None:
+        if n == 0:
+            raise ValueError('add() got an empty batch')
+        if n > self.capacity:
+            raise ValueError(f'batch of {n} transitions exceeds capacity {self.capacity}')
+        expected = {'obs': (obs, (n, self.obs_dim)), 'action': (action, (n, self.act_dim)),
+                    'next_obs': (next_obs, (n, self.obs_dim)), 'reward': (reward, (n,)),
+                    'terminated': (terminated, (n,)), 'truncated': (truncated, (n,))}
+        for name, (arr, shape) in expected.items():
+            if arr.shape != shape:
+                raise ValueError(f'{name} has shape {arr.shape}, expected {shape}')
+        for name in ('obs', 'action', 'reward', 'next_obs'):
+            if not np.isfinite(expected[name][0]).all():
+                raise ValueError(f'{name} contains non-finite values (nan/inf)')
+        for name in ('terminated', 'truncated'):
+            flags = expected[name][0]
+            if not np.isin(flags, (0, 1)).all():
+                raise ValueError(f'{name} must be 0/1 or bool')
+
+    # ------------------------------------------------------------------ reading
+    def get(self, indices) -> TransitionBatch:
+        idx = np.asarray(indices, dtype=np.int64)
+        return TransitionBatch(
+            obs=np.take(self.obs, idx, axis=0),
+            action=np.take(self.action, idx, axis=0),
+            reward=np.take(self.reward, idx),
+            next_obs=np.take(self.next_obs, idx, axis=0),
+            terminated=np.take(self.terminated, idx).astype(np.float32),
+            truncated=np.take(self.truncated, idx).astype(np.float32),
+        )
+
+    # ------------------------------------------------------------------ checkpoint
+    def state_dict(self) -> dict:
+        """Only the filled slots are saved (a half-full buffer makes a half-size file)."""
+        state = {name: getattr(self, name)[: self.size].copy() for name in self._ARRAYS}
+        state.update(capacity=np.int64(self.capacity), obs_dim=np.int64(self.obs_dim),
+                     act_dim=np.int64(self.act_dim), pos=np.int64(self.pos),
+                     size=np.int64(self.size), inserts=np.int64(self.inserts))
+        return state
+
+    def load_state_dict(self, state: dict) -> None:
+        dims = (int(state['capacity']), int(state['obs_dim']), int(state['act_dim']))
+        if dims != (self.capacity, self.obs_dim, self.act_dim):
+            raise ValueError(f'checkpoint (capacity, obs_dim, act_dim) = {dims} does not '
+                             f'match {(self.capacity, self.obs_dim, self.act_dim)}')
+        size = int(state['size'])
+        for name in self._ARRAYS:
+            arr = getattr(self, name)
+            arr[:] = 0
+            arr[:size] = state[name]
+        self.pos, self.size, self.inserts = int(state['pos']), size, int(state['inserts'])

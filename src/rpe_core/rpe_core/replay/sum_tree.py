@@ -1,0 +1,188 @@
+"""A vectorised numpy sum tree for proportional sampling.
+
+Why this shape: with numpy, the cost of a batched tree operation is dominated by the
+number of numpy calls, not by the number of elements they touch. A binary tree over 2^20
+leaves needs 20 levels x ~5 calls per descent; a 16-ary tree with a searched top, 2. So:
+
+* Leaves are a power of two (>= ``branching``). Above them sit levels of node sums, each
+  ``branching`` (16) times smaller, until a level has at most ``top_max`` (4096) nodes.
+  For 1M leaves: 1_048_576 -> 65_536 -> 4_096 (the "top" level). (16/4096 measured
+  fastest at 1M among 16/32/64-ary layouts.)
+* Sampling does one ``np.searchsorted`` on the cumulative sum of the top level, then, for
+  each lower level, gathers the K children of every sampled node as a (B, K) block and
+  finds the child by counting how many inclusive prefix sums are <= the residual target.
+  Inclusive prefix sums come from a matmul with a triangular matrix (BLAS, much faster
+  than ``np.cumsum(axis=1)``).
+* Updating writes the leaves and recomputes only the affected parents, level by level,
+  from their children (a (B, K) gather and a matvec). Parents are recomputed, never
+  adjusted by deltas, so the sums do not drift. Duplicate parents in one level are
+  written with identical values, so no ``np.unique`` is needed above the leaves.
+
+The tree is float64 (the transition storage is float32): sums of a million priorities
+need the extra mantissa, and the tree is only ~9 MB at 1M capacity.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+def _next_pow2(n: int) -> int:
+    return 1 << max(0, int(n - 1).bit_length())
+
+
+class SumTree:
+    """Sum tree over ``capacity`` non-negative values with batched update and sampling.
+
+    ``max_value`` is the running maximum of every value ever written (it never decreases,
+    even if that value is later overwritten): PER gives new transitions the largest
+    priority seen so far, and the reference implementations keep it monotone.
+    """
+
+    def __init__(self, capacity: int, branching: int = 16, top_max: int = 4096):
+        if capacity <= 0:
+            raise ValueError(f'SumTree capacity must be positive, got {capacity}')
+        if branching < 2 or branching & (branching - 1):
+            raise ValueError(f'branching must be a power of two >= 2, got {branching}')
+        self.capacity = int(capacity)
+        self.branching = int(branching)
+        n_leaves = max(_next_pow2(capacity), branching)
+        # levels[0] is the top (<= top_max nodes), levels[-1] the leaves.
+        sizes = [n_leaves]
+        while sizes[-1] > top_max:
+            sizes.append(sizes[-1] // branching)
+        self._levels = [np.zeros(s, dtype=np.float64) for s in reversed(sizes)]
+        self._blocks = [lvl.reshape(-1, branching) for lvl in self._levels[1:]]
+        self._ones = np.ones(branching, dtype=np.float64)
+        self._ones_k1 = np.ones(branching + 1, dtype=np.float64)
+        # rows @ tri = (0, inclusive prefix sums) per row: tri[i, j + 1] = 1 for i <= j.
+        self._tri = np.zeros((branching, branching + 1), dtype=np.float64)
+        self._tri[:, 1:] = np.triu(np.ones((branching, branching)))
+        self._top_cumsum = np.zeros(self._levels[0].size + 1, dtype=np.float64)
+        self.max_value = 0.0
+
+    # ------------------------------------------------------------------ reading
+    @property
+    def leaves(self) -> np.ndarray:
+        """Read-only view of the leaf values (slot priorities)."""
+        view = self._levels[-1][: self.capacity]
+        view.flags.writeable = False
+        return view
+
+    @property
+    def total(self) -> float:
+        return float(self._levels[0].sum())
+
+    def get(self, indices) -> np.ndarray:
+        return np.take(self._levels[-1], np.asarray(indices, dtype=np.int64))
+
+    # ------------------------------------------------------------------ writing
+    def update(self, indices, values) -> None:
+        """Set ``values`` at ``indices``; for duplicate indices the last one wins."""
+        idx = np.asarray(indices, dtype=np.int64).ravel()
+        val = np.asarray(values, dtype=np.float64).ravel()
+        if val.size == 1 and idx.size != 1:
+            val = np.full(idx.size, val[0])
+        if idx.size != val.size:
+            raise ValueError(f'{idx.size} indices but {val.size} values')
+        if idx.size == 0:
+            return
+        if idx.min() < 0 or idx.max() >= self.capacity:
+            raise ValueError(f'indices must be in [0, {self.capacity})')
+        if not np.isfinite(val).all() or val.min() < 0:
+            raise ValueError('SumTree values must be finite and non-negative')
+        idx, val = _last_write_wins(idx, val)
+        self._levels[-1][idx] = val
+        self.max_value = max(self.max_value, float(val.max()))
+        self._propagate(idx)
+
+    def _propagate(self, leaf_idx: np.ndarray) -> None:
+        """Recompute the parents of ``leaf_idx`` (sorted), bottom level first."""
+        node = leaf_idx
+        shift = self.branching.bit_length() - 1
+        for depth in range(len(self._levels) - 1, 0, -1):
+            node = node >> shift
+            self._levels[depth - 1][node] = np.take(self._blocks[depth - 1], node, axis=0) @ self._ones
+
+    def rebuild(self) -> None:
+        """Recompute every internal node from the leaves (after loading leaves)."""
+        for depth in range(len(self._levels) - 1, 0, -1):
+            np.matmul(self._blocks[depth - 1], self._ones, out=self._levels[depth - 1])
+
+    # ------------------------------------------------------------------ sampling
+    def sample(self, batch_size: int, rng: np.random.Generator,
+               stratified: bool = False) -> np.ndarray:
+        """``batch_size`` leaf indices drawn with replacement, P(i) = v_i / total.
+
+        ``stratified``: one draw per equal-mass segment of [0, total) (lower variance).
+        Leaves with value 0 (empty slots) are never returned: a draw that lands on one
+        through float rounding is redrawn.
+        """
+        cs = self._top_cumsum
+        np.cumsum(self._levels[0], out=cs[1:])
+        total = cs[-1]
+        if not total > 0:
+            raise ValueError('cannot sample from a sum tree whose total is 0')
+        if stratified:
+            u = (np.arange(batch_size) + rng.random(batch_size)) * (total / batch_size)
+        else:
+            u = rng.random(batch_size) * total
+        idx = self._descend(u)
+        bad = np.take(self._levels[-1], idx) <= 0
+        for _ in range(4):          # float rounding only: essentially never loops
+            if not bad.any():
+                return idx
+            idx[bad] = self._descend(rng.random(int(bad.sum())) * total)
+            bad = np.take(self._levels[-1], idx) <= 0
+        if bad.any():               # last resort: a uniform draw among non-zero leaves
+            nonzero = np.flatnonzero(self._levels[-1])
+            idx[bad] = nonzero[rng.integers(0, nonzero.size, int(bad.sum()))]
+        return idx
+
+    def _descend(self, u: np.ndarray) -> np.ndarray:
+        cs = self._top_cumsum
+        top_n = self._levels[0].size
+        # Top: global search on the cumulative sums; side='right' skips zero-valued nodes.
+        node = np.searchsorted(cs, u, side='right') - 1
+        np.minimum(node, top_n - 1, out=node)
+        u = u - np.take(cs, node)
+        k = self.branching
+        base = np.arange(u.size) * (k + 1)
+        for blocks in self._blocks:
+            rows = np.take(blocks, node, axis=0)            # (B, K) children
+            prefix = rows @ self._tri                       # (B, K+1): 0, then inclusive sums
+            # child = number of inclusive sums <= u: the first child whose sum exceeds u,
+            # which is never a zero-valued child.
+            child = ((prefix <= u[:, None]) @ self._ones_k1).astype(np.int64)
+            child -= 1
+            np.minimum(child, k - 1, out=child)
+            u = u - np.take(prefix, base + child)
+            node = node * k + child
+        return node
+
+    # ------------------------------------------------------------------ checkpoint
+    def state_dict(self) -> dict:
+        return {'leaves': self._levels[-1][: self.capacity].copy(),
+                'max_value': np.float64(self.max_value)}
+
+    def load_state_dict(self, state: dict) -> None:
+        leaves = np.asarray(state['leaves'], dtype=np.float64)
+        if leaves.shape != (self.capacity,):
+            raise ValueError(f'leaves shape {leaves.shape} != ({self.capacity},)')
+        self._levels[-1][:] = 0.0
+        self._levels[-1][: self.capacity] = leaves
+        self.max_value = float(state['max_value'])
+        self.rebuild()
+
+
+def _last_write_wins(idx: np.ndarray, val: np.ndarray):
+    """Sorted unique indices with, for each, the value of its last occurrence.
+
+    numpy does not guarantee which write wins for repeated fancy-index assignment, so
+    duplicates are resolved explicitly (a stable sort keeps occurrence order).
+    """
+    order = np.argsort(idx, kind='stable')
+    idx = idx[order]
+    keep = np.empty(idx.size, dtype=bool)
+    keep[-1] = True
+    np.not_equal(idx[1:], idx[:-1], out=keep[:-1])
+    return idx[keep], val[order][keep]
