@@ -12,3 +12,5 @@ string[] names
 uint32[] shape_ranks
 uint32[] shape_dims
 float32[] data
+float32 log_std_min        # SAC: the actor's log-std clamp (ignored by td3)
+float32 log_std_max
