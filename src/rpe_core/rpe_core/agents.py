@@ -1,0 +1,431 @@
+"""TD3 and SAC agents with a twin critic that is plain or has model heads (EMCN / MaCN).
+
+One ``update(batch)`` = one critic gradient step (+ the actor / target / entropy steps
+that fall on it), and returns the new priorities of the critic rows computed from the
+SAME critic forward pass as the loss. The replay strategy decides:
+  * ``uses_model_heads``: the critic also predicts R(s,a) and T(s,a) (EMCN / MaCN);
+  * ``q_target_uses_predicted_reward``: MaCN's target y = R(s,a) + gamma (1-d) V(s');
+    otherwise (EMCN, RPE-PER and all TD baselines) y = r + gamma (1-d) V(s');
+  * ``td_loss(td, roles)``: the per-sample TD loss (MSE, LAP's Huber, LA3P's PAL);
+  * ``compute_priorities(CriticErrors)``: the new priorities;
+  * the roles of the rows (LA3P: ROLE_ACTOR rows train the actor only, the rest the critic).
+
+EMCN critic loss (paper eq. 12), per sample i, summed over the critics k = 1, 2:
+    L_i = xi1 * td_loss(Q_k - y)_i + xi2 * (R_k - r)_i^2 + xi3 * mean_d (T_k - s')_{i,d}^2
+    L   = mean_i  w_i * L_i          (w_i: importance-sampling weight, float)
+The model terms are the paper's full MSE (the reference code halves them; with the
+calibrated xi the two forms give the same loss, since the halving cancels in the ratio).
+"""
+from __future__ import annotations
+
+import copy
+import dataclasses
+import math
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from .config import AgentConfig
+from .nets import DeterministicActor, GaussianActor, TwinCritic
+from .policy import PolicyParameters, actor_to_parameters
+from .replay.api import ROLE_ACTOR, CriticErrors, ReplayStrategy, SampledBatch
+
+# H1 may or may not have added ``xi`` to CriticErrors yet: pass it only when it exists.
+_ERRORS_HAVE_XI = 'xi' in {f.name for f in dataclasses.fields(CriticErrors)}
+
+
+@dataclass
+class UpdateResult:
+    indices: np.ndarray                # (Bc,) int64 buffer slots of the critic rows
+    priorities: np.ndarray | None      # (Bc,) float32, None when the strategy is not prioritised
+    generation: int                    # the sampled batch's generation (stale-update detection)
+    stats: dict[str, float] = field(default_factory=dict)
+
+
+def resolve_device(name: str) -> torch.device:
+    """'cpu' | 'cuda' | 'cuda:N' | 'auto'. CUDA falls back to CPU (with a warning) if absent."""
+    if name == 'auto':
+        return torch.device('cuda' if torch.cuda.is_available() else 'cpu')
+    if name.startswith('cuda') and not torch.cuda.is_available():
+        warnings.warn(f'device {name!r} requested but CUDA is not available; using cpu')
+        return torch.device('cpu')
+    return torch.device(name)
+
+
+def _adam(params, lr: float) -> torch.optim.Adam:
+    params = list(params)
+    try:   # one fused kernel for all parameters (CPU since torch 2.4, CUDA)
+        return torch.optim.Adam(params, lr=lr, fused=True)
+    except (RuntimeError, TypeError, ValueError):
+        return torch.optim.Adam(params, lr=lr)
+
+
+@torch.no_grad()
+def polyak(target: torch.nn.Module, online: torch.nn.Module, tau: float) -> None:
+    """target <- (1 - tau) target + tau online, all tensors in one foreach call."""
+    torch._foreach_lerp_(list(target.parameters()), list(online.parameters()), tau)
+
+
+@dataclass
+class _Rows:
+    """Torch tensors of the rows that train one network."""
+
+    obs: torch.Tensor
+    action: torch.Tensor
+    reward: torch.Tensor
+    next_obs: torch.Tensor
+    terminated: torch.Tensor
+    weights: torch.Tensor
+    roles: np.ndarray
+    indices: np.ndarray
+
+
+class _Agent:
+    """What TD3 and SAC share: the twin (EMCN) critic, its loss, priorities, xi, state."""
+
+    algorithm = ''
+
+    def __init__(self, obs_dim: int, act_dim: int, strategy: ReplayStrategy,
+                 config: AgentConfig, seed: int):
+        config.validate()
+        self.obs_dim, self.act_dim = int(obs_dim), int(act_dim)
+        self.strategy, self.cfg, self.seed = strategy, config, int(seed)
+        self.device = resolve_device(config.device)
+        self.model_heads = bool(strategy.uses_model_heads)
+        self.predicted_reward_target = bool(strategy.q_target_uses_predicted_reward)
+        if self.predicted_reward_target and not self.model_heads:
+            raise ValueError(f'strategy {strategy.name!r}: q_target_uses_predicted_reward needs '
+                             'uses_model_heads')
+        # networks initialised from ``seed`` without touching the global torch RNG
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(self.seed)
+            self.critic = TwinCritic(obs_dim, act_dim, config.hidden, self.model_heads)
+            self._build_actor()
+        self.critic.to(self.device)
+        self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
+        self.critic_opt = _adam(self.critic.parameters(), config.critic_lr)
+        # noise of the updates (target smoothing, SAC samples) from the agent's own generator
+        self.generator = torch.Generator(device=self.device)
+        self.generator.manual_seed(self.seed)
+        # loss scales (xi1, xi2, xi3); 'calibrate' re-sets xi2, xi3 once after update 1
+        self.xi = tuple(float(x) for x in config.xi)
+        self.xi_calibrated = config.xi_mode == 'fixed' or not self.model_heads
+        self.updates = 0
+
+    # ---- subclasses ---------------------------------------------------------------
+    def _build_actor(self) -> None:
+        raise NotImplementedError
+
+    def _target_value(self, next_obs: torch.Tensor) -> torch.Tensor:
+        """V(s') of the target, (B,), under no_grad."""
+        raise NotImplementedError
+
+    def _actor_step(self, rows: _Rows) -> dict[str, torch.Tensor]:
+        """Actor (+ alpha) step and Polyak updates that fall on this update."""
+        raise NotImplementedError
+
+    # ---- batch handling -------------------------------------------------------------
+    def _tensor(self, x, dtype=torch.float32) -> torch.Tensor:
+        return torch.as_tensor(np.asarray(x), dtype=dtype, device=self.device)
+
+    def _rows(self, batch: SampledBatch, sel: np.ndarray | None) -> _Rows:
+        d = batch.data
+
+        def pick(x):
+            return x if sel is None else x[sel]
+        rows = _Rows(
+            obs=self._tensor(pick(d.obs)), action=self._tensor(pick(d.action)),
+            reward=self._tensor(pick(d.reward)), next_obs=self._tensor(pick(d.next_obs)),
+            terminated=self._tensor(pick(d.terminated)),
+            weights=self._tensor(pick(batch.weights)),      # stays float (reference cast to int)
+            roles=pick(batch.roles), indices=np.asarray(pick(batch.indices), dtype=np.int64))
+        n = rows.obs.shape[0]
+        assert rows.obs.shape == (n, self.obs_dim) and rows.next_obs.shape == (n, self.obs_dim)
+        assert rows.action.shape == (n, self.act_dim)
+        assert rows.reward.shape == rows.terminated.shape == rows.weights.shape == (n,), \
+            'reward, terminated and weights must be flat (B,) arrays'
+        return rows
+
+    def _split(self, batch: SampledBatch) -> tuple[_Rows, _Rows]:
+        """(critic rows, actor rows): LA3P's ROLE_ACTOR rows train the actor only."""
+        roles = np.asarray(batch.roles)
+        actor_mask = roles == ROLE_ACTOR
+        if not actor_mask.any():
+            rows = self._rows(batch, None)
+            return rows, rows
+        critic_rows = self._rows(batch, np.flatnonzero(~actor_mask))
+        actor_rows = self._rows(batch, np.flatnonzero(actor_mask))
+        return critic_rows, actor_rows
+
+    # ---- the update -----------------------------------------------------------------
+    def update(self, batch: SampledBatch) -> UpdateResult:
+        crit, act = self._split(batch)
+        self.updates += 1
+        B, gamma = crit.obs.shape[0], self.cfg.gamma
+        xi1, xi2, xi3 = self.xi
+
+        # Critic forward: both critics at once. q (2,B), r_hat (2,B), s_hat (2,B,obs_dim)
+        q, r_hat, s_hat = self.critic(crit.obs, crit.action)
+        assert q.shape == (2, B)
+
+        # Q target: real reward (EMCN / all TD baselines) or predicted reward (MaCN).
+        with torch.no_grad():
+            v_next = self._target_value(crit.next_obs)
+            assert v_next.shape == (B,)
+            r_for_target = r_hat.detach().mean(0) if self.predicted_reward_target else crit.reward
+            y = r_for_target + gamma * (1.0 - crit.terminated) * v_next   # truncated bootstraps
+            assert y.shape == (B,)
+        td = q - y                                                         # (2, B)
+
+        # L_Q: the strategy's per-sample TD loss, per critic, summed over the critics.
+        l_q = torch.stack([self.strategy.td_loss(td[k], crit.roles) for k in range(2)])
+        assert l_q.shape == (2, B), f'td_loss must return ({B},) per critic, got {l_q.shape}'
+        q_term = l_q.sum(0)                                                # (B,)
+        w = crit.weights
+        if self.model_heads:
+            reward_err = r_hat - crit.reward                               # (2, B) signed
+            state_err = (s_hat - crit.next_obs).pow(2).mean(-1)            # (2, B)
+            r_term = reward_err.pow(2).sum(0)
+            s_term = state_err.sum(0)
+            per_sample = xi1 * q_term + xi2 * r_term + xi3 * s_term
+        else:
+            reward_err = state_err = None
+            per_sample = xi1 * q_term
+        assert per_sample.shape == w.shape == (B,)
+        critic_loss = (w * per_sample).mean()
+
+        self.critic_opt.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        self.critic_opt.step()
+
+        # Actor / targets / alpha (subclass), on the actor rows.
+        actor_stats = self._actor_step(act)
+
+        # One device->host transfer: errors for the priorities + all scalar stats.
+        scalars = {
+            'critic_loss': critic_loss.detach(),
+            'q_loss': (w * q_term).mean().detach(),
+            'q_mean': q.detach().mean(),
+            'td_abs_mean': td.detach().abs().mean(),
+            'target_mean': y.mean(),
+        }
+        if self.model_heads:
+            scalars['reward_loss'] = (w * r_term).mean().detach()
+            scalars['state_loss'] = (w * s_term).mean().detach()
+            scalars['rpe_mean'] = reward_err.detach().abs().mean()
+        scalars.update(actor_stats)
+        parts = [td.detach().reshape(-1)]
+        if self.model_heads:
+            parts += [reward_err.detach().reshape(-1), state_err.detach().reshape(-1)]
+        parts.append(torch.stack([v.reshape(()).float() for v in scalars.values()]))
+        flat = torch.cat(parts).cpu().numpy()
+        td_np = flat[:2 * B].reshape(2, B)
+        rerr_np = serr_np = None
+        if self.model_heads:
+            rerr_np = flat[2 * B:4 * B].reshape(2, B)
+            serr_np = flat[4 * B:6 * B].reshape(2, B)
+        stats = {k: float(v) for k, v in zip(scalars, flat[-len(scalars):])}
+
+        if not self.xi_calibrated:
+            self._calibrate_xi(td_np, rerr_np, serr_np)
+
+        priorities = None
+        if self.strategy.prioritised:
+            kwargs = {'xi': self.xi} if _ERRORS_HAVE_XI else {}
+            errors = CriticErrors(td=td_np, reward_err=rerr_np, state_err=serr_np, **kwargs)
+            priorities = np.asarray(self.strategy.compute_priorities(errors), dtype=np.float32)
+            assert priorities.shape == (B,), f'priorities must be ({B},), got {priorities.shape}'
+
+        stats.setdefault('reward_loss', math.nan)
+        stats.setdefault('state_loss', math.nan)
+        stats.setdefault('rpe_mean', math.nan)
+        stats.setdefault('actor_loss', math.nan)
+        stats['xi1'], stats['xi2'], stats['xi3'] = (self.xi if self.model_heads
+                                                    else (xi1, math.nan, math.nan))
+        return UpdateResult(indices=crit.indices, priorities=priorities,
+                            generation=int(batch.generation), stats=stats)
+
+    def _calibrate_xi(self, td, reward_err, state_err) -> None:
+        """Reference code, once after the first update: xi2 = mean(TD^2)/mean(reward err),
+        xi3 = mean(TD^2)/mean(state err) (means over both critics and the batch), xi1 kept.
+        A zero or non-finite ratio keeps the configured value."""
+        td_mse = float(np.mean(np.square(td, dtype=np.float64)))
+        r_mse = float(np.mean(np.square(reward_err, dtype=np.float64)))
+        s_mse = float(np.mean(state_err, dtype=np.float64))
+        xi1, xi2, xi3 = self.xi
+
+        def ratio(num, den, fallback):
+            r = xi1 * num / den if den > 0 else math.nan
+            return r if math.isfinite(r) and r > 0 else fallback
+        self.xi = (xi1, ratio(td_mse, r_mse, xi2), ratio(td_mse, s_mse, xi3))
+        self.xi_calibrated = True
+
+    # ---- acting ------------------------------------------------------------------------
+    def _obs_tensor(self, obs) -> tuple[torch.Tensor, bool]:
+        x = np.asarray(obs, dtype=np.float32)
+        if x.ndim not in (1, 2) or x.shape[-1] != self.obs_dim:
+            raise ValueError(f'obs must have shape ({self.obs_dim},) or (N, {self.obs_dim}), '
+                             f'got {x.shape}')
+        single = x.ndim == 1
+        return self._tensor(x[None] if single else x), single
+
+    # ---- publishing and checkpoints ---------------------------------------------------
+    def policy_parameters(self, version: int) -> PolicyParameters:
+        return actor_to_parameters(self.actor, self.algorithm, version)
+
+    def _modules(self) -> dict:
+        return {'actor': self.actor, 'critic': self.critic, 'critic_target': self.critic_target,
+                'actor_opt': self.actor_opt, 'critic_opt': self.critic_opt}
+
+    def state_dict(self) -> dict:
+        """Tensors, numbers, strings, lists and dicts only (torch.load(weights_only=True))."""
+        d = {k: m.state_dict() for k, m in self._modules().items()}
+        d.update(algorithm=self.algorithm, obs_dim=self.obs_dim, act_dim=self.act_dim,
+                 model_heads=self.model_heads, xi=list(self.xi),
+                 xi_calibrated=bool(self.xi_calibrated), updates=int(self.updates),
+                 generator=self.generator.get_state())
+        return d
+
+    def load_state_dict(self, d: dict) -> None:
+        for key, mine in (('algorithm', self.algorithm), ('obs_dim', self.obs_dim),
+                          ('act_dim', self.act_dim), ('model_heads', self.model_heads)):
+            if d.get(key) != mine:
+                raise ValueError(f'checkpoint {key}={d.get(key)!r} does not match agent {mine!r}')
+        for k, m in self._modules().items():
+            m.load_state_dict(d[k])
+        self.xi = tuple(float(x) for x in d['xi'])
+        self.xi_calibrated = bool(d['xi_calibrated'])
+        self.updates = int(d['updates'])
+        self.generator.set_state(d['generator'].cpu())
+
+
+class TD3Agent(_Agent):
+    """TD3 (Fujimoto et al. 2018): clipped double Q, target policy smoothing, delayed actor."""
+
+    algorithm = 'td3'
+
+    def _build_actor(self) -> None:
+        self.actor = DeterministicActor(self.obs_dim, self.act_dim, self.cfg.hidden).to(self.device)
+        self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
+        self.actor_opt = _adam(self.actor.parameters(), self.cfg.actor_lr)
+
+    def _target_value(self, next_obs):
+        # target policy smoothing: a' = clip(mu'(s') + clip(N(0, 0.2), -0.5, 0.5), -1, 1)
+        a_next = self.actor_target(next_obs)
+        noise = torch.randn(a_next.shape, generator=self.generator, device=self.device)
+        noise = (noise * self.cfg.policy_noise).clamp(-self.cfg.noise_clip, self.cfg.noise_clip)
+        a_next = (a_next + noise).clamp(-1.0, 1.0)
+        q_next, _, _ = self.critic_target(next_obs, a_next, heads=False)  # (2, B)
+        return q_next.min(0).values                                         # clipped double Q
+
+    def _actor_step(self, rows):
+        if self.updates % self.cfg.policy_delay != 0:
+            return {}
+        # deterministic policy gradient through Q1 (critic weights frozen for this step)
+        self.critic.requires_grad_(False)
+        q1 = self.critic.q1(rows.obs, self.actor(rows.obs))                 # (B,)
+        assert q1.shape == (rows.obs.shape[0],)
+        actor_loss = -q1.mean()
+        self.actor_opt.zero_grad(set_to_none=True)
+        actor_loss.backward()
+        self.actor_opt.step()
+        self.critic.requires_grad_(True)
+        # delayed Polyak updates of both targets
+        polyak(self.critic_target, self.critic, self.cfg.tau)
+        polyak(self.actor_target, self.actor, self.cfg.tau)
+        return {'actor_loss': actor_loss.detach()}
+
+    @torch.no_grad()
+    def act(self, obs, explore: bool, rng: np.random.Generator) -> np.ndarray:
+        x, single = self._obs_tensor(obs)
+        a = self.actor(x).cpu().numpy()
+        if explore:
+            a = np.clip(a + rng.normal(0.0, self.cfg.exploration_noise, size=a.shape), -1.0, 1.0)
+        a = a.astype(np.float32)
+        return a[0] if single else a
+
+    def _modules(self):
+        return {**super()._modules(), 'actor_target': self.actor_target}
+
+
+class SACAgent(_Agent):
+    """SAC (Haarnoja et al. 2018) with automatic entropy tuning; target critic only."""
+
+    algorithm = 'sac'
+
+    def _build_actor(self) -> None:
+        c = self.cfg
+        self.actor = GaussianActor(self.obs_dim, self.act_dim, c.hidden,
+                                   c.log_std_min, c.log_std_max).to(self.device)
+        self.actor_opt = _adam(self.actor.parameters(), c.actor_lr)
+        self.target_entropy = (float(-self.act_dim) if c.target_entropy is None
+                               else float(c.target_entropy))
+        self.log_alpha = torch.tensor(math.log(c.alpha_init), device=self.device,
+                                      requires_grad=c.autotune_alpha)
+        self.alpha_opt = _adam([self.log_alpha], c.alpha_lr) if c.autotune_alpha else None
+
+    @property
+    def alpha(self) -> torch.Tensor:
+        return self.log_alpha.detach().exp()
+
+    def _target_value(self, next_obs):
+        # soft value of s': min_k Q'_k(s', a') - alpha log pi(a'|s'), a' ~ pi(.|s')
+        a_next, logp_next = self.actor.sample(next_obs, self.generator)
+        q_next, _, _ = self.critic_target(next_obs, a_next, heads=False)
+        return q_next.min(0).values - self.alpha * logp_next
+
+    def _actor_step(self, rows):
+        alpha = self.alpha
+        # policy: minimise alpha log pi(a|s) - min_k Q_k(s, a), a reparameterised
+        self.critic.requires_grad_(False)
+        a, logp = self.actor.sample(rows.obs, self.generator)
+        q, _, _ = self.critic(rows.obs, a, heads=False)
+        q_min = q.min(0).values
+        assert q_min.shape == logp.shape == (rows.obs.shape[0],)
+        actor_loss = (alpha * logp - q_min).mean()
+        self.actor_opt.zero_grad(set_to_none=True)
+        actor_loss.backward()
+        self.actor_opt.step()
+        self.critic.requires_grad_(True)
+        stats = {'actor_loss': actor_loss.detach(), 'entropy': -logp.detach().mean(),
+                 'alpha': alpha}
+        # temperature: minimise -alpha (log pi + target entropy)
+        if self.alpha_opt is not None:
+            alpha_loss = -(self.log_alpha.exp() * (logp.detach() + self.target_entropy)).mean()
+            self.alpha_opt.zero_grad(set_to_none=True)
+            alpha_loss.backward()
+            self.alpha_opt.step()
+            stats['alpha_loss'] = alpha_loss.detach()
+        # one Polyak update of the target critic per update (the reference did two)
+        polyak(self.critic_target, self.critic, self.cfg.tau)
+        return stats
+
+    @torch.no_grad()
+    def act(self, obs, explore: bool, rng: np.random.Generator) -> np.ndarray:
+        x, single = self._obs_tensor(obs)
+        mean, log_std = self.actor(x)
+        if explore:
+            eps = rng.standard_normal(size=tuple(mean.shape)).astype(np.float32)
+            u = mean + log_std.exp() * self._tensor(eps)
+        else:
+            u = mean
+        a = torch.tanh(u).cpu().numpy().clip(-1.0, 1.0).astype(np.float32)
+        return a[0] if single else a
+
+    def _modules(self):
+        m = super()._modules()
+        if self.alpha_opt is not None:
+            m['alpha_opt'] = self.alpha_opt
+        return m
+
+    def state_dict(self):
+        d = super().state_dict()
+        d['log_alpha'] = self.log_alpha.detach().clone()
+        return d
+
+    def load_state_dict(self, d):
+        super().load_state_dict(d)
+        with torch.no_grad():
+            self.log_alpha.copy_(d['log_alpha'])
