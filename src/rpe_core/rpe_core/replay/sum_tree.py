@@ -45,6 +45,7 @@ class SumTree:
             raise ValueError(f'branching must be a power of two >= 2, got {branching}')
         self.capacity = int(capacity)
         self.branching = int(branching)
+        self.top_max = int(top_max)
         n_leaves = max(_next_pow2(capacity), branching)
         # levels[0] is the top (<= top_max nodes), levels[-1] the leaves.
         sizes = [n_leaves]
