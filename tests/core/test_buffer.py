@@ -30,7 +30,7 @@ def test_storage_dtypes_and_nbytes():
     assert all(a.dtype in (np.float32, np.uint8, np.int64) for a in arrays)
     assert s.obs.dtype == s.reward.dtype == np.float32
     assert s.nbytes == sum(a.nbytes for a in arrays)
-    assert s.nbytes == 100 * (4 * (17 + 6 + 1 + 17) + 2 + 8)
+    assert s.nbytes == 100 * (4 * (17 + 6 + 1 + 17 + 1 + 1) + 8)
 
 
 def test_single_and_batched_add():
@@ -126,6 +126,7 @@ def test_update_discards_invalid_and_stale():
     assert b.strategy.get_priorities([0])[0] == 1.0     # new transition kept max priority
     # with a fresh generation, the same slots are accepted
     assert b.update_priorities([0, 1], [4.0, 4.0], b.inserts) == (2, 0)
+    assert b.update_priorities([], [], b.inserts) == (0, 0)
 
 
 def test_uniform_ignores_priorities():

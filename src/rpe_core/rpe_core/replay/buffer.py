@@ -78,8 +78,12 @@ class ReplayBuffer:
         pri = np.asarray(priorities, dtype=np.float64).ravel()
         if idx.size != pri.size:
             raise ValueError(f'{idx.size} indices but {pri.size} priorities')
-        valid = (idx >= 0) & (idx < self.storage.size) & np.isfinite(pri) & (pri >= 0)
-        if not valid.all():
+        if idx.size == 0:
+            return 0, 0
+        # (pri >= 0) & (pri < inf) is False for nan too: one pass covers all bad values.
+        valid = (pri >= 0) & (pri < np.inf)
+        if not (valid.all() and idx.min() >= 0 and idx.max() < self.storage.size):
+            valid &= (idx >= 0) & (idx < self.storage.size)
             idx, pri = idx[valid], pri[valid]
         stale = self.storage.write_stamp[idx] > generation
         n_stale = int(np.count_nonzero(stale))

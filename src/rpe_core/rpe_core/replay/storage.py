@@ -1,6 +1,6 @@
-"""Preallocated ring buffer of transitions (float32 / uint8 arrays only).
+"""Preallocated ring buffer of transitions (float32 data, int64 write stamps; no objects).
 
-Preallocating keeps memory flat and predictable (1M HalfCheetah transitions: ~170 MB),
+Preallocating keeps memory flat and predictable (1M HalfCheetah transitions: ~180 MB),
 and plain typed arrays make checkpoints simple ``np.savez`` files with no pickling.
 """
 from __future__ import annotations
@@ -12,6 +12,11 @@ from .api import TransitionBatch
 
 class TransitionStorage:
     """Fixed-capacity FIFO of transitions; the oldest slot is overwritten when full.
+
+    All float fields of a slot live in ONE float32 row (obs | action | reward | next_obs |
+    terminated | truncated), and ``obs``, ``action``, ... are column views of it. Sampling
+    then costs one random-row gather instead of six: at 1M slots every random access is a
+    cache miss, so this is the dominant cost of ``get``.
 
     ``write_stamp[slot]`` is the value of ``inserts`` right after the transition in that
     slot was written. A learner that sampled when ``inserts == g`` can tell that a slot
@@ -25,12 +30,13 @@ class TransitionStorage:
         self.capacity = int(capacity)
         self.obs_dim = int(obs_dim)
         self.act_dim = int(act_dim)
-        self.obs = np.zeros((capacity, obs_dim), dtype=np.float32)
-        self.action = np.zeros((capacity, act_dim), dtype=np.float32)
-        self.reward = np.zeros(capacity, dtype=np.float32)
-        self.next_obs = np.zeros((capacity, obs_dim), dtype=np.float32)
-        self.terminated = np.zeros(capacity, dtype=np.uint8)
-        self.truncated = np.zeros(capacity, dtype=np.uint8)
+        o, a = self.obs_dim, self.act_dim
+        self._columns = {'obs': slice(0, o), 'action': slice(o, o + a), 'reward': o + a,
+                         'next_obs': slice(o + a + 1, 2 * o + a + 1),
+                         'terminated': 2 * o + a + 1, 'truncated': 2 * o + a + 2}
+        self._rows = np.zeros((capacity, 2 * o + a + 3), dtype=np.float32)
+        for name, col in self._columns.items():
+            setattr(self, name, self._rows[:, col])
         self.write_stamp = np.zeros(capacity, dtype=np.int64)
         self.pos = 0          # next slot to write
         self.size = 0         # filled slots
@@ -40,7 +46,7 @@ class TransitionStorage:
 
     @property
     def nbytes(self) -> int:
-        return int(sum(getattr(self, name).nbytes for name in self._ARRAYS))
+        return int(self._rows.nbytes + self.write_stamp.nbytes)
 
     # ------------------------------------------------------------------ writing
     def add(self, obs, action, reward, next_obs, terminated, truncated) -> np.ndarray:
@@ -63,8 +69,8 @@ class TransitionStorage:
         self.action[slots] = action
         self.reward[slots] = reward
         self.next_obs[slots] = next_obs
-        self.terminated[slots] = terminated.astype(np.uint8)
-        self.truncated[slots] = truncated.astype(np.uint8)
+        self.terminated[slots] = terminated
+        self.truncated[slots] = truncated
         self.write_stamp[slots] = self.inserts + 1 + np.arange(n, dtype=np.int64)
         self.inserts += n
         self.pos = (self.pos + n) % self.capacity
@@ -92,14 +98,16 @@ class TransitionStorage:
 
     # ------------------------------------------------------------------ reading
     def get(self, indices) -> TransitionBatch:
-        idx = np.asarray(indices, dtype=np.int64)
+        """Gather rows once, then split them into contiguous per-field arrays (cache-hot)."""
+        rows = np.take(self._rows, np.asarray(indices, dtype=np.int64), axis=0)
+        c = self._columns
         return TransitionBatch(
-            obs=np.take(self.obs, idx, axis=0),
-            action=np.take(self.action, idx, axis=0),
-            reward=np.take(self.reward, idx),
-            next_obs=np.take(self.next_obs, idx, axis=0),
-            terminated=np.take(self.terminated, idx).astype(np.float32),
-            truncated=np.take(self.truncated, idx).astype(np.float32),
+            obs=np.ascontiguousarray(rows[:, c['obs']]),
+            action=np.ascontiguousarray(rows[:, c['action']]),
+            reward=np.ascontiguousarray(rows[:, c['reward']]),
+            next_obs=np.ascontiguousarray(rows[:, c['next_obs']]),
+            terminated=np.ascontiguousarray(rows[:, c['terminated']]),
+            truncated=np.ascontiguousarray(rows[:, c['truncated']]),
         )
 
     # ------------------------------------------------------------------ checkpoint

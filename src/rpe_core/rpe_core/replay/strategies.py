@@ -155,11 +155,10 @@ class _Proportional(ReplayStrategy):
 
     def _prioritised(self, size, n, rng):
         """(indices, IS weights) of n proportional draws; advances beta."""
-        idx = self.tree.sample(n, rng, stratified=self.stratified)
+        idx, p, _ = self.tree.sample_with_values(n, rng, stratified=self.stratified)
         if self.importance_weights:
-            prob = self.tree.get(idx) / self.tree.total
-            w = (size * prob) ** -self.beta
-            weights = (w / w.max()).astype(np.float32)
+            # (N P(i))^-beta / max_j (N P(j))^-beta = (min_j p_j / p_i)^beta
+            weights = ((p.min() / p) ** self.beta).astype(np.float32)
         else:
             weights = np.ones(n, dtype=np.float32)
         self.sample_calls += 1

@@ -87,13 +87,14 @@ class SumTree:
             raise ValueError(f'{idx.size} indices but {val.size} values')
         if idx.size == 0:
             return
-        if idx.min() < 0 or idx.max() >= self.capacity:
-            raise ValueError(f'indices must be in [0, {self.capacity})')
-        if not np.isfinite(val).all() or val.min() < 0:
-            raise ValueError('SumTree values must be finite and non-negative')
         idx, val = _last_write_wins(idx, val)
+        if idx[0] < 0 or idx[-1] >= self.capacity:      # idx is sorted now
+            raise ValueError(f'indices must be in [0, {self.capacity})')
+        vmax = val.max()
+        if not (val.min() >= 0 and vmax < np.inf):       # also rejects nan
+            raise ValueError('SumTree values must be finite and non-negative')
         self._levels[-1][idx] = val
-        self.max_value = max(self.max_value, float(val.max()))
+        self.max_value = max(self.max_value, float(vmax))
         self._propagate(idx)
 
     def _propagate(self, leaf_idx: np.ndarray) -> None:
@@ -118,9 +119,15 @@ class SumTree:
         Leaves with value 0 (empty slots) are never returned: a draw that lands on one
         through float rounding is redrawn.
         """
+        return self.sample_with_values(batch_size, rng, stratified)[0]
+
+    def sample_with_values(self, batch_size: int, rng: np.random.Generator,
+                           stratified: bool = False):
+        """``sample`` plus the sampled leaf values and the total they were drawn against
+        (what IS weights need, without a second pass over the tree)."""
         cs = self._top_cumsum
         np.cumsum(self._levels[0], out=cs[1:])
-        total = cs[-1]
+        total = float(cs[-1])
         if not total > 0:
             raise ValueError('cannot sample from a sum tree whose total is 0')
         if stratified:
@@ -128,16 +135,19 @@ class SumTree:
         else:
             u = rng.random(batch_size) * total
         idx = self._descend(u)
-        bad = np.take(self._levels[-1], idx) <= 0
+        values = np.take(self._levels[-1], idx)
+        bad = values <= 0
         for _ in range(4):          # float rounding only: essentially never loops
             if not bad.any():
-                return idx
+                return idx, values, total
             idx[bad] = self._descend(rng.random(int(bad.sum())) * total)
-            bad = np.take(self._levels[-1], idx) <= 0
+            values = np.take(self._levels[-1], idx)
+            bad = values <= 0
         if bad.any():               # last resort: a uniform draw among non-zero leaves
             nonzero = np.flatnonzero(self._levels[-1])
             idx[bad] = nonzero[rng.integers(0, nonzero.size, int(bad.sum()))]
-        return idx
+            values = np.take(self._levels[-1], idx)
+        return idx, values, total
 
     def _descend(self, u: np.ndarray) -> np.ndarray:
         cs = self._top_cumsum
