@@ -1,0 +1,200 @@
+"""Flat-array conversions between rpe_interfaces messages and the core's numpy types.
+
+No ROS import: the functions read and fill the attributes of message objects the
+caller passes in (rclpy classes in the nodes, plain objects in unit tests), so the
+same validation runs in the nodes, the bag tools and the tests. Everything that comes
+off the wire is checked here (dimensions, lengths, finiteness) and a bad message raises
+``WireError`` with a short reason the node logs and counts.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from rpe_core.policy import PolicyParameters
+from rpe_core.replay.api import SampledBatch, TransitionBatch
+
+
+class WireError(ValueError):
+    """A message that cannot be used; ``reason`` is a short key for statistics."""
+
+    def __init__(self, reason: str, detail: str):
+        super().__init__(f'{reason}: {detail}')
+        self.reason = reason
+        self.detail = detail
+
+
+def _f32(field) -> np.ndarray:
+    # rclpy gives array.array('f') for float32[]: a zero-copy view.
+    return np.frombuffer(field, dtype=np.float32) if len(field) else np.zeros(0, np.float32)
+
+
+def _u8(field) -> np.ndarray:
+    if isinstance(field, (bytes, bytearray)):
+        return np.frombuffer(field, dtype=np.uint8)
+    return np.asarray(field, dtype=np.uint8)
+
+
+def _expect_len(name: str, array: np.ndarray, n: int) -> None:
+    if array.size != n:
+        raise WireError('bad_length', f'{name} has {array.size} values, expected {n}')
+
+
+# ------------------------------------------------------------------------ transitions
+def fill_transitions(msg, batch: TransitionBatch, *, env_id: str, sim_id: str,
+                     policy_version: int, episode_id, step_index):
+    """Fill a ``Transitions`` message with the K steps of ``batch``."""
+    k, obs_dim = batch.obs.shape
+    msg.env_id = env_id
+    msg.sim_id = sim_id
+    msg.obs_dim = int(obs_dim)
+    msg.act_dim = int(batch.action.shape[1])
+    msg.count = int(k)
+    msg.policy_version = int(policy_version)
+    msg.episode_id = np.asarray(episode_id, dtype=np.uint64).reshape(k)
+    msg.step_index = np.asarray(step_index, dtype=np.uint32).reshape(k)
+    msg.obs = np.ascontiguousarray(batch.obs, dtype=np.float32).ravel()
+    msg.action = np.ascontiguousarray(batch.action, dtype=np.float32).ravel()
+    msg.reward = np.ascontiguousarray(batch.reward, dtype=np.float32).ravel()
+    msg.next_obs = np.ascontiguousarray(batch.next_obs, dtype=np.float32).ravel()
+    msg.terminated = np.asarray(batch.terminated, dtype=np.uint8).ravel()
+    msg.truncated = np.asarray(batch.truncated, dtype=np.uint8).ravel()
+    return msg
+
+
+def read_transitions(msg, *, obs_dim: int | None = None, act_dim: int | None = None,
+                     env_id: str | None = None) -> TransitionBatch:
+    """Validate a ``Transitions`` message and return its steps (copies, float32)."""
+    if env_id and msg.env_id != env_id:
+        raise WireError('wrong_env', f'env_id {msg.env_id!r}, this node serves {env_id!r}')
+    if obs_dim is not None and msg.obs_dim != obs_dim:
+        raise WireError('wrong_dims', f'obs_dim {msg.obs_dim}, expected {obs_dim}')
+    if act_dim is not None and msg.act_dim != act_dim:
+        raise WireError('wrong_dims', f'act_dim {msg.act_dim}, expected {act_dim}')
+    k, od, ad = int(msg.count), int(msg.obs_dim), int(msg.act_dim)
+    if k == 0 or od == 0 or ad == 0:
+        raise WireError('empty', f'count={k} obs_dim={od} act_dim={ad}')
+    obs, action = _f32(msg.obs), _f32(msg.action)
+    reward, next_obs = _f32(msg.reward), _f32(msg.next_obs)
+    terminated, truncated = _u8(msg.terminated), _u8(msg.truncated)
+    _expect_len('obs', obs, k * od)
+    _expect_len('action', action, k * ad)
+    _expect_len('reward', reward, k)
+    _expect_len('next_obs', next_obs, k * od)
+    _expect_len('terminated', terminated, k)
+    _expect_len('truncated', truncated, k)
+    for name, array in (('obs', obs), ('action', action), ('reward', reward),
+                        ('next_obs', next_obs)):
+        if not np.isfinite(array).all():
+            raise WireError('non_finite', f'{name} contains NaN or inf')
+    if np.abs(action).max() > 1.0 + 1e-5:
+        raise WireError('action_range', 'actions must be normalised to [-1, 1]')
+    return TransitionBatch(
+        obs=obs.reshape(k, od).copy(), action=action.reshape(k, ad).copy(),
+        reward=reward.copy(), next_obs=next_obs.reshape(k, od).copy(),
+        terminated=(terminated != 0).astype(np.float32),
+        truncated=(truncated != 0).astype(np.float32))
+
+
+# ------------------------------------------------------------------------ sample batch
+def fill_sample_response(response, batch: SampledBatch):
+    data = batch.data
+    response.status = 0
+    response.message = ''
+    response.generation = int(batch.generation)
+    response.count = len(data)
+    response.obs_dim = int(data.obs.shape[1])
+    response.act_dim = int(data.action.shape[1])
+    response.indices = np.asarray(batch.indices, dtype=np.int64)
+    response.weights = np.asarray(batch.weights, dtype=np.float32)
+    response.roles = np.asarray(batch.roles, dtype=np.uint8)
+    response.obs = data.obs.ravel()
+    response.action = data.action.ravel()
+    response.reward = data.reward
+    response.next_obs = data.next_obs.ravel()
+    response.terminated = (data.terminated != 0).astype(np.uint8)
+    response.truncated = (data.truncated != 0).astype(np.uint8)
+    return response
+
+
+def read_sample_response(response) -> SampledBatch:
+    """A SampleBatch response (status OK) as a SampledBatch; WireError if malformed."""
+    if response.status != 0:
+        raise WireError('status', f'status {response.status}: {response.message}')
+    b, od, ad = int(response.count), int(response.obs_dim), int(response.act_dim)
+    obs, action = _f32(response.obs), _f32(response.action)
+    reward, next_obs = _f32(response.reward), _f32(response.next_obs)
+    indices = np.frombuffer(response.indices, dtype=np.int64) if b else np.zeros(0, np.int64)
+    weights = _f32(response.weights)
+    roles, terminated, truncated = _u8(response.roles), _u8(response.terminated), _u8(
+        response.truncated)
+    _expect_len('obs', obs, b * od)
+    _expect_len('action', action, b * ad)
+    for name, array in (('reward', reward), ('indices', indices), ('weights', weights),
+                        ('roles', roles), ('terminated', terminated),
+                        ('truncated', truncated)):
+        _expect_len(name, array, b)
+    _expect_len('next_obs', next_obs, b * od)
+    data = TransitionBatch(
+        obs=obs.reshape(b, od), action=action.reshape(b, ad), reward=reward,
+        next_obs=next_obs.reshape(b, od), terminated=terminated.astype(np.float32),
+        truncated=truncated.astype(np.float32))
+    return SampledBatch(data=data, indices=indices.copy(), weights=weights,
+                        roles=roles.copy(), generation=int(response.generation))
+
+
+# ------------------------------------------------------------------------ priorities
+def fill_priority_update(msg, *, strategy: str, generation: int, indices, priorities):
+    msg.strategy = strategy
+    msg.generation = int(generation)
+    msg.indices = np.asarray(indices, dtype=np.int64).ravel()
+    msg.priorities = np.asarray(priorities, dtype=np.float32).ravel()
+    return msg
+
+
+def read_priority_update(msg, *, strategy: str) -> tuple[np.ndarray, np.ndarray, int]:
+    if msg.strategy != strategy:
+        raise WireError('wrong_strategy', f'{msg.strategy!r} update for a {strategy!r} buffer')
+    indices = (np.frombuffer(msg.indices, dtype=np.int64) if len(msg.indices)
+               else np.zeros(0, np.int64))
+    priorities = _f32(msg.priorities)
+    if indices.size != priorities.size:
+        raise WireError('bad_length',
+                        f'{indices.size} indices but {priorities.size} priorities')
+    return indices, priorities, int(msg.generation)
+
+
+# ------------------------------------------------------------------------ policy
+def fill_policy(msg, params: PolicyParameters, *, env_id: str, updates: int):
+    msg.version = int(params.version)
+    msg.algorithm = params.algorithm
+    msg.env_id = env_id
+    msg.obs_dim = int(params.obs_dim)
+    msg.act_dim = int(params.act_dim)
+    msg.updates = int(updates)
+    msg.names = list(params.names)
+    msg.shape_ranks = [len(s) for s in params.shapes]
+    msg.shape_dims = [int(d) for s in params.shapes for d in s]
+    msg.data = np.asarray(params.data, dtype=np.float32)
+    msg.log_std_min = float(params.log_std_min)
+    msg.log_std_max = float(params.log_std_max)
+    return msg
+
+
+def read_policy(msg) -> PolicyParameters:
+    """Policy parameters from a message; shapes/finiteness are checked by the caller's
+    ``validate_parameters`` (via NumpyPolicy), rank/dim bookkeeping here."""
+    ranks = list(msg.shape_ranks)
+    dims = list(msg.shape_dims)
+    if len(ranks) != len(msg.names):
+        raise WireError('bad_layout', f'{len(msg.names)} names but {len(ranks)} ranks')
+    if sum(ranks) != len(dims):
+        raise WireError('bad_layout', f'ranks sum to {sum(ranks)} but {len(dims)} dims given')
+    shapes, offset = [], 0
+    for r in ranks:
+        shapes.append(tuple(int(d) for d in dims[offset:offset + r]))
+        offset += r
+    return PolicyParameters(
+        version=int(msg.version), algorithm=msg.algorithm, names=list(msg.names),
+        shapes=shapes, data=_f32(msg.data).copy(), obs_dim=int(msg.obs_dim),
+        act_dim=int(msg.act_dim), log_std_min=float(msg.log_std_min),
+        log_std_max=float(msg.log_std_max))

@@ -1,0 +1,300 @@
+"""``ros2 run rpe_learner_node learner``: TD3/SAC + EMCN training from the replay service.
+
+A thin adapter around ``rpe_core``'s agents:
+
+- keeps ``requests_in_flight`` SampleBatch requests outstanding so that in steady
+  state a batch is always waiting when an update finishes (one serial call costs
+  ~6-16 ms here, pipelined the service gives ~550 batches/s);
+- runs ``agent.update`` on each batch and sends the new priorities of the sampled rows
+  on ``priority_updates`` (RPE for RPE-PER, TD errors for PER/LAP/LA3P, model errors
+  for MaPER; the replay node discards those of overwritten slots);
+- publishes the actor on ``policy`` every ``policy_period`` updates, and
+  ``learner/stats`` + ``/diagnostics``;
+- checkpoints every ``checkpoint_every`` updates and on shutdown, and resumes from
+  ``checkpoint_dir`` (``resume:=true``); the buffer lives in the replay node, so a
+  learner restart loses no experience.
+
+Pipelining means a batch may be sampled before the priorities of the previous
+``requests_in_flight - 1`` batches arrive: the price of never waiting on the service.
+"""
+from __future__ import annotations
+
+import collections
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import rclpy
+import torch
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rpe_core import wire
+from rpe_core.agents import SACAgent, TD3Agent
+from rpe_core.config import AgentConfig, TrainConfig
+from rpe_core.envs import get_env_spec
+from rpe_core.replay.strategies import make_strategy
+from rpe_interfaces.msg import FlowControl, PolicyParameters, PriorityUpdate, TrainingStats
+from rpe_interfaces.srv import SampleBatch
+from rpe_replay_node import graph
+
+CHECKPOINT_FILE = 'learner.pt'
+
+
+def load_train_config(path: str, overrides: dict) -> TrainConfig:
+    """TrainConfig from an optional YAML file (rpe-train's config.yaml works) + overrides."""
+    base = TrainConfig.load_yaml(path).to_dict() if path else TrainConfig().to_dict()
+    base.pop('meta', None)
+    base.update({k: v for k, v in overrides.items() if v not in (None, '')})
+    return TrainConfig.from_dict(base)
+
+
+class LearnerNode(Node):
+    def __init__(self, **kwargs):
+        super().__init__('learner', **kwargs)
+        defaults = {
+            'config_file': '',          # TrainConfig YAML (algo, buffer, replay options, agent)
+            'algo': '',                 # td3 | sac (overrides the file)
+            'strategy': '',             # uniform | per | lap | la3p | maper | rpe
+            'env_id': '',               # Gymnasium id: dims of the networks
+            'seed': -1,                 # -1 = from the config file (default 0)
+            'device': '',               # cpu | cuda
+            'requests_in_flight': 4,
+            'policy_period': 10,        # updates between policy publications
+            'stats_period': 1.0,        # s between learner/stats messages
+            'max_updates': 0,           # stop after this many updates (0 = never)
+            'checkpoint_dir': '',       # '' = no checkpoints
+            'checkpoint_every': 5_000,  # updates between checkpoints (0 = only on shutdown)
+            'resume': False,            # load checkpoint_dir/learner.pt if present
+            'torch_threads': 1,
+        }
+        for name, value in defaults.items():
+            self.declare_parameter(name, value)
+        p = {name: self.get_parameter(name).value for name in defaults}
+        self.p = p
+        overrides = {'algo': p['algo'], 'buffer': p['strategy'], 'env': p['env_id'],
+                     'seed': p['seed'] if p['seed'] >= 0 else None}
+        self.config = load_train_config(p['config_file'], overrides)
+        if p['device']:
+            self.config.agent = AgentConfig.from_dict(
+                {**self.config.agent.to_dict(), 'device': p['device']})
+        if p['torch_threads'] > 0:
+            torch.set_num_threads(int(p['torch_threads']))
+        torch.manual_seed(self.config.seed)
+        spec = get_env_spec(self.config.env)
+        self.spec = spec
+        # The learner uses the learning half of the strategy only (priorities, losses);
+        # its sampling state lives in the replay node.
+        self.strategy = make_strategy(self.config.buffer, 1, **dict(self.config.replay))
+        agent_cls = TD3Agent if self.config.algo == 'td3' else SACAgent
+        self.agent = agent_cls(spec.obs_dim, spec.act_dim, self.strategy, self.config.agent,
+                               seed=self.config.seed)
+        self.batch_size = self.config.agent.batch_size
+        self.policy_version = 0
+        self.flow: FlowControl | None = None
+        self.backoff_until = 0.0
+        self.failed = collections.Counter()
+        self.inflight: collections.deque = collections.deque()
+        self.window: dict[str, list] = collections.defaultdict(list)
+        self._rate_mark = (time.monotonic(), 0)
+        self.last_generation = 0
+        self.checkpoint_dir = Path(p['checkpoint_dir']) if p['checkpoint_dir'] else None
+        if p['resume'] and self.checkpoint_dir is not None:
+            self.load_checkpoint()
+
+        self.client = self.create_client(SampleBatch, graph.SAMPLE_BATCH)
+        self.priority_pub = self.create_publisher(PriorityUpdate, graph.PRIORITY_UPDATES,
+                                                  graph.PRIORITY_QOS)
+        self.policy_pub = self.create_publisher(PolicyParameters, graph.POLICY,
+                                                graph.LATCHED_QOS)
+        self.stats_pub = self.create_publisher(TrainingStats, graph.LEARNER_STATS,
+                                               graph.STATS_QOS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, graph.DIAGNOSTICS,
+                                              graph.STATS_QOS)
+        self.create_subscription(FlowControl, graph.FLOW, self.on_flow, graph.LATCHED_QOS)
+        self.create_timer(p['stats_period'], self.publish_stats)
+        self.publish_policy()
+        self.get_logger().info(
+            f'{self.config.algo} + {self.config.buffer} on {self.config.env} '
+            f'(obs {spec.obs_dim}, act {spec.act_dim}), batch {self.batch_size}, '
+            f'{p["requests_in_flight"]} requests in flight, resumed at '
+            f'{self.agent.updates} updates')
+
+    # ------------------------------------------------------------------ checkpoints
+    def save_checkpoint(self) -> None:
+        if self.checkpoint_dir is None:
+            return
+        self.checkpoint_dir.mkdir(parents=True, exist_ok=True)
+        path = self.checkpoint_dir / CHECKPOINT_FILE
+        tmp = path.with_suffix('.tmp')
+        torch.save({'agent': self.agent.state_dict(), 'policy_version': self.policy_version,
+                    'config': self.config.to_dict()}, tmp)
+        os.replace(tmp, path)  # atomic: a kill mid-write leaves the previous checkpoint
+
+    def load_checkpoint(self) -> None:
+        path = self.checkpoint_dir / CHECKPOINT_FILE
+        if not path.exists():
+            self.get_logger().info(f'no checkpoint at {path}: starting fresh')
+            return
+        state = torch.load(path, map_location='cpu', weights_only=True)
+        self.agent.load_state_dict(state['agent'])
+        self.policy_version = int(state['policy_version'])
+        self.get_logger().info(f'resumed from {path}: {self.agent.updates} updates, '
+                               f'policy v{self.policy_version}')
+
+    # ------------------------------------------------------------------ graph I/O
+    def on_flow(self, msg: FlowControl) -> None:
+        self.flow = msg
+        if msg.sampling_allowed:
+            self.backoff_until = 0.0
+
+    def publish_policy(self) -> None:
+        self.policy_version += 1
+        msg = PolicyParameters()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        wire.fill_policy(msg, self.agent.policy_parameters(self.policy_version),
+                         env_id=self.config.env, updates=self.agent.updates)
+        self.policy_pub.publish(msg)
+
+    def request(self) -> None:
+        req = SampleBatch.Request()
+        req.batch_size = self.batch_size
+        req.actor_batch_size = self.batch_size
+        self.inflight.append(self.client.call_async(req))
+
+    def train_on(self, response) -> None:
+        try:
+            batch = wire.read_sample_response(response)
+        except ValueError as exc:
+            self.failed[getattr(exc, 'reason', 'invalid')] += 1
+            self.get_logger().warning(f'bad batch ignored: {exc}', throttle_duration_sec=2.0)
+            return
+        result = self.agent.update(batch)
+        self.last_generation = batch.generation
+        if result.priorities is not None:
+            msg = PriorityUpdate()
+            msg.header.stamp = self.get_clock().now().to_msg()
+            wire.fill_priority_update(msg, strategy=self.config.buffer,
+                                      generation=result.generation, indices=result.indices,
+                                      priorities=result.priorities)
+            self.priority_pub.publish(msg)
+        for key, value in result.stats.items():
+            self.window[key].append(float(value))
+        if self.agent.updates % self.p['policy_period'] == 0:
+            self.publish_policy()
+        every = self.p['checkpoint_every']
+        if every and self.agent.updates % every == 0:
+            self.save_checkpoint()
+
+    def publish_stats(self) -> None:
+        now = time.monotonic()
+        t0, u0 = self._rate_mark
+        self._rate_mark = (now, self.agent.updates)
+
+        def mean(key):
+            values = [v for v in self.window.get(key, []) if math.isfinite(v)]
+            return float(np.mean(values)) if values else float('nan')
+
+        msg = TrainingStats()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.algorithm, msg.strategy = self.config.algo, self.config.buffer
+        msg.updates = self.agent.updates
+        msg.env_steps = self.flow.inserts if self.flow else 0
+        msg.policy_version = self.policy_version
+        msg.critic_loss, msg.actor_loss = mean('critic_loss'), mean('actor_loss')
+        msg.q_loss, msg.reward_loss = mean('q_loss'), mean('reward_loss')
+        msg.state_loss, msg.q_mean = mean('state_loss'), mean('q_mean')
+        msg.rpe_mean, msg.td_abs_mean = mean('rpe_mean'), mean('td_abs_mean')
+        msg.xi2, msg.xi3 = mean('xi2'), mean('xi3')
+        msg.entropy_alpha = mean('alpha')
+        msg.updates_per_s = (self.agent.updates - u0) / max(now - t0, 1e-6)
+        msg.requests_in_flight = len(self.inflight)
+        msg.failed_requests = sum(self.failed.values())
+        self.window.clear()
+        self.stats_pub.publish(msg)
+
+        status = DiagnosticStatus(name=f'{self.get_name()}: learner',
+                                  hardware_id=self.get_fully_qualified_name())
+        status.level = DiagnosticStatus.OK
+        status.message = 'training' if msg.updates_per_s > 0 else 'waiting for batches'
+        values = {'updates': msg.updates, 'updates_per_s': f'{msg.updates_per_s:.1f}',
+                  'policy_version': msg.policy_version, 'critic_loss': msg.critic_loss}
+        values.update({f'failed[{k}]': v for k, v in sorted(self.failed.items())})
+        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+        self.diag_pub.publish(DiagnosticArray(header=msg.header, status=[status]))
+
+    # ------------------------------------------------------------------ main loop
+    def run(self, executor) -> None:
+        max_updates = int(self.p['max_updates'])
+        depth = max(1, int(self.p['requests_in_flight']))
+        while rclpy.ok():
+            if max_updates and self.agent.updates >= max_updates:
+                break
+            now = time.monotonic()
+            if not self.client.service_is_ready():
+                executor.spin_once(timeout_sec=0.05)
+                continue
+            if now >= self.backoff_until:
+                while len(self.inflight) < depth:
+                    self.request()
+            # Let rclpy deliver responses (and flow/timer callbacks) without blocking
+            # when a batch is already waiting.
+            head_done = bool(self.inflight) and self.inflight[0].done()
+            executor.spin_once(timeout_sec=0 if head_done else 0.002)
+            while self.inflight and self.inflight[0].done():
+                response = self.inflight.popleft().result()
+                if response is None:
+                    continue
+                if response.status == SampleBatch.Response.OK:
+                    self.train_on(response)
+                    break  # one update, then refill the pipeline
+                self.failed[_STATUS.get(response.status, 'error')] += 1
+                if response.status in (SampleBatch.Response.RATE_LIMITED,
+                                       SampleBatch.Response.NOT_READY):
+                    # Wait for the replay to say sampling is allowed again (or 50 ms).
+                    self.backoff_until = time.monotonic() + 0.05
+                else:
+                    self.get_logger().warning(f'sample request failed: {response.message}',
+                                              throttle_duration_sec=2.0)
+                    self.backoff_until = time.monotonic() + 0.2
+        if rclpy.ok():
+            self.publish_policy()
+        self.save_checkpoint()
+        self.get_logger().info(f'stopped after {self.agent.updates} updates')
+
+
+_STATUS = {SampleBatch.Response.NOT_READY: 'not_ready', SampleBatch.Response.BAD_SIZE: 'bad_size',
+           SampleBatch.Response.RATE_LIMITED: 'rate_limited',
+           SampleBatch.Response.INTERNAL_ERROR: 'internal_error'}
+
+
+def main(args=None) -> int:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = LearnerNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        node.run(executor)
+        if node.p['max_updates']:
+            # Stay on the graph so the final policy stays latched, until shut down.
+            while rclpy.ok():
+                executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        if node is not None:
+            node.save_checkpoint()
+    except ValueError as exc:  # bad parameters
+        print(f'learner: {exc}', file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

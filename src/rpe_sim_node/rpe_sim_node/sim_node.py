@@ -1,0 +1,279 @@
+"""``ros2 run rpe_sim_node sim``: a MuJoCo (Gymnasium) simulation that feeds the replay.
+
+- Acts randomly for the warm-up, then with a local numpy copy of the latest actor
+  published on ``policy`` (validated first: newer version, shapes matching the env, all
+  finite; otherwise ignored with a logged, counted reason), plus exploration noise
+  (TD3: Gaussian; SAC: its own stochastic policy).
+- Publishes ``transitions`` (K steps per message), ``episodes``, ``sim/stats`` and,
+  every ``eval_every`` steps, ``evaluation``: the paper's protocol, deterministic
+  episodes on a separately seeded env.
+- Honours the replay node's back-pressure (``replay/flow``): it steps only while the
+  sample-to-insert limiter allows more inserts.
+
+Several sims can feed one replay node: give each its own node name and seed
+(``--ros-args -r __node:=sim_1 -p seed:=1``).
+"""
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rpe_core import wire
+from rpe_core.envs import EVAL_SEED_OFFSET, env_spec, evaluate, make_env
+from rpe_core.policy import NumpyPolicy
+from rpe_core.replay.api import TransitionBatch
+from rpe_interfaces.msg import (EpisodeStats, EvaluationResult, FlowControl, PolicyParameters,
+                                SimStats, Transitions)
+from rpe_replay_node import graph
+
+
+class SimNode(Node):
+    def __init__(self, **kwargs):
+        super().__init__('sim', **kwargs)
+        defaults = {
+            'env_id': 'Hopper-v5',
+            'seed': 0,
+            'exploration_noise': 0.1,     # [paper][TD3] N(0, 0.1) in the [-1, 1] action space
+            'start_steps': 10_000,        # random warm-up steps (TrainConfig.start_steps)
+            'transitions_per_message': 1,  # K steps per Transitions message
+            'eval_every': 10_000,         # [paper] env steps between evaluations (0 = never)
+            'eval_episodes': 10,          # [paper]
+            'max_steps': 0,               # stop stepping after this many steps (0 = never)
+            'wait_for_replay': True,      # do not step before a replay node listens
+            'stats_period': 1.0,
+            'policy_wait_timeout': 30.0,  # s to wait for a first policy before an evaluation
+        }
+        for name, value in defaults.items():
+            self.declare_parameter(name, value)
+        p = {name: self.get_parameter(name).value for name in defaults}
+        self.p = p
+        self.env_id = p['env_id']
+        self.sim_id = self.get_fully_qualified_name()
+        self.seed = int(p['seed'])
+        self.k = max(1, int(p['transitions_per_message']))
+
+        self.env = make_env(self.env_id, seed=self.seed)
+        self.spec = env_spec(self.env)
+        self.eval_env = make_env(self.env_id, seed=self.seed + EVAL_SEED_OFFSET)
+        self.rng = np.random.default_rng(self.seed)
+        obs, _ = self.env.reset(seed=self.seed)
+        self.obs = np.asarray(obs, dtype=np.float32)
+
+        self.policy: NumpyPolicy | None = None
+        self.rejected_policies = 0
+        self.last_rejection = ''
+        self.flow: FlowControl | None = None
+        self.sent_since_flow = 0
+        self.steps = 0
+        self.episodes = 0
+        self.ep_return, self.ep_len = 0.0, 0
+        self.last_eval_step = -1
+        self.paused = False
+        self._pending: list[tuple] = []
+        self._rate_mark = (time.monotonic(), 0)
+
+        self.transitions_pub = self.create_publisher(Transitions, graph.TRANSITIONS,
+                                                     graph.TRANSITIONS_QOS)
+        self.episode_pub = self.create_publisher(EpisodeStats, graph.EPISODES, graph.STATS_QOS)
+        self.eval_pub = self.create_publisher(EvaluationResult, graph.EVALUATION,
+                                              graph.EVALUATION_QOS)
+        self.stats_pub = self.create_publisher(SimStats, graph.SIM_STATS, graph.STATS_QOS)
+        self.create_subscription(PolicyParameters, graph.POLICY, self.on_policy,
+                                 graph.LATCHED_QOS)
+        self.create_subscription(FlowControl, graph.FLOW, self.on_flow, graph.LATCHED_QOS)
+        self.create_timer(p['stats_period'], self.publish_stats)
+        self.get_logger().info(
+            f'{self.env_id}: obs_dim={self.spec.obs_dim} act_dim={self.spec.act_dim} '
+            f'seed={self.seed} warm-up={p["start_steps"]} K={self.k}')
+
+    # ------------------------------------------------------------------ inputs
+    def on_policy(self, msg: PolicyParameters) -> None:
+        try:
+            params = wire.read_policy(msg)
+            if self.policy is not None and params.version <= self.policy.version:
+                raise ValueError(f'stale version {params.version} '
+                                 f'(have {self.policy.version})')
+            if (params.obs_dim, params.act_dim) != (self.spec.obs_dim, self.spec.act_dim):
+                raise ValueError(f'policy for obs_dim={params.obs_dim} act_dim='
+                                 f'{params.act_dim}, env has {self.spec.obs_dim}/'
+                                 f'{self.spec.act_dim}')
+            if msg.env_id and msg.env_id != self.env_id:
+                raise ValueError(f'policy for {msg.env_id}, this sim runs {self.env_id}')
+            self.policy = NumpyPolicy.from_parameters(params)  # validates shapes, finiteness
+        except ValueError as exc:
+            self.rejected_policies += 1
+            self.last_rejection = str(exc)
+            self.get_logger().warning(f'policy ignored: {exc}', throttle_duration_sec=2.0)
+
+    def on_flow(self, msg: FlowControl) -> None:
+        self.flow = msg
+        self.sent_since_flow = 0
+
+    def may_step(self) -> bool:
+        """Back-pressure: step only while the replay's limiter allows more inserts."""
+        if self.p['wait_for_replay'] and (
+                self.flow is None or self.transitions_pub.get_subscription_count() == 0):
+            return False
+        if self.flow is None:
+            return True
+        return self.flow.inserts + self.sent_since_flow + len(self._pending) < \
+            self.flow.allowed_inserts
+
+    # ------------------------------------------------------------------ acting
+    def act(self) -> np.ndarray:
+        act_dim = self.spec.act_dim
+        if self.steps < self.p['start_steps'] or self.policy is None:
+            return self.rng.uniform(-1.0, 1.0, size=act_dim).astype(np.float32)
+        if self.policy.algorithm == 'sac':
+            return self.policy.act(self.obs, deterministic=False, rng=self.rng)
+        action = self.policy.act(self.obs)
+        noise = self.rng.normal(0.0, self.p['exploration_noise'], size=act_dim)
+        return np.clip(action + noise, -1.0, 1.0).astype(np.float32)
+
+    def step(self) -> None:
+        action = self.act()
+        next_obs, reward, terminated, truncated, _ = self.env.step(action)
+        next_obs = np.asarray(next_obs, dtype=np.float32)
+        self._pending.append((self.obs, action, float(reward), next_obs, bool(terminated),
+                              bool(truncated), self.episodes, self.ep_len))
+        self.steps += 1
+        self.ep_return += float(reward)
+        self.ep_len += 1
+        self.obs = next_obs
+        done = terminated or truncated
+        if len(self._pending) >= self.k or done:
+            self.flush()
+        if done:
+            self.publish_episode(bool(terminated))
+            obs, _ = self.env.reset()
+            self.obs = np.asarray(obs, dtype=np.float32)
+
+    def flush(self) -> None:
+        if not self._pending:
+            return
+        obs, act, rew, nxt, term, trunc, ep, idx = zip(*self._pending)
+        batch = TransitionBatch(obs=np.stack(obs), action=np.stack(act),
+                                reward=np.asarray(rew, dtype=np.float32),
+                                next_obs=np.stack(nxt),
+                                terminated=np.asarray(term, dtype=np.float32),
+                                truncated=np.asarray(trunc, dtype=np.float32))
+        msg = Transitions()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        wire.fill_transitions(msg, batch, env_id=self.env_id, sim_id=self.sim_id,
+                              policy_version=self.policy.version if self.policy else 0,
+                              episode_id=ep, step_index=idx)
+        self.transitions_pub.publish(msg)
+        self.sent_since_flow += len(self._pending)
+        self._pending.clear()
+
+    # ------------------------------------------------------------------ outputs
+    def publish_episode(self, terminated: bool) -> None:
+        msg = EpisodeStats()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.env_id, msg.sim_id = self.env_id, self.sim_id
+        msg.episode_id = self.episodes
+        msg.episode_return = self.ep_return
+        msg.length = self.ep_len
+        msg.env_steps = self.steps
+        msg.policy_version = self.policy.version if self.policy else 0
+        msg.terminated = terminated
+        self.episode_pub.publish(msg)
+        self.episodes += 1
+        self.ep_return, self.ep_len = 0.0, 0
+
+    def evaluate(self, executor) -> None:
+        """The paper's protocol on the separate eval env; publishes EvaluationResult."""
+        deadline = time.monotonic() + self.p['policy_wait_timeout']
+        while self.policy is None and time.monotonic() < deadline and rclpy.ok():
+            executor.spin_once(timeout_sec=0.05)
+        if self.policy is None:
+            self.get_logger().warning(f'no policy received: evaluation at step {self.steps} '
+                                      'skipped')
+            return
+        policy = self.policy
+        mean, std, returns = evaluate(policy.act, self.env_id, self.seed,
+                                      self.p['eval_episodes'], env=self.eval_env)
+        msg = EvaluationResult()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.env_id, msg.sim_id = self.env_id, self.sim_id
+        msg.env_steps = self.steps
+        msg.policy_version = policy.version
+        msg.episodes = len(returns)
+        msg.return_mean, msg.return_std = mean, std
+        msg.returns = np.asarray(returns, dtype=np.float32)
+        self.eval_pub.publish(msg)
+        self.last_eval_step = self.steps
+        self.get_logger().info(f'evaluation at step {self.steps}: {mean:.1f} ± {std:.1f} '
+                               f'(policy v{policy.version})')
+
+    def publish_stats(self) -> None:
+        now = time.monotonic()
+        t0, s0 = self._rate_mark
+        self._rate_mark = (now, self.steps)
+        msg = SimStats()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.env_id, msg.sim_id = self.env_id, self.sim_id
+        msg.env_steps = self.steps
+        msg.episodes = self.episodes
+        msg.policy_version = self.policy.version if self.policy else 0
+        msg.steps_per_s = (self.steps - s0) / max(now - t0, 1e-6)
+        msg.warming_up = self.steps < self.p['start_steps']
+        msg.paused = self.paused
+        msg.rejected_policies = self.rejected_policies
+        msg.last_rejection = self.last_rejection
+        self.stats_pub.publish(msg)
+
+    # ------------------------------------------------------------------ main loop
+    def run(self, executor) -> None:
+        max_steps, eval_every = int(self.p['max_steps']), int(self.p['eval_every'])
+        while rclpy.ok():
+            if max_steps and self.steps >= max_steps:
+                break
+            executor.spin_once(timeout_sec=0)
+            if not self.may_step():
+                self.flush()  # never hold back steps the limiter is waiting for
+                self.paused = True
+                executor.spin_once(timeout_sec=0.002)
+                continue
+            self.paused = False
+            self.step()
+            if eval_every and self.steps % eval_every == 0:
+                self.flush()
+                self.evaluate(executor)
+        self.flush()
+        if max_steps and self.steps >= max_steps and self.last_eval_step != self.steps \
+                and eval_every:
+            self.evaluate(executor)
+        self.get_logger().info(f'done: {self.steps} steps, {self.episodes} episodes')
+        self.publish_stats()
+        # Stay on the graph (latched evaluations stay available) until shut down.
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+
+
+def main(args=None) -> int:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = SimNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        node.run(executor)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ValueError as exc:  # bad parameters (unknown env id, ...)
+        print(f'sim: {exc}', file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
