@@ -84,7 +84,7 @@ class TwinCritic(nn.Module):
         """Q of the first critic only, (B,): TD3's actor loss (Fujimoto 2018) uses Q1."""
         h = torch.cat([obs, act], dim=-1)
         for layer in self.layers:
-            h = F.relu(torch.addmm(layer.bias[0], h, layer.weight[0]))
+            h = torch.relu_(torch.addmm(layer.bias[0], h, layer.weight[0]))
         return torch.addmm(self.out.bias[0, :, :1], h, self.out.weight[0, :, :1]).squeeze(-1)
 
 
@@ -108,7 +108,7 @@ class DeterministicActor(nn.Module):
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         h = obs
         for layer in self.layers[:-1]:
-            h = F.relu(layer(h))
+            h = torch.relu_(layer(h))             # in place: a linear's output is not saved
         return torch.tanh(self.layers[-1](h))
 
 
@@ -136,7 +136,7 @@ class GaussianActor(nn.Module):
         """(mean, log_std) of the pre-tanh Gaussian."""
         h = obs
         for layer in self.layers:
-            h = F.relu(layer(h))
+            h = torch.relu_(layer(h))
         log_std = self.log_std(h).clamp(self.log_std_min, self.log_std_max)
         return self.mean(h), log_std
 
