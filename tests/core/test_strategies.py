@@ -38,6 +38,20 @@ def test_factory_names_and_flags():
         make_strategy('nope', 8)
     with pytest.raises(ValueError, match='unknown options'):
         make_strategy('per', 8, alpah=0.5)
+    with pytest.raises(ValueError, match='unknown options'):
+        PERStrategy(8, priority_form='paper')          # direct construction is strict
+
+
+def test_shared_options_and_overrides():
+    # one replay config for every strategy: options a strategy does not use are ignored
+    opts = dict(alpha=0.5, eps=0.01, beta0=0.5, priority_form='reference')
+    for name in STRATEGY_NAMES:
+        make_strategy(name, 8, **opts)
+    per = make_strategy('per', 8, **opts)
+    assert (per.alpha, per.eps, per.beta) == (0.5, 0.01, 0.5)
+    p = per.compute_priorities(CriticErrors(td=np.array([[3.0], [-1.0]])))
+    assert p[0] == pytest.approx(3.01 ** 0.5)
+    assert make_strategy('rpe', 8, **opts).priority_form == 'reference'
 
 
 # ---------------------------------------------------------------------- priorities

@@ -113,15 +113,21 @@ class _Proportional(ReplayStrategy):
     """
 
     alpha = 1.0
+    eps = 0.0
     importance_weights = True
     default_beta0 = 0.4
 
-    def __init__(self, capacity: int, beta0: float | None = None,
-                 beta_schedule: str = 'linear', beta_anneal_samples: int = 1_000_000,
-                 beta_increment: float = 2e-7, stratified: bool = False, **options):
+    def __init__(self, capacity: int, alpha: float | None = None, eps: float | None = None,
+                 beta0: float | None = None, beta_schedule: str = 'linear',
+                 beta_anneal_samples: int = 1_000_000, beta_increment: float = 2e-7,
+                 stratified: bool = False, **options):
         _no_options(self.name, options)
         if beta_schedule not in BETA_SCHEDULES:
             raise ValueError(f'beta_schedule must be one of {BETA_SCHEDULES}, got {beta_schedule!r}')
+        if alpha is not None:        # override the class default (the paper's value)
+            self.alpha = float(alpha)
+        if eps is not None:
+            self.eps = float(eps)
         self.capacity = int(capacity)
         self.beta0 = self.default_beta0 if beta0 is None else float(beta0)
         self.beta_schedule = beta_schedule
@@ -348,13 +354,31 @@ _CLASSES = {'uniform': UniformStrategy, 'per': PERStrategy, 'lap': LAPStrategy,
             'la3p': LA3PStrategy, 'maper': MaPERStrategy, 'rpe': RPEPERStrategy}
 
 
+# Every option any strategy takes. make_strategy passes a strategy only the ones it uses,
+# so one ``replay:`` config block can be shared across strategies; a misspelt name raises.
+_PROPORTIONAL_OPTIONS = ('alpha', 'eps', 'beta0', 'beta_schedule', 'beta_anneal_samples',
+                         'beta_increment', 'stratified')
+_OPTIONS = {'uniform': (), 'per': _PROPORTIONAL_OPTIONS, 'lap': _PROPORTIONAL_OPTIONS,
+            'la3p': _PROPORTIONAL_OPTIONS, 'maper': _PROPORTIONAL_OPTIONS,
+            'rpe': _PROPORTIONAL_OPTIONS + ('priority_form', 'score_on_insert')}
+KNOWN_OPTIONS = frozenset(o for opts in _OPTIONS.values() for o in opts)
+
+
 def make_strategy(name: str, capacity: int, **options) -> ReplayStrategy:
-    """Build a strategy by name (one of STRATEGY_NAMES); options go to its constructor."""
+    """Build a strategy by name (one of STRATEGY_NAMES).
+
+    Options that another strategy uses but this one does not (e.g. ``priority_form`` for
+    PER, ``alpha`` for uniform) are ignored; names no strategy knows raise ValueError.
+    """
     try:
         cls = _CLASSES[name]
     except KeyError:
         raise ValueError(f'unknown replay strategy {name!r}; choose from {STRATEGY_NAMES}') from None
-    return cls(capacity, **options)
+    unknown = sorted(set(options) - KNOWN_OPTIONS)
+    if unknown:
+        raise ValueError(f'unknown options for replay strategy {name!r}: {unknown}; '
+                         f'known: {sorted(KNOWN_OPTIONS)}')
+    return cls(capacity, **{k: v for k, v in options.items() if k in _OPTIONS[name]})
 
 
 def _no_options(name: str, options: dict) -> None:
