@@ -1,0 +1,225 @@
+"""``ros2 run rpe_replay_node recorder``: record the stack's topics into a rosbag2 MCAP bag.
+
+Subscriptions are ``raw=True``: the serialized CDR bytes are written exactly as received
+(no re-serialisation), stamped with their receive time. Each topic is recorded with the
+offered QoS of its publishers (``offered_qos_profiles``); the subscription matches them
+(reliable unless a publisher is best effort, transient-local when every publisher is).
+
+Parameters
+  output            bag directory (default ``bags/<YYYYmmdd-HHMMSS>`` under the project root,
+                    i.e. $RPE_ROS_ROOT/bags, else ./bags)
+  topics            topics to record (default []: every topic whose type is
+                    rpe_interfaces/* plus /diagnostics, in any namespace, rediscovered
+                    every ``discovery_period`` s)
+  max_bag_size      bytes per .mcap file before splitting (0 = no split)
+  compression       zstd | none (MCAP chunk compression)
+  chunk_size        uncompressed bytes per chunk (default 1 MiB)
+  flush_period      s: a chunk older than this is closed and flushed, so that a kill -9
+                    loses at most this much (default 1.0)
+  discovery_period  s (default 1.0)
+
+Finalises the bag (summary, metadata.yaml) on SIGINT/SIGTERM. After a kill -9 the bag is
+readable up to its last flushed chunk; ``bag_tool recover BAG`` writes a complete copy.
+Status (diagnostic_msgs/DiagnosticArray) on ``/recorder/status`` once per second.
+"""
+from __future__ import annotations
+
+import importlib
+import os
+import pathlib
+import sys
+import time
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from . import bags
+
+DEFAULT_TYPES_PREFIX = 'rpe_interfaces/msg/'
+DIAGNOSTICS_TYPE = 'diagnostic_msgs/msg/DiagnosticArray'
+
+
+def default_output(run_name: str | None = None) -> pathlib.Path:
+    root = pathlib.Path(os.environ.get('RPE_ROS_ROOT') or '.')
+    return root / 'bags' / (run_name or time.strftime('%Y%m%d-%H%M%S'))
+
+
+def _duration(d) -> dict:
+    ns = int(getattr(d, 'nanoseconds', 0))
+    if ns >= 2**63 - 1 or ns < 0:   # "infinite" in rmw: rosbag2 stores 0/0 as default
+        return {'sec': 2147483647, 'nsec': 4294967295}
+    return {'sec': ns // 10**9, 'nsec': ns % 10**9}
+
+
+def qos_to_dict(q) -> dict:
+    """rclpy QoSProfile -> dict for rosbags Qos (rmw enum values, like rosbag2 v8)."""
+    return {'history': int(q.history), 'depth': int(q.depth),
+            'reliability': int(q.reliability), 'durability': int(q.durability),
+            'deadline': _duration(q.deadline), 'lifespan': _duration(q.lifespan),
+            'liveliness': int(q.liveliness),
+            'liveliness_lease_duration': _duration(q.liveliness_lease_duration),
+            'avoid_ros_namespace_conventions': bool(q.avoid_ros_namespace_conventions)}
+
+
+def _msg_class(msgtype: str):
+    pkg, kind, name = msgtype.split('/')
+    return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
+
+
+class Recorder(Node):
+    def __init__(self, **kwargs):
+        super().__init__('recorder', **kwargs)
+        self.declare_parameter('output', '')
+        self.declare_parameter('topics', [''])
+        self.declare_parameter('max_bag_size', 0)
+        self.declare_parameter('compression', 'zstd')
+        self.declare_parameter('chunk_size', 1 << 20)
+        self.declare_parameter('flush_period', 1.0)
+        self.declare_parameter('discovery_period', 1.0)
+        self.declare_parameter("queue_depth", 10000)
+        gp = self.get_parameter
+        out = gp('output').value or str(default_output())
+        self.explicit = [t for t in (gp('topics').value or []) if t]
+        self.writer = bags.BagWriter(out, max_bag_size=int(gp('max_bag_size').value),
+                                     compression=str(gp('compression').value),
+                                     chunk_size=int(gp('chunk_size').value),
+                                     custom_data={'recorder': 'rpe_replay_node/recorder'})
+        self.writer.open()
+        self.output = self.writer.path
+        self.subs = {}           # topic -> (subscription, connection)
+        self.counts = {}         # topic -> messages
+        self.errors = 0
+        self.unknown = set()
+        self.last_error = ''
+        self.closed = False
+        self.flush_period = float(gp('flush_period').value)
+        self.queue_depth = int(gp('queue_depth').value)
+        from diagnostic_msgs.msg import DiagnosticArray
+        self._diag_cls = DiagnosticArray
+        self.status_pub = self.create_publisher(DiagnosticArray, '/recorder/status', 10)
+        self.create_timer(float(gp('discovery_period').value), self.discover)
+        self.create_timer(min(self.flush_period, 1.0) / 2, self.maintain)
+        self.create_timer(1.0, self.publish_status)
+        self.get_logger().info(f'recording to {self.output}')
+        self.discover()
+
+    # ----------------------------------------------------------------- discovery
+    def _wanted(self, topic: str, types) -> str | None:
+        if self.explicit:
+            return types[0] if topic in self.explicit else None
+        for t in types:
+            if t.startswith(DEFAULT_TYPES_PREFIX):
+                return t
+        if (topic == '/diagnostics' or topic.endswith('/diagnostics')) and \
+                DIAGNOSTICS_TYPE in types:
+            return DIAGNOSTICS_TYPE
+        return None
+
+    def discover(self):
+        if self.closed:
+            return
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self.subs or topic == '/recorder/status':
+                continue
+            msgtype = self._wanted(topic, types)
+            if msgtype is None or (topic, msgtype) in self.unknown:
+                continue
+            infos = self.get_publishers_info_by_topic(topic)
+            if not infos:
+                continue            # only subscribers so far: wait for a publisher's QoS
+            try:
+                cls = _msg_class(msgtype)
+                bags.typestore().generate_msgdef(msgtype, ros_version=2)
+            except Exception as exc:  # noqa: BLE001 - unknown type: skip, say so once
+                self.unknown.add((topic, msgtype))
+                self.errors += 1
+                self.last_error = f'{topic}: unknown type {msgtype} ({exc})'
+                self.get_logger().error(f'not recording {self.last_error}')
+                continue
+            offered = [i.qos_profile for i in infos]
+            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=self.queue_depth)
+            qos.reliability = (ReliabilityPolicy.BEST_EFFORT if any(
+                q.reliability == ReliabilityPolicy.BEST_EFFORT for q in offered)
+                else ReliabilityPolicy.RELIABLE)
+            qos.durability = (DurabilityPolicy.TRANSIENT_LOCAL if all(
+                q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
+                else DurabilityPolicy.VOLATILE)
+            conn = self.writer.add_topic(topic, msgtype, [qos_to_dict(q) for q in offered])
+            self.counts[topic] = 0
+            sub = self.create_subscription(cls, topic, self._callback(topic, conn), qos,
+                                           raw=True)
+            self.subs[topic] = (sub, conn)
+            self.get_logger().info(f'recording {topic} [{msgtype}]')
+
+    def _callback(self, topic, conn):
+        write = self.writer.write
+        counts = self.counts
+        now = time.time_ns
+
+        def cb(data):
+            try:
+                write(conn, now(), data)
+                counts[topic] += 1
+            except Exception as exc:  # noqa: BLE001 - count and log, keep recording
+                self.errors += 1
+                self.last_error = f'{topic}: write failed: {exc}'
+                if self.errors < 10 or self.errors % 1000 == 0:
+                    self.get_logger().error(self.last_error)
+        return cb
+
+    # ----------------------------------------------------------------- upkeep
+    def maintain(self):
+        if not self.closed and self.writer.chunk_age() >= self.flush_period:
+            self.writer.flush()
+
+    def publish_status(self):
+        if self.closed:
+            return
+        from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+        arr = self._diag_cls()
+        arr.header.stamp = self.get_clock().now().to_msg()
+        st = DiagnosticStatus(name='recorder', hardware_id=str(self.output))
+        st.level = DiagnosticStatus.OK if not self.errors else DiagnosticStatus.WARN
+        st.message = self.last_error or 'recording'
+        values = {'messages': self.writer.message_count, 'bytes': self.writer.bytes_written(),
+                  'files': len(self.writer.files), 'topics': len(self.subs),
+                  'errors': self.errors}
+        values.update({f'count{t}': c for t, c in self.counts.items()})
+        st.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+        arr.status = [st]
+        self.status_pub.publish(arr)
+
+    def close(self):
+        if self.closed:
+            return
+        self.closed = True
+        self.writer.close()
+        total = self.writer.message_count
+        summary = ', '.join(f'{t}: {c}' for t, c in sorted(self.counts.items()))
+        print(f'[recorder] bag {self.output} finalised: {total} messages ({summary}); '
+              f'{self.errors} errors', file=sys.stderr, flush=True)
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = Recorder()
+        # (rclpy.experimental.EventsExecutor ignores SIGINT/SIGTERM in Jazzy's wheels)
+        executor = rclpy.executors.SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
