@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 import rclpy
 import torch
+import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -46,7 +47,12 @@ CHECKPOINT_FILE = 'learner.pt'
 
 def load_train_config(path: str, overrides: dict) -> TrainConfig:
     """TrainConfig from an optional YAML file (rpe-train's config.yaml works) + overrides."""
-    base = TrainConfig.load_yaml(path).to_dict() if path else TrainConfig().to_dict()
+    base = TrainConfig().to_dict()
+    if path:
+        with open(path) as fh:
+            base = yaml.safe_load(fh) or {}
+        if not isinstance(base, dict):
+            raise ValueError(f'{path}: expected a YAML mapping')
     base.pop('meta', None)
     base.update({k: v for k, v in overrides.items() if v not in (None, '')})
     return TrainConfig.from_dict(base)

@@ -112,7 +112,7 @@ class ReplayNode(Node):
             'seed': 0,
             'min_size_to_sample': 10_000,  # = the random warm-up (TrainConfig.start_steps)
             'samples_per_insert': 1.0,   # [paper] one update per env step; 0 = no limit
-            'error_buffer': 100.0,       # allowed |credit| of the limiter, in batches
+            'error_buffer': 10.0,        # allowed |credit| of the limiter, in batches
             'max_batch_size': 8192,
             'stats_period': 1.0,
             'preload_bag': '',           # rosbag2 directory to load before serving

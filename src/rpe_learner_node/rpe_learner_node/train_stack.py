@@ -1,0 +1,303 @@
+"""``ros2 run rpe_learner_node train``: the whole stack with one command.
+
+Takes ``rpe-train``'s flags, starts replay, learner, sim(s) and the bag recorder as
+child processes on the current ROS domain, shows one progress bar, writes the same run
+directory as ``rpe-train`` (config.yaml, eval.csv, train.csv, checkpoints/) so
+``rpe-report`` reads both, and stops everything cleanly at the end or on Ctrl-C.
+
+    ros2 run rpe_learner_node train --algo td3 --buffer rpe --env Hopper-v5 \\
+        --steps 100000 --seed 0 --out runs/hopper-td3-rpe
+
+Children log to ``OUT/logs/<name>.log``. With ``--offline-bag BAG`` no simulator runs:
+the learner trains from recorded experience (see ``rpe_learner_node.offline``).
+"""
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import rclpy
+import yaml
+from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rpe_core.envs import EVAL_SEED_OFFSET, get_env_spec
+from rpe_core.run_dir import RunDir
+from rpe_core.trainer import build_parser, config_from_args
+from rpe_interfaces.msg import EvaluationResult, FlowControl, ReplayStats, TrainingStats
+from rpe_replay_node import graph
+
+LOG_EVERY = 1000   # env steps between train.csv rows (as rpe-train)
+
+
+def executable(package: str, name: str) -> str:
+    """Path of an ament package's executable, as ``ros2 run`` resolves it."""
+    try:
+        path = Path(get_package_prefix(package)) / 'lib' / package / name
+    except PackageNotFoundError:
+        raise SystemExit(f'train: package {package!r} not found; did you run scripts/setup '
+                         'and source the workspace (scripts/with-env)?')
+    if not os.access(path, os.X_OK):
+        raise SystemExit(f'train: executable {path} not found')
+    return str(path)
+
+
+def ros_args(node_name: str, params: dict) -> list[str]:
+    args = ['--ros-args', '-r', f'__node:={node_name}']
+    for key, value in params.items():
+        if isinstance(value, bool):
+            value = 'true' if value else 'false'
+        elif isinstance(value, str):
+            # rcl parses values as YAML: quote strings so '{...}' or 'true' stay strings.
+            value = "'" + value.replace("'", "''") + "'"
+        args += ['-p', f'{key}:={value}']
+    return args
+
+
+def build_stack_parser():
+    ap = build_parser()
+    ap.prog = 'ros2 run rpe_learner_node train'
+    ap.description = ('Train through the ROS 2 graph: replay, learner and sim nodes as child '
+                      'processes. Same flags and run directory as rpe-train.')
+    g = ap.add_argument_group('stack')
+    g.add_argument('--sims', type=int, default=1, help='sim nodes feeding the replay (1)')
+    g.add_argument('--requests-in-flight', type=int, default=4)
+    g.add_argument('--policy-period', type=int, default=10,
+                   help='learner updates between policy publications (10)')
+    g.add_argument('--transitions-per-message', type=int, default=1)
+    g.add_argument('--error-buffer', type=float, default=10.0,
+                   help='rate limiter tolerance, in batches (10): how far the sims may run '
+                        'ahead of the learner, so also the policy lag at evaluations')
+    g.add_argument('--no-record', action='store_true', help='do not record a bag')
+    g.add_argument('--bag', help='bag directory (default bags/<run name>)')
+    g.add_argument('--offline-bag', metavar='BAG',
+                   help='train from a recorded bag with no simulator')
+    return ap
+
+
+class Monitor(Node):
+    """Collects evaluations and statistics from the graph for the run directory."""
+
+    def __init__(self, run: RunDir, sims: int):
+        super().__init__('train_monitor')
+        self.run = run
+        self.sims = sims
+        self.flow: FlowControl | None = None
+        self.replay: ReplayStats | None = None
+        self.learner: TrainingStats | None = None
+        self.evaluations: list[EvaluationResult] = []
+        self.last_eval = None
+        self.create_subscription(EvaluationResult, graph.EVALUATION, self.on_eval,
+                                 graph.EVALUATION_QOS)
+        self.create_subscription(FlowControl, graph.FLOW, self.on_flow, graph.LATCHED_QOS)
+        self.create_subscription(ReplayStats, graph.REPLAY_STATS,
+                                 lambda m: setattr(self, 'replay', m), graph.STATS_QOS)
+        self.create_subscription(TrainingStats, graph.LEARNER_STATS,
+                                 lambda m: setattr(self, 'learner', m), graph.STATS_QOS)
+
+    @property
+    def inserts(self) -> int:
+        return int(self.flow.inserts) if self.flow else 0
+
+    def on_flow(self, msg):
+        self.flow = msg
+
+    def on_eval(self, msg: EvaluationResult) -> None:
+        # One sim evaluates; with several sims the step is the stack's total.
+        step = int(msg.env_steps) if self.sims == 1 else self.inserts
+        self.evaluations.append(msg)
+        self.last_eval = (step, float(msg.return_mean))
+        self.run.log_eval(step, msg.return_mean, msg.return_std, msg.episodes,
+                          updates=self.learner.updates if self.learner else 0,
+                          return_min=min(msg.returns) if len(msg.returns) else None,
+                          return_max=max(msg.returns) if len(msg.returns) else None)
+
+
+class Stack:
+    def __init__(self, args, config, out: Path):
+        self.args, self.config, self.out = args, config, out
+        self.logs = out / 'logs'
+        self.logs.mkdir(parents=True, exist_ok=True)
+        self.children: list[tuple[str, subprocess.Popen]] = []
+
+    def start(self, name: str, cmd: list[str]) -> None:
+        log = open(self.logs / f'{name}.log', 'ab')
+        # Own session: Ctrl-C reaches the launcher only, which then stops children in order.
+        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                start_new_session=True, env={**os.environ, 'PYTHONUNBUFFERED': '1'})
+        self.children.append((name, proc))
+
+    def launch(self, resume: bool) -> None:
+        c, a = self.config, self.args
+        replay_options = yaml.safe_dump(dict(c.replay), default_flow_style=True).strip()
+        self.start('replay', [executable('rpe_replay_node', 'replay')] + ros_args('replay', {
+            'env_id': c.env, 'strategy': c.buffer, 'strategy_options': replay_options,
+            'capacity': c.buffer_size, 'seed': c.seed,
+            'min_size_to_sample': max(c.start_steps, c.agent.batch_size),
+            'samples_per_insert': float(c.updates_per_step),
+            'error_buffer': float(max(a.error_buffer, c.updates_per_step))}))
+        if not a.no_record:
+            bag = Path(a.bag) if a.bag else Path('bags') / self.out.name
+            self.bag = bag
+            self.start('recorder', [executable('rpe_replay_node', 'recorder')] + ros_args(
+                'recorder', {'output': str(bag)}))
+        self.start('learner', [executable('rpe_learner_node', 'learner')] + ros_args('learner', {
+            'config_file': str(self.out / RunDir.CONFIG),
+            'checkpoint_dir': str(self.out / 'checkpoints' / 'learner'),
+            'checkpoint_every': 5000, 'resume': resume,
+            'requests_in_flight': a.requests_in_flight, 'policy_period': a.policy_period,
+            'torch_threads': a.threads}))
+        per_sim = [c.steps // a.sims + (1 if i < c.steps % a.sims else 0)
+                   for i in range(a.sims)]
+        for i in range(a.sims):
+            name = 'sim' if a.sims == 1 else f'sim_{i}'
+            self.start(name, [executable('rpe_sim_node', 'sim')] + ros_args(name, {
+                'env_id': c.env, 'seed': c.seed + 1000 * i,
+                'exploration_noise': c.agent.exploration_noise,
+                'start_steps': math.ceil(c.start_steps / a.sims),
+                'transitions_per_message': a.transitions_per_message,
+                # Sim 0 evaluates (the paper's protocol on its own eval env).
+                'eval_every': math.ceil(c.eval_every / a.sims) if i == 0 else 0,
+                'eval_episodes': c.eval_episodes, 'max_steps': per_sim[i]}))
+
+    def failed_child(self) -> str | None:
+        for name, proc in self.children:
+            if proc.poll() is not None:
+                return name
+        return None
+
+    def stop(self) -> None:
+        # Producers first, recorder last so it records everything that was sent.
+        for group in ('sim', 'learner', 'replay', 'recorder'):
+            procs = [p for n, p in self.children if n.startswith(group)]
+            for proc in procs:
+                if proc.poll() is None:
+                    os.killpg(proc.pid, signal.SIGINT)
+            deadline = time.monotonic() + 15
+            for proc in procs:
+                try:
+                    proc.wait(max(0.1, deadline - time.monotonic()))
+                except subprocess.TimeoutExpired:
+                    os.killpg(proc.pid, signal.SIGKILL)
+                    proc.wait()
+
+
+def run_stack(args, config, out: Path, resume: bool) -> int:
+    spec = get_env_spec(config.env)   # fails early and clearly on a bad env id
+    run = RunDir(out, resume_step=0 if resume else None)
+    resolved = config.to_dict()
+    resolved['meta'] = {'mode': 'ros2-stack', 'env_spec': spec.to_dict(),
+                        'eval_seed': config.seed + EVAL_SEED_OFFSET,
+                        'stack': {k: getattr(args, k) for k in (
+                            'sims', 'requests_in_flight', 'policy_period',
+                            'transitions_per_message', 'error_buffer')},
+                        'ros_domain_id': os.environ.get('ROS_DOMAIN_ID', '0')}
+    run.write_config(resolved)
+    stack = Stack(args, config, out)
+    rclpy.init(signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    monitor = Monitor(run, args.sims)
+    executor = SingleThreadedExecutor()
+    executor.add_node(monitor)
+    bar = None
+    if not args.no_progress and sys.stderr.isatty():
+        from tqdm import tqdm
+        bar = tqdm(total=config.steps, unit='step', dynamic_ncols=True,
+                   desc=f'{config.algo}/{config.buffer} {config.env}')
+    status, t0 = 0, time.monotonic()
+    next_log = LOG_EVERY
+    final_eval_step = config.steps if args.sims == 1 else None
+    try:
+        stack.launch(resume)
+        while True:
+            executor.spin_once(timeout_sec=0.1)
+            steps = monitor.inserts
+            if bar is not None:
+                bar.n = min(steps, config.steps)
+                r, l_ = monitor.replay, monitor.learner
+                parts = []
+                if l_ is not None:
+                    parts.append(f'upd/s {l_.updates_per_s:.0f}')
+                if r is not None:
+                    parts.append(f'ratio {r.sample_insert_ratio:.3f}')
+                if monitor.last_eval:
+                    parts.append(f'eval {monitor.last_eval[1]:.1f}@{monitor.last_eval[0]}')
+                bar.set_postfix_str(' '.join(parts), refresh=False)
+                bar.refresh()
+            if steps >= next_log and monitor.learner is not None:
+                log_train_row(run, monitor, steps, t0)
+                next_log = (steps // LOG_EVERY + 1) * LOG_EVERY
+            dead = stack.failed_child()
+            if dead:
+                print(f'\ntrain: child {dead!r} exited; see {stack.logs / (dead + ".log")}',
+                      file=sys.stderr)
+                status = 1
+                break
+            done_steps = steps >= config.steps
+            if done_steps and (final_eval_step is None or (
+                    monitor.evaluations and monitor.evaluations[-1].env_steps >= final_eval_step)):
+                break
+    except KeyboardInterrupt:
+        print('\ntrain: interrupted; stopping the stack (the learner checkpoints)',
+              file=sys.stderr)
+        status = 130
+    finally:
+        if bar is not None:
+            bar.close()
+        stack.stop()
+        if monitor.learner is not None and monitor.inserts >= next_log - LOG_EVERY \
+                and monitor.inserts % LOG_EVERY:
+            log_train_row(run, monitor, monitor.inserts, t0)
+        summary = {'mode': 'ros2-stack', 'steps': monitor.inserts,
+                   'updates': monitor.learner.updates if monitor.learner else 0,
+                   'evaluations': len(monitor.evaluations),
+                   'final_return_mean': monitor.last_eval[1] if monitor.last_eval else None,
+                   'wall_time': time.monotonic() - t0, 'interrupted': status != 0}
+        run.write_summary(summary)
+        run.close()
+        monitor.destroy_node()
+        rclpy.try_shutdown()
+    if status == 0:
+        print(f'train: {config.algo}/{config.buffer} on {config.env}: {summary["steps"]} steps, '
+              f'{summary["updates"]} updates, {summary["evaluations"]} evaluations, final '
+              f'return {summary["final_return_mean"]} -> {out}')
+    return status
+
+
+def log_train_row(run: RunDir, monitor: Monitor, steps: int, t0: float) -> None:
+    s, r = monitor.learner, monitor.replay
+    elapsed = max(time.monotonic() - t0, 1e-6)
+    run.log_train({
+        'step': steps, 'updates': s.updates, 'critic_loss': s.critic_loss,
+        'actor_loss': s.actor_loss, 'q_loss': s.q_loss, 'q_mean': s.q_mean,
+        'td_abs_mean': s.td_abs_mean, 'rpe_mean': s.rpe_mean, 'reward_loss': s.reward_loss,
+        'state_loss': s.state_loss, 'alpha': s.entropy_alpha, 'xi2': s.xi2, 'xi3': s.xi3,
+        'priority_mean': r.priority_mean if r else None,
+        'priority_max': r.priority_max if r else None,
+        'buffer_size': r.size if r else None, 'updates_per_s': s.updates_per_s,
+        'steps_per_s': steps / elapsed})
+
+
+def main(argv=None) -> int:
+    args = build_stack_parser().parse_args(argv)
+    config, out, resume = config_from_args(args)
+    if args.sims < 1:
+        raise SystemExit('train: --sims must be >= 1')
+    if args.offline_bag:
+        from rpe_learner_node.offline import train_offline
+        return train_offline(args.offline_bag, config.steps, out, config)
+    if not resume and (out / RunDir.EVAL).exists():
+        raise SystemExit(f'train: {out} already holds a run; use --resume {out} or another --out')
+    try:
+        return run_stack(args, config, out, resume)
+    except ValueError as exc:
+        print(f'train: {exc}', file=sys.stderr)
+        return 2
+
+
+if __name__ == '__main__':
+    sys.exit(main())
