@@ -19,6 +19,8 @@ setup(
     entry_points={
         'console_scripts': [
             'replay = rpe_replay_node.replay_node:main',
+            'recorder = rpe_replay_node.recorder:main',
+            'bag_tool = rpe_replay_node.bag_cli:main',
         ],
     },
 )
