@@ -342,6 +342,7 @@ class TD3Agent(_Agent):
         x, single = self._obs_tensor(obs)
         a = self.actor(x).cpu().numpy()
         if explore:
+            rng = rng if rng is not None else np.random.default_rng()
             a = np.clip(a + rng.normal(0.0, self.cfg.exploration_noise, size=a.shape), -1.0, 1.0)
         a = a.astype(np.float32)
         return a[0] if single else a
@@ -407,6 +408,7 @@ class SACAgent(_Agent):
         x, single = self._obs_tensor(obs)
         mean, log_std = self.actor(x)
         if explore:
+            rng = rng if rng is not None else np.random.default_rng()
             eps = rng.standard_normal(size=tuple(mean.shape)).astype(np.float32)
             u = mean + log_std.exp() * self._tensor(eps)
         else:
