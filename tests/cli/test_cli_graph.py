@@ -212,3 +212,16 @@ def test_bag_dispatch(ros2):
         assert r.returncode == 1 and 'rosbag2' in r.stderr
     else:
         assert 'is not available' not in r.stderr
+
+
+def test_topic_pub_once_reaches_echo(ros_domain):
+    echo = start_ros2('topic', 'echo', '/cli/chat', 'rpe_interfaces/msg/FlowControl', '--once',
+                      '--timeout', '30')
+    pub = start_ros2('topic', 'pub', '--once', '/cli/chat', 'rpe_interfaces/msg/FlowControl',
+                     '{inserts: 5, sampling_allowed: true, header: {frame_id: cli}}')
+    r_pub, r_echo = finish(pub), finish(echo)
+    assert r_pub.returncode == 0, (r_pub.stdout, r_pub.stderr)
+    assert r_echo.returncode == 0, (r_echo.stdout, r_echo.stderr)
+    [doc] = _documents(r_echo.stdout)
+    assert doc['inserts'] == 5 and doc['sampling_allowed'] is True
+    assert doc['header']['frame_id'] == 'cli'

@@ -43,17 +43,17 @@ def do_info(args) -> int:
 
         def show(title, items):
             print(f'  {title}:')
-            for topic, types in sorted(items):
-                if args.include_hidden or not is_hidden(topic):
-                    print(f"    {topic}: {', '.join(types)}")
+            shown = [f"    {topic}: {', '.join(types)}" for topic, types in sorted(items)
+                     if args.include_hidden or not is_hidden(topic)]
+            print(*shown, sep='\n')  # an empty section prints an empty line, like ros2node
 
         print(target)
         show('Subscribers', node.get_subscriber_names_and_types_by_node(name, ns))
         show('Publishers', node.get_publisher_names_and_types_by_node(name, ns))
         show('Service Servers', node.get_service_names_and_types_by_node(name, ns))
         show('Service Clients', node.get_client_names_and_types_by_node(name, ns))
-        print('  Action Servers:')
-        print('  Action Clients:')
+        print('  Action Servers:\n')
+        print('  Action Clients:\n')
     return 0
 
 

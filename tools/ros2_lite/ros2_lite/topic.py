@@ -236,7 +236,10 @@ def do_hz(args) -> int:
         msg_class = None
         warned = False
         while msg_class is None:  # like ros2cli: wait until the topic is published
-            msg_class = _resolve_type(node, topic, None, named_wait(args))
+            wait = named_wait(args)
+            if deadline is not None:
+                wait = min(wait, max(0.0, deadline - time.monotonic()))
+            msg_class = _resolve_type(node, topic, None, wait)
             if msg_class is None:
                 if not warned:
                     print(f'WARNING: topic [{topic}] does not appear to be published yet')
