@@ -30,7 +30,8 @@ import yaml
 EVAL_COLUMNS = ['step', 'return_mean', 'return_std', 'episodes', 'wall_time', 'updates',
                 'return_min', 'return_max']
 TRAIN_COLUMNS = ['step', 'updates', 'episodes', 'episode_return', 'critic_loss', 'actor_loss',
-                 'q_mean', 'rpe_mean', 'td_abs_mean', 'priority_mean', 'priority_max',
+                 'q_loss', 'q_mean', 'td_abs_mean', 'rpe_mean', 'reward_loss', 'state_loss',
+                 'alpha', 'entropy', 'xi2', 'xi3', 'priority_mean', 'priority_max',
                  'buffer_size', 'updates_per_s', 'steps_per_s', 'wall_time']
 # Columns whose values legitimately differ between two identical runs (timing).
 TIMING_COLUMNS = ('wall_time', 'updates_per_s', 'steps_per_s')
@@ -197,7 +198,7 @@ class RunDir:
     def write_config(self, config: dict) -> None:
         tmp = self.path / (self.CONFIG + '.tmp')
         with open(tmp, 'w') as fh:
-            yaml.safe_dump(config, fh, sort_keys=False, default_flow_style=False)
+            yaml.safe_dump(to_plain(config), fh, sort_keys=False, default_flow_style=False)
         os.replace(tmp, self.path / self.CONFIG)
 
     def read_config(self) -> dict:
@@ -246,6 +247,25 @@ class RunDir:
 
     def __exit__(self, *exc):
         self.close()
+
+
+def to_plain(obj):
+    """Plain YAML/JSON types: dicts, lists, str, int, float, bool, None."""
+    if isinstance(obj, dict):
+        return {str(k): to_plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [to_plain(v) for v in obj]
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        return float(obj)
+    if obj is None:
+        return None
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    return str(obj)
 
 
 def read_config(path) -> dict:

@@ -1,0 +1,583 @@
+"""``rpe-train``: the in-process trainer (one env, one replay buffer, one TD3/SAC agent).
+
+Loop, per environment step t = 0, 1, ... (``t`` counts the transitions stored before it):
+
+1. action: uniform random in [-1, 1]^A while ``t < start_steps``, afterwards
+   ``agent.act(obs, explore=True, rng)`` (TD3: mu(s) + N(0, 0.1); SAC: a sample of pi).
+   Actions are normalised; :mod:`rpe_core.envs` rescales them onto the env's bounds, and
+   the buffer stores the normalised action.
+2. env step; the transition is stored with ``terminated`` and ``truncated`` kept apart
+   (a time-limit end still bootstraps).
+3. learning: once ``t >= start_steps`` (i.e. from the first transition collected by the
+   policy, as in Fujimoto's TD3 code) and ``buffer.size >= batch_size``,
+   ``updates_per_step`` times: sample, ``agent.update``, and the new priorities go back
+   with ``buffer.update_priorities(indices, priorities, generation)``.
+4. after ``t + 1`` steps: an evaluation when ``(t + 1) % eval_every == 0`` (and once at
+   the end), a train.csv row every ``log_every`` (1000) steps, and a checkpoint at the first
+   episode end at or after each multiple of ``checkpoint_every`` (and at the end).
+
+Exact resume. Checkpoints taken during training are written at EPISODE BOUNDARIES only,
+after the episode's last transition and before the next ``env.reset()``. They hold the
+agent (networks, optimisers, its own torch generator), the buffer (data + priorities),
+the trainer's numpy Generator (random warm-up actions, exploration noise, sampling),
+torch's global and Python's RNG states, and the env's ``np_random`` state. Resuming resets
+a fresh env, restores its ``np_random`` and resets again, which yields the very start
+state the uninterrupted run saw; since evaluation uses its own env re-seeded with
+``seed + 100`` at each evaluation, the resumed run reproduces the uninterrupted run's
+later eval.csv rows exactly (the timing column ``wall_time`` aside). Mid-episode MuJoCo
+states (qpos/qvel are not the full solver state) are not restored: the FINAL checkpoint
+of a run that ends mid-episode is marked ``at_episode_boundary: false``; extending such a
+run with a larger ``--steps`` starts a fresh episode there and is not bit-exact.
+Interrupting (Ctrl-C or a kill) writes nothing: ``--resume`` continues from the latest
+checkpoint and the rows logged after it are dropped and recomputed.
+
+Determinism: same seed + config on one machine -> the same eval.csv. Torch runs with a fixed
+thread count (``--threads``, default 1) and ``torch.use_deterministic_algorithms(True,
+warn_only=True)``; on CUDA, ``CUBLAS_WORKSPACE_CONFIG`` is set when unset.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import random
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+import torch
+import yaml
+
+from . import __version__
+from .checkpoint import load_checkpoint, save_checkpoint, set_torch_rng_state
+from .config import ALGORITHMS, BUFFERS, TrainConfig
+from .envs import (EVAL_SEED_OFFSET, env_spec, evaluate, get_env_rng_state, make_env,
+                   set_env_rng_state)
+from .run_dir import RunDir, read_config
+
+LOG_EVERY = 1000
+RESUMABLE_OVERRIDES = ('steps',)   # config fields that --resume may change
+_TRAIN_STAT_KEYS = ('critic_loss', 'actor_loss', 'q_loss', 'q_mean', 'td_abs_mean', 'rpe_mean',
+                    'reward_loss', 'state_loss', 'alpha', 'entropy', 'xi2', 'xi3')
+
+
+# --- components ----------------------------------------------------------------------------
+
+def make_components(config: TrainConfig, obs_dim: int, act_dim: int):
+    """(strategy, buffer, agent) for ``config``; one strategy object plays both halves."""
+    from .agents import SACAgent, TD3Agent
+    from .replay.buffer import ReplayBuffer
+    from .replay.strategies import make_strategy
+
+    strategy = make_strategy(config.buffer, config.buffer_size, **dict(config.replay))
+    buffer = ReplayBuffer(config.buffer_size, obs_dim, act_dim, strategy)
+    cls = TD3Agent if config.algo == 'td3' else SACAgent
+    agent = cls(obs_dim, act_dim, strategy, config.agent, seed=config.seed)
+    return strategy, buffer, agent
+
+
+def setup_determinism(threads: int = 1) -> None:
+    os.environ.setdefault('CUBLAS_WORKSPACE_CONFIG', ':4096:8')
+    if threads and threads > 0 and torch.get_num_threads() != threads:
+        torch.set_num_threads(int(threads))
+    torch.use_deterministic_algorithms(True, warn_only=True)
+
+
+def _json_rng(gen: np.random.Generator) -> dict:
+    return gen.bit_generator.state
+
+
+def _python_rng_state() -> list:
+    v, internal, gauss = random.getstate()
+    return [v, list(internal), gauss]
+
+
+def _set_python_rng_state(s) -> None:
+    random.setstate((s[0], tuple(s[1]), s[2]))
+
+
+def config_from_run_dir(path) -> TrainConfig:
+    d = read_config(path)
+    d.pop('meta', None)
+    return TrainConfig.from_dict(d)
+
+
+class _Window:
+    """NaN-aware running means of the agent's stats over one logging interval."""
+
+    def __init__(self, state: dict | None = None):
+        self.sums: dict[str, float] = {}
+        self.counts: dict[str, int] = {}
+        self.episode_returns: list[float] = []
+        if state:
+            self.sums = {k: float(v) for k, v in state['sums'].items()}
+            self.counts = {k: int(v) for k, v in state['counts'].items()}
+            self.episode_returns = [float(x) for x in state['episode_returns']]
+
+    def add(self, stats: dict) -> None:
+        for k in _TRAIN_STAT_KEYS:
+            v = stats.get(k)
+            if v is None:
+                continue
+            v = float(v)
+            if math.isfinite(v):
+                self.sums[k] = self.sums.get(k, 0.0) + v
+                self.counts[k] = self.counts.get(k, 0) + 1
+
+    def means(self) -> dict:
+        return {k: self.sums[k] / self.counts[k] for k in self.sums if self.counts.get(k)}
+
+    def state(self) -> dict:
+        return {'sums': dict(self.sums), 'counts': dict(self.counts),
+                'episode_returns': list(self.episode_returns)}
+
+
+class Trainer:
+    """State of one training run. ``train()`` is the public entry point."""
+
+    def __init__(self, config: TrainConfig, out_dir, resume: bool = False,
+                 progress: bool = True, threads: int = 1, log_every: int = LOG_EVERY,
+                 keep_checkpoints: int = 2):
+        config.validate()
+        self.config = config
+        self.out = Path(out_dir)
+        self.progress = progress
+        self.log_every = int(log_every)
+        self.keep = int(keep_checkpoints)
+        setup_determinism(threads)
+        self.threads = torch.get_num_threads()
+
+        ckpt = None
+        if resume:
+            try:
+                ckpt = load_checkpoint(self.out)
+            except FileNotFoundError:
+                warnings.warn(f'--resume: no checkpoint in {self.out}; starting from step 0')
+        elif (self.out / RunDir.EVAL).exists() or (self.out / 'checkpoints').exists():
+            raise FileExistsError(f'{self.out} already holds a run; use --resume {self.out} to '
+                                  f'continue it, or choose another --out')
+        self.run = RunDir(self.out, resume_step=(ckpt.step if ckpt else 0) if resume else None)
+
+        c = config
+        random.seed(c.seed)
+        torch.manual_seed(c.seed)
+        self.rng = np.random.default_rng(c.seed)
+        self.env = make_env(c.env, seed=c.seed)
+        self.spec = env_spec(self.env)
+        self.eval_env = make_env(c.env, seed=c.seed + EVAL_SEED_OFFSET)
+        self.strategy, self.buffer, self.agent = make_components(c, self.spec.obs_dim,
+                                                                 self.spec.act_dim)
+        self.batch_size = int(c.agent.batch_size)
+        self.t = 0
+        self.episodes = 0
+        self.ep_return = 0.0
+        self.ep_len = 0
+        self.last_eval_step = -1
+        self.last_eval = None
+        self.window = _Window()
+        self.next_ckpt = c.checkpoint_every if c.checkpoint_every > 0 else None
+        self.ckpt_pending = False
+        self.last_ckpt_step = -1
+        self.resumed_from = None
+        self.needs_reset = False     # an episode ended and env.reset() is still due
+        obs, _ = self.env.reset(seed=c.seed)
+        self.obs = np.asarray(obs, dtype=np.float32)
+        if ckpt is not None:
+            self._restore(ckpt)
+        self.run.write_config(self._resolved_config())
+
+    # --- config / checkpoints ------------------------------------------------------------
+    def _resolved_config(self) -> dict:
+        d = self.config.to_dict()
+        strat_opts = {}
+        for attr in ('alpha', 'beta0', 'beta_schedule', 'beta_anneal_samples', 'beta_increment',
+                     'eps', 'priority_form', 'new_priority', 'insert_priority', 'stratified'):
+            v = getattr(self.strategy, attr, None)
+            if isinstance(v, (int, float, str, bool)) and not callable(v):
+                strat_opts[attr] = v
+        d['meta'] = {
+            'rpe_core_version': __version__,
+            'torch_version': torch.__version__,
+            'numpy_version': np.__version__,
+            'env_spec': self.spec.to_dict(),
+            'device': str(self.agent.device),
+            'torch_threads': self.threads,
+            'eval_seed': self.config.seed + EVAL_SEED_OFFSET,
+            'log_every': self.log_every,
+            'strategy_class': type(self.strategy).__name__,
+            'strategy_options': strat_opts,
+            'learning_starts': 'after storing transition t >= start_steps with '
+                               'buffer.size >= agent.batch_size',
+        }
+        return d
+
+    def _save_checkpoint(self, at_boundary: bool) -> None:
+        state = {
+            'at_episode_boundary': bool(at_boundary),
+            'config': self.config.to_dict(),
+            't': self.t, 'episodes': self.episodes,
+            'ep_return': self.ep_return, 'ep_len': self.ep_len,
+            'obs': None if at_boundary else self.obs.tolist(),
+            'rng': _json_rng(self.rng),
+            'python_rng': _python_rng_state(),
+            'env_rng': get_env_rng_state(self.env),
+            'window': self.window.state(),
+            'last_eval_step': self.last_eval_step,
+            'last_eval': self.last_eval,
+            'next_ckpt': self.next_ckpt, 'ckpt_pending': self.ckpt_pending,
+            'wall_time': self.run.wall_time(),
+            'buffer_inserts': int(getattr(self.buffer, 'inserts', 0)),
+        }
+        save_checkpoint(self.out, self.t, self.agent.state_dict(), self.buffer, state,
+                        keep=self.keep)
+        self.last_ckpt_step = self.t
+
+    def _restore(self, ckpt) -> None:
+        s = ckpt.state
+        saved = TrainConfig.from_dict(s['config']).to_dict()
+        mine = self.config.to_dict()
+        diff = sorted(k for k in mine if k not in RESUMABLE_OVERRIDES and mine[k] != saved.get(k))
+        if diff:
+            raise ValueError(f'cannot resume {self.out}: config differs from the checkpoint in '
+                             f'{diff}')
+        self.agent.load_state_dict(ckpt.agent_state)
+        self.buffer.load(str(ckpt.buffer_path))
+        self.rng.bit_generator.state = s['rng']
+        _set_python_rng_state(s['python_rng'])
+        set_torch_rng_state(ckpt.torch_state)
+        self.t = int(s['t'])
+        self.episodes = int(s['episodes'])
+        self.window = _Window(s['window'])
+        self.last_eval_step = int(s['last_eval_step'])
+        self.last_eval = s['last_eval']
+        self.next_ckpt = s['next_ckpt']
+        self.ckpt_pending = bool(s['ckpt_pending'])
+        self.last_ckpt_step = self.t
+        self.run.set_wall_offset(float(s['wall_time']))
+        set_env_rng_state(self.env, s['env_rng'])
+        if not s['at_episode_boundary']:
+            warnings.warn(f'checkpoint at step {self.t} was taken mid-episode; the episode is '
+                          f'restarted, so the continuation is not bit-exact')
+        obs, _ = self.env.reset()
+        self.obs = np.asarray(obs, dtype=np.float32)
+        self.ep_return, self.ep_len = 0.0, 0
+        self.resumed_from = self.t
+
+    # --- evaluation / logging ------------------------------------------------------------
+    def _policy(self):
+        agent, rng = self.agent, np.random.default_rng(0)   # unused by deterministic act
+
+        def fn(obs):
+            return agent.act(obs, explore=False, rng=rng)
+        return fn
+
+    def evaluate(self) -> dict:
+        c = self.config
+        with torch.inference_mode():
+            mean, std, returns = evaluate(self._policy(), c.env, c.seed, c.eval_episodes,
+                                          env=self.eval_env)
+        row = self.run.log_eval(self.t, mean, std, c.eval_episodes,
+                                updates=int(self.agent.updates),
+                                return_min=float(returns.min()), return_max=float(returns.max()))
+        self.last_eval_step = self.t
+        self.last_eval = {'step': self.t, 'return_mean': mean, 'return_std': std}
+        return row
+
+    def _priority_stats(self) -> dict:
+        try:
+            ps = self.buffer.priority_stats()
+        except Exception:
+            return {}
+        out = {}
+        for src, dst in (('mean', 'priority_mean'), ('max', 'priority_max'),
+                         ('priority_mean', 'priority_mean'), ('priority_max', 'priority_max')):
+            if isinstance(ps, dict) and src in ps and ps[src] is not None:
+                out[dst] = float(ps[src])
+        return out
+
+    def _log_train(self, steps_per_s: float, updates_per_s: float) -> None:
+        row = {'step': self.t, 'updates': int(self.agent.updates), 'episodes': self.episodes,
+               'buffer_size': int(self.buffer.size),
+               'steps_per_s': steps_per_s, 'updates_per_s': updates_per_s}
+        if self.window.episode_returns:
+            row['episode_return'] = float(np.mean(self.window.episode_returns))
+        row.update(self.window.means())
+        row.update(self._priority_stats())
+        self.run.log_train(row)
+        self.window = _Window()
+
+    # --- the loop ------------------------------------------------------------------------
+    def _bar(self):
+        if not self.progress or not sys.stderr.isatty():
+            return None
+        try:
+            from tqdm import tqdm
+        except ImportError:
+            return None
+        c = self.config
+        return tqdm(total=c.steps, initial=self.t, unit='step', dynamic_ncols=True,
+                    desc=f'{c.algo}/{c.buffer} {c.env}', smoothing=0.05, mininterval=0.5)
+
+    def _bar_postfix(self, bar) -> None:
+        if bar is not None and self.last_eval is not None:
+            bar.set_postfix_str(f"eval {self.last_eval['return_mean']:.1f}"
+                                f"@{self.last_eval['step']}", refresh=False)
+
+    def train(self, interrupt_at: int | None = None) -> dict:
+        """Run until ``config.steps``. ``interrupt_at`` (tests): stop like a kill after that
+        many steps, with no final evaluation or checkpoint."""
+        c = self.config
+        env, buffer, agent, rng = self.env, self.buffer, self.agent, self.rng
+        act_dim = self.spec.act_dim
+        start_steps, bs, ups = c.start_steps, self.batch_size, c.updates_per_step
+        eval_every, ckpt_every = c.eval_every, c.checkpoint_every
+        bar = self._bar()
+        self._bar_postfix(bar)
+        bar_pending = 0
+        t_win, t_win_step, t_win_upd = time.perf_counter(), self.t, agent.updates
+        interrupted = False
+        if self.needs_reset and self.t < c.steps:
+            o, _ = env.reset()
+            self.obs = np.asarray(o, dtype=np.float32)
+            self.needs_reset = False
+        obs = self.obs
+        try:
+            while self.t < c.steps:
+                if interrupt_at is not None and self.t >= interrupt_at:
+                    interrupted = True
+                    break
+                t = self.t
+                if t < start_steps:
+                    action = rng.uniform(-1.0, 1.0, size=act_dim).astype(np.float32)
+                else:
+                    action = agent.act(obs, explore=True, rng=rng)
+                next_obs, reward, terminated, truncated, _ = env.step(action)
+                next_obs = np.asarray(next_obs, dtype=np.float32)
+                buffer.add(obs, action, float(reward), next_obs, bool(terminated),
+                           bool(truncated))
+                self.ep_return += float(reward)
+                self.ep_len += 1
+                if t >= start_steps and buffer.size >= bs:
+                    for _ in range(ups):
+                        batch = buffer.sample(bs, rng)
+                        res = agent.update(batch)
+                        if res.priorities is not None:
+                            buffer.update_priorities(res.indices, res.priorities,
+                                                     res.generation)
+                        self.window.add(res.stats)
+                self.t = t = t + 1
+                obs = next_obs
+                if t % eval_every == 0:
+                    self.evaluate()
+                    self._bar_postfix(bar)
+                if t % self.log_every == 0:
+                    now = time.perf_counter()
+                    dt = max(now - t_win, 1e-9)
+                    self._log_train((t - t_win_step) / dt, (agent.updates - t_win_upd) / dt)
+                    t_win, t_win_step, t_win_upd = now, t, agent.updates
+                if ckpt_every > 0 and self.next_ckpt is not None and t >= self.next_ckpt:
+                    self.ckpt_pending = True
+                    self.next_ckpt = (t // ckpt_every + 1) * ckpt_every
+                if terminated or truncated:
+                    self.episodes += 1
+                    self.window.episode_returns.append(self.ep_return)
+                    self.ep_return, self.ep_len = 0.0, 0
+                    if t >= c.steps:
+                        # the run ends on an episode boundary: leave the env un-reset so
+                        # the final checkpoint is an exact boundary one (extendable)
+                        self.needs_reset = True
+                    else:
+                        if self.ckpt_pending:
+                            self._save_checkpoint(at_boundary=True)
+                            self.ckpt_pending = False
+                        o, _ = env.reset()
+                        obs = np.asarray(o, dtype=np.float32)
+                self.obs = obs
+                if bar is not None:
+                    bar_pending += 1
+                    if bar_pending >= 100:
+                        bar.update(bar_pending)
+                        bar_pending = 0
+        except KeyboardInterrupt:
+            interrupted = True
+            print(f'\nrpe-train: interrupted at step {self.t}; `rpe-train --resume {self.out}` '
+                  f'continues from the latest checkpoint', file=sys.stderr)
+        finally:
+            if bar is not None:
+                bar.update(bar_pending)
+                bar.close()
+        if not interrupted:
+            if self.last_eval_step != self.t:
+                self.evaluate()
+            if ckpt_every > 0 and self.last_ckpt_step != self.t:
+                self._save_checkpoint(at_boundary=self.needs_reset)
+        summary = self.summary(interrupted)
+        if not interrupted:
+            self.run.write_summary(summary)
+        return summary
+
+    def summary(self, interrupted: bool = False) -> dict:
+        rows = self.run.eval_rows()
+        rets = [r['return_mean'] for r in rows]
+        wall = self.run.wall_time()
+        return {
+            'out_dir': str(self.out), 'algo': self.config.algo, 'buffer': self.config.buffer,
+            'env': self.config.env, 'seed': self.config.seed,
+            'steps': self.t, 'updates': int(self.agent.updates), 'episodes': self.episodes,
+            'evaluations': len(rows),
+            'final_return_mean': rets[-1] if rets else None,
+            'final_return_std': rows[-1]['return_std'] if rows else None,
+            'last10_return_mean': float(np.mean(rets[-10:])) if rets else None,
+            'best_return_mean': max(rets) if rets else None,
+            'wall_time': wall, 'interrupted': bool(interrupted),
+            'resumed_from': self.resumed_from,
+        }
+
+    def close(self) -> None:
+        self.env.close()
+        self.eval_env.close()
+        self.run.close()
+
+
+def train(config: TrainConfig, out_dir, resume: bool = False, progress: bool = True,
+          threads: int = 1, log_every: int = LOG_EVERY, interrupt_at: int | None = None,
+          keep_checkpoints: int = 2) -> dict:
+    """Train ``config`` into ``out_dir`` (see the module docstring); returns a summary dict."""
+    trainer = Trainer(config, out_dir, resume=resume, progress=progress, threads=threads,
+                      log_every=log_every, keep_checkpoints=keep_checkpoints)
+    try:
+        return trainer.train(interrupt_at=interrupt_at)
+    finally:
+        trainer.close()
+
+
+# --- CLI ---------------------------------------------------------------------------------
+
+def _parse_value(text: str):
+    return yaml.safe_load(text)
+
+
+def _set_nested(d: dict, dotted: str, value) -> None:
+    keys = dotted.replace('-', '_').split('.')
+    cur = d
+    for k in keys[:-1]:
+        if cur.get(k) is None:
+            cur[k] = {}
+        cur = cur[k]
+    cur[keys[-1]] = value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog='rpe-train',
+        description='Train TD3/SAC with a replay strategy on a Gymnasium continuous-control '
+                    'task; writes config.yaml, eval.csv, train.csv, checkpoints/ into --out.')
+    ap.add_argument('--algo', choices=ALGORITHMS)
+    ap.add_argument('--buffer', choices=BUFFERS)
+    ap.add_argument('--env', help='Gymnasium id with a Box action space, e.g. Hopper-v5')
+    ap.add_argument('--steps', type=int, help='environment steps (paper: 1,000,000)')
+    ap.add_argument('--seed', type=int)
+    ap.add_argument('--out', help='run directory to create')
+    ap.add_argument('--eval-every', type=int, help='env steps between evaluations (10,000)')
+    ap.add_argument('--eval-episodes', type=int, help='episodes per evaluation (10)')
+    ap.add_argument('--start-steps', type=int, help='random warm-up steps before learning')
+    ap.add_argument('--buffer-size', type=int)
+    ap.add_argument('--updates-per-step', type=int)
+    ap.add_argument('--batch-size', type=int, help='agent.batch_size')
+    ap.add_argument('--checkpoint-every', type=int, help='env steps between checkpoints '
+                    '(taken at the next episode end; 0 = only none)')
+    ap.add_argument('--resume', metavar='DIR', help='continue the run in DIR from its latest '
+                    'checkpoint (DIR/config.yaml is used; only --steps may change)')
+    ap.add_argument('--config', metavar='FILE', help='YAML TrainConfig (flags override it)')
+    ap.add_argument('--set', action='append', default=[], metavar='KEY=VALUE',
+                    help='override any config key, e.g. agent.batch_size=64, replay.alpha=0.6')
+    ap.add_argument('--device', help="cpu | cuda | cuda:N | auto (agent.device)")
+    ap.add_argument('--threads', type=int, default=1, help='torch CPU threads (fixed for '
+                    'determinism; default 1)')
+    ap.add_argument('--no-progress', action='store_true', help='no progress bar')
+    return ap
+
+
+_FLAG_KEYS = {'algo': 'algo', 'buffer': 'buffer', 'env': 'env', 'steps': 'steps', 'seed': 'seed',
+              'eval_every': 'eval_every', 'eval_episodes': 'eval_episodes',
+              'start_steps': 'start_steps', 'buffer_size': 'buffer_size',
+              'updates_per_step': 'updates_per_step', 'checkpoint_every': 'checkpoint_every',
+              'batch_size': 'agent.batch_size', 'device': 'agent.device'}
+
+
+def config_from_args(args) -> tuple[TrainConfig, Path, bool]:
+    overrides = []
+    for flag, key in _FLAG_KEYS.items():
+        v = getattr(args, flag)
+        if v is not None:
+            overrides.append((key, v))
+    for item in args.set:
+        if '=' not in item:
+            raise SystemExit(f'rpe-train: --set expects KEY=VALUE, got {item!r}')
+        k, v = item.split('=', 1)
+        overrides.append((k.strip(), _parse_value(v)))
+    if args.resume:
+        out = Path(args.resume)
+        if args.out and Path(args.out).resolve() != out.resolve():
+            raise SystemExit('rpe-train: --resume DIR continues in DIR; do not pass another --out')
+        if args.config:
+            raise SystemExit('rpe-train: --resume uses DIR/config.yaml; do not pass --config')
+        base = config_from_run_dir(out).to_dict()
+        for key, v in overrides:
+            if key not in RESUMABLE_OVERRIDES + ('agent.device',):
+                cur = base
+                for part in key.split('.'):
+                    cur = cur.get(part) if isinstance(cur, dict) else None
+                if cur != v:
+                    raise SystemExit(f'rpe-train: cannot change {key} when resuming '
+                                     f'(run has {cur!r})')
+        resume = True
+    else:
+        if not args.out:
+            raise SystemExit('rpe-train: --out DIR is required (or --resume DIR)')
+        out = Path(args.out)
+        if args.config:
+            with open(args.config) as fh:
+                base = yaml.safe_load(fh) or {}
+            base.pop('meta', None)
+            base = TrainConfig.from_dict(base).to_dict()
+        else:
+            base = TrainConfig().to_dict()
+        resume = False
+    for key, v in overrides:
+        _set_nested(base, key, v)
+    try:
+        config = TrainConfig.from_dict(base)
+    except (ValueError, TypeError) as exc:
+        raise SystemExit(f'rpe-train: invalid configuration: {exc}')
+    return config, out, resume
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    config, out, resume = config_from_args(args)
+    try:
+        make_env(config.env).close()   # fail early and clearly on a bad env id
+    except ValueError as exc:
+        print(f'rpe-train: {exc}', file=sys.stderr)
+        return 2
+    try:
+        summary = train(config, out, resume=resume, progress=not args.no_progress,
+                        threads=args.threads)
+    except (FileExistsError, ValueError) as exc:
+        print(f'rpe-train: {exc}', file=sys.stderr)
+        return 2
+    if summary['interrupted']:
+        return 130
+    fr = summary['final_return_mean']
+    print(f"rpe-train: {config.algo}/{config.buffer} on {config.env} seed {config.seed}: "
+          f"{summary['steps']} steps, {summary['updates']} updates, {summary['evaluations']} "
+          f"evaluations, final return {fr:.2f}, last-10 mean "
+          f"{summary['last10_return_mean']:.2f}, {summary['wall_time']:.0f} s -> {out}")
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
