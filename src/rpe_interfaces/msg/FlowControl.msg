@@ -1,5 +1,5 @@
 # Published by the replay node whenever its counters move: the rate limiter's state.
-# A sim node may send a transition while inserts + (its own sends since this message)
+# A sim node may send a transition while inserts + (its own transitions in flight)
 # < allowed_inserts; the learner may sample while sampling_allowed is true.
 # (Reverb's SampleToInsertRatio: min_size_to_sample, samples_per_insert, error_buffer.)
 std_msgs/Header header
@@ -8,3 +8,7 @@ uint64 allowed_inserts     # stored transitions the limiter allows before sims m
 uint64 batches_served
 bool sampling_allowed
 float32 samples_per_insert # target: batches per inserted transition (1 = paper)
+# Per-sim receipt counts, so each sim knows how many of its own messages are still in
+# flight: sim_inserts[i] transitions received so far from sim_ids[i].
+string[] sim_ids
+uint64[] sim_inserts

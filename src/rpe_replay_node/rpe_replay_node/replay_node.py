@@ -24,6 +24,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rpe_core import wire
+from rpe_core.replay.api import TransitionBatch
 from rpe_core.replay.buffer import ReplayBuffer
 from rpe_core.replay.rate_limiter import SampleToInsertRatio
 from rpe_core.replay.strategies import STRATEGY_NAMES
@@ -33,6 +34,7 @@ from rpe_interfaces.srv import SampleBatch
 from rpe_replay_node import graph
 
 Response = SampleBatch.Response
+_FIELDS = ('obs', 'action', 'reward', 'next_obs', 'terminated', 'truncated')
 
 
 def env_dims(env_id: str) -> tuple[int, int]:
@@ -80,6 +82,9 @@ class ReplayNode(Node):
         self.stale_updates = 0
         self.rejected_updates = 0
         self.last_rejection = ''
+        self.sim_inserts: collections.Counter = collections.Counter()
+        self.staged: collections.deque[TransitionBatch] = collections.deque()
+        self.staged_count = 0
         self._rate_mark = (time.monotonic(), 0, 0)
         self._last_flow = None
 
@@ -173,13 +178,41 @@ class ReplayNode(Node):
             batch = wire.read_transitions(msg, obs_dim=storage.obs_dim,
                                           act_dim=storage.act_dim,
                                           env_id=self.env_id or None)
-            self.buffer.add(batch.obs, batch.action, batch.reward, batch.next_obs,
-                            batch.terminated, batch.truncated)
+            self.staged.append(batch)
+            self.staged_count += len(batch)
+            self._store_staged()
         except ValueError as exc:  # WireError is a ValueError; so are buffer checks
             self._reject(getattr(exc, 'reason', 'invalid'), str(exc), 'transitions',
                          count=max(int(getattr(msg, 'count', 1)), 1))
+            # Still acknowledged: the sim must not wait for transitions that never count.
+            self.sim_inserts[msg.sim_id] += max(int(getattr(msg, 'count', 1)), 1)
+            self.publish_flow(force=True)
             return
+        self.sim_inserts[msg.sim_id] += len(batch)
         self.publish_flow()
+
+    def _store_staged(self) -> None:
+        """Move staged transitions into the buffer as far as the limiter allows.
+
+        Transitions that arrive beyond the limiter's allowance (sims can overshoot by what
+        they have in flight) wait here, received but not yet sampleable, so the ratio of
+        batches to *stored* transitions holds exactly; nothing is dropped.
+        """
+        allowed = self.limiter.allowed_inserts(self.batches_served)
+        while self.staged:
+            room = allowed - self.buffer.inserts
+            if room <= 0:
+                return
+            batch = self.staged[0]
+            if len(batch) > room:  # store the part that fits, keep the rest staged
+                head = TransitionBatch(*(getattr(batch, f)[:room] for f in _FIELDS))
+                self.staged[0] = TransitionBatch(*(getattr(batch, f)[room:] for f in _FIELDS))
+                batch = head
+            else:
+                self.staged.popleft()
+            self.buffer.add(batch.obs, batch.action, batch.reward, batch.next_obs,
+                            batch.terminated, batch.truncated)
+            self.staged_count -= len(batch)
 
     def on_sample(self, request, response):
         inserts = self.buffer.inserts if self.buffer else 0
@@ -211,6 +244,7 @@ class ReplayNode(Node):
             return self._error(response, Response.INTERNAL_ERROR, f'sampling failed: {exc}')
         self.batches_served += 1
         self.sampled_rows += size
+        self._store_staged()
         self.publish_flow()
         return response
 
@@ -240,7 +274,8 @@ class ReplayNode(Node):
 
     # ------------------------------------------------------------------ publishing
     def publish_flow(self, force: bool = False) -> None:
-        inserts = self.buffer.inserts if self.buffer else 0
+        stored = self.buffer.inserts if self.buffer else 0
+        inserts = stored + self.staged_count   # received: what the sims must account for
         state = (inserts, self.batches_served)
         if state == self._last_flow and not force:
             return
@@ -250,8 +285,10 @@ class ReplayNode(Node):
         msg.inserts = inserts
         msg.allowed_inserts = self.limiter.allowed_inserts(self.batches_served)
         msg.batches_served = self.batches_served
-        msg.sampling_allowed = self.limiter.can_sample(inserts, self.batches_served)
+        msg.sampling_allowed = self.limiter.can_sample(stored, self.batches_served)
         msg.samples_per_insert = self.limiter.samples_per_insert
+        msg.sim_ids = list(self.sim_inserts.keys())
+        msg.sim_inserts = list(self.sim_inserts.values())
         self.flow_pub.publish(msg)
 
     def publish_stats(self) -> None:
@@ -300,7 +337,7 @@ class ReplayNode(Node):
         else:
             status.level, status.message = DiagnosticStatus.OK, 'serving'
         values = {'strategy': stats.strategy, 'size': stats.size, 'inserts': stats.inserts,
-                  'batches_served': stats.batches_served,
+                  'batches_served': stats.batches_served, 'staged': self.staged_count,
                   'sample_insert_ratio': f'{stats.sample_insert_ratio:.4f}',
                   'rate_limited_requests': self.rate_limited_requests,
                   'rejected_transitions': stats.rejected_transitions,

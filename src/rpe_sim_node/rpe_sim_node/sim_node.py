@@ -67,7 +67,8 @@ class SimNode(Node):
         self.rejected_policies = 0
         self.last_rejection = ''
         self.flow: FlowControl | None = None
-        self.sent_since_flow = 0
+        self.sent = 0            # transitions this sim has published
+        self.acknowledged = 0    # of those, received by the replay (from replay/flow)
         self.steps = 0
         self.episodes = 0
         self.ep_return, self.ep_len = 0.0, 0
@@ -111,7 +112,10 @@ class SimNode(Node):
 
     def on_flow(self, msg: FlowControl) -> None:
         self.flow = msg
-        self.sent_since_flow = 0
+        try:
+            self.acknowledged = int(msg.sim_inserts[list(msg.sim_ids).index(self.sim_id)])
+        except ValueError:
+            self.acknowledged = 0
 
     def may_step(self) -> bool:
         """Back-pressure: step only while the replay's limiter allows more inserts."""
@@ -120,8 +124,11 @@ class SimNode(Node):
             return False
         if self.flow is None:
             return True
-        return self.flow.inserts + self.sent_since_flow + len(self._pending) < \
-            self.flow.allowed_inserts
+        # Other sims' transitions in flight are invisible here: assume each of the n sims
+        # has as many in flight as this one, so that together they stay within the limit.
+        n_sims = max(1, len(self.flow.sim_ids))
+        in_flight = self.sent - self.acknowledged + len(self._pending)
+        return self.flow.inserts + n_sims * (in_flight + 1) <= self.flow.allowed_inserts
 
     # ------------------------------------------------------------------ acting
     def act(self) -> np.ndarray:
@@ -167,7 +174,7 @@ class SimNode(Node):
                               policy_version=self.policy.version if self.policy else 0,
                               episode_id=ep, step_index=idx)
         self.transitions_pub.publish(msg)
-        self.sent_since_flow += len(self._pending)
+        self.sent += len(self._pending)
         self._pending.clear()
 
     # ------------------------------------------------------------------ outputs

@@ -1,0 +1,228 @@
+"""The training graph end to end: sim, replay and learner nodes in real processes over DDS."""
+from __future__ import annotations
+
+import csv
+import math
+import signal
+import subprocess
+
+import numpy as np
+import pytest
+import yaml
+
+pytestmark = pytest.mark.graph
+
+HOPPER_OBS, HOPPER_ACT = 11, 3
+
+
+def read_csv(path):
+    with open(path, newline='') as fh:
+        return list(csv.DictReader(fh))
+
+
+def replay_cmd(**params):
+    base = {'env_id': 'Hopper-v5', 'capacity': 50_000, 'min_size_to_sample': 300,
+            'stats_period': 0.25}
+    base.update(params)
+    return ['ros2', 'run', 'rpe_replay_node', 'replay', '--ros-args'] + _params(base)
+
+
+def sim_cmd(name='sim', **params):
+    base = {'env_id': 'Hopper-v5', 'start_steps': 300, 'eval_every': 0, 'stats_period': 0.25}
+    base.update(params)
+    return ['ros2', 'run', 'rpe_sim_node', 'sim', '--ros-args', '-r', f'__node:={name}'] + \
+        _params(base)
+
+
+def learner_cmd(config_file, **params):
+    base = {'config_file': str(config_file), 'stats_period': 0.25}
+    base.update(params)
+    return ['ros2', 'run', 'rpe_learner_node', 'learner', '--ros-args'] + _params(base)
+
+
+def _params(d):
+    out = []
+    for k, v in d.items():
+        if isinstance(v, bool):
+            v = 'true' if v else 'false'
+        out += ['-p', f'{k}:={v}']
+    return out
+
+
+@pytest.fixture
+def small_config(tmp_path):
+    """A TrainConfig file with small networks and batches (learner reads it)."""
+    path = tmp_path / 'config.yaml'
+    path.write_text(yaml.safe_dump({
+        'algo': 'td3', 'buffer': 'rpe', 'env': 'Hopper-v5', 'seed': 0, 'start_steps': 300,
+        'agent': {'batch_size': 64, 'hidden': [64, 64]}}))
+    return path
+
+
+def test_train_command_end_to_end(spawn, tmp_path, listener):
+    """`ros2 run rpe_learner_node train` runs the stack and writes rpe-train's run files;
+    `ros2 topic echo` shows statistics while it runs."""
+    from rpe_interfaces.msg import TrainingStats
+    from rpe_replay_node import graph
+
+    out = tmp_path / 'run'
+    proc = spawn(['ros2', 'run', 'rpe_learner_node', 'train', '--algo', 'td3', '--buffer', 'rpe',
+                  '--env', 'Hopper-v5', '--steps', '2000', '--start-steps', '500',
+                  '--eval-every', '1000', '--eval-episodes', '2', '--seed', '3',
+                  '--out', str(out), '--no-record', '--no-progress',
+                  '--set', 'agent.batch_size=64', '--set', 'agent.hidden=[64,64]'],
+                 name='train')
+    listener.watch(TrainingStats, graph.LEARNER_STATS)
+    listener.spin_until(lambda: graph.LEARNER_STATS in listener.latest and
+                        listener.latest[graph.LEARNER_STATS].updates > 0, 240,
+                        'learner statistics with updates > 0')
+    echo = subprocess.run(['ros2', 'topic', 'echo', '/learner/stats', '--once'],
+                          capture_output=True, text=True, timeout=60)
+    assert echo.returncode == 0, echo.stderr
+    assert 'critic_loss:' in echo.stdout and 'strategy: rpe' in echo.stdout, echo.stdout
+    assert proc.popen.wait(300) == 0, proc.log()[-3000:]
+
+    config = yaml.safe_load((out / 'config.yaml').read_text())
+    assert config['algo'] == 'td3' and config['buffer'] == 'rpe' and config['seed'] == 3
+    assert config['agent']['batch_size'] == 64 and config['meta']['mode'] == 'ros2-stack'
+    evals = read_csv(out / 'eval.csv')
+    assert [int(r['step']) for r in evals] == [1000, 2000], evals
+    assert all(math.isfinite(float(r['return_mean'])) for r in evals)
+    assert int(evals[-1]['updates']) > 0
+    train = read_csv(out / 'train.csv')
+    assert train and all(math.isfinite(float(r['critic_loss'])) for r in train)
+    assert (out / 'checkpoints' / 'learner' / 'learner.pt').exists()
+    summary = yaml.safe_load((out / 'summary.json').read_text())
+    assert summary['steps'] == 2000 and summary['evaluations'] == 2
+
+
+def test_two_sims_feed_one_replay_and_ratio_holds(spawn, small_config, listener):
+    """Two sims (own names and seeds) feed one replay; the sample-to-insert ratio stays
+    within the limiter's stated tolerance."""
+    from rpe_interfaces.msg import ReplayStats, SimStats, TrainingStats
+    from rpe_replay_node import graph
+
+    error_buffer, in_flight = 10.0, 4
+    spawn(replay_cmd(error_buffer=error_buffer), name='replay')
+    spawn(sim_cmd('sim_a', seed=1), name='sim_a')
+    spawn(sim_cmd('sim_b', seed=2), name='sim_b')
+    spawn(learner_cmd(small_config, requests_in_flight=in_flight), name='learner')
+    listener.watch(ReplayStats, graph.REPLAY_STATS)
+    listener.watch(SimStats, graph.SIM_STATS)
+    listener.watch(TrainingStats, graph.LEARNER_STATS)
+    listener.spin_until(lambda: graph.REPLAY_STATS in listener.latest and
+                        listener.latest[graph.REPLAY_STATS].batches_served >= 400, 240,
+                        '400 batches served')
+    sims = {m.sim_id for m in listener.history.get(graph.SIM_STATS, []) if m.env_steps > 0}
+    assert sims == {'/sim_a', '/sim_b'}, sims
+    for stats in listener.history[graph.REPLAY_STATS]:
+        learning_inserts = int(stats.inserts) - 300
+        if learning_inserts <= 0:
+            continue
+        # |batches - ratio * inserts| <= error_buffer, plus what is in flight: the
+        # learner's requests and one message per sim (K = 1) sent before the flow update.
+        slack = error_buffer + in_flight + 2 + 1
+        assert abs(int(stats.batches_served) - learning_inserts) <= slack, (
+            stats.batches_served, stats.inserts)
+    final = listener.latest[graph.REPLAY_STATS]
+    assert abs(final.sample_insert_ratio - 1.0) <= (error_buffer + 7) / (final.inserts - 300)
+
+
+def test_learner_restart_resumes_with_buffer_intact(spawn, small_config, listener, tmp_path):
+    """Kill the learner mid-run (SIGKILL), restart it with resume:=true: it continues from
+    its checkpoint and the replay buffer keeps everything it had."""
+    from rpe_interfaces.msg import ReplayStats, TrainingStats
+    from rpe_replay_node import graph
+
+    ckpt = tmp_path / 'ckpt'
+    spawn(replay_cmd(), name='replay')
+    spawn(sim_cmd(), name='sim')
+    learner = spawn(learner_cmd(small_config, checkpoint_dir=str(ckpt), checkpoint_every=100),
+                    name='learner')
+    listener.watch(ReplayStats, graph.REPLAY_STATS)
+    listener.watch(TrainingStats, graph.LEARNER_STATS)
+    listener.spin_until(lambda: graph.LEARNER_STATS in listener.latest and
+                        listener.latest[graph.LEARNER_STATS].updates >= 250, 240,
+                        '250 learner updates')
+    learner.stop(signal.SIGKILL)
+    assert (ckpt / 'learner.pt').exists()
+    import torch
+    saved = torch.load(ckpt / 'learner.pt', weights_only=True)
+    saved_updates = int(saved['agent']['updates'])
+    assert saved_updates >= 200 and saved_updates % 100 == 0
+    listener.spin_for(1.0)
+    size_before = listener.latest[graph.REPLAY_STATS].size
+    assert size_before >= 300
+
+    listener.latest.pop(graph.LEARNER_STATS)
+    spawn(learner_cmd(small_config, checkpoint_dir=str(ckpt), checkpoint_every=100,
+                      resume=True), name='learner2')
+    listener.spin_until(lambda: graph.LEARNER_STATS in listener.latest and
+                        listener.latest[graph.LEARNER_STATS].updates > saved_updates + 50, 240,
+                        'the restarted learner to continue')
+    stats = listener.latest[graph.REPLAY_STATS]
+    assert stats.size >= size_before          # nothing lost, still growing
+    first = [m for m in listener.history[graph.LEARNER_STATS]
+             if m.header.stamp.sec > 0][-1]
+    assert first.updates > saved_updates
+
+
+def test_bad_inputs_are_rejected_and_counted_while_training_continues(
+        spawn, small_config, listener, ros_context):
+    """Malformed transitions (wrong dims, NaN) and bad service requests are rejected with
+    a reason, counted on replay/stats, and the graph keeps training."""
+    import rclpy
+    from rpe_interfaces.msg import ReplayStats, TrainingStats, Transitions
+    from rpe_interfaces.srv import SampleBatch
+    from rpe_replay_node import graph
+
+    spawn(replay_cmd(max_batch_size=1024), name='replay')
+    spawn(sim_cmd(), name='sim')
+    spawn(learner_cmd(small_config), name='learner')
+    listener.watch(ReplayStats, graph.REPLAY_STATS)
+    listener.watch(TrainingStats, graph.LEARNER_STATS)
+    listener.spin_until(lambda: graph.LEARNER_STATS in listener.latest and
+                        listener.latest[graph.LEARNER_STATS].updates > 20, 240, 'training')
+    updates_before = listener.latest[graph.LEARNER_STATS].updates
+
+    node = listener.node
+    pub = node.create_publisher(Transitions, graph.TRANSITIONS, graph.TRANSITIONS_QOS)
+
+    def transitions(obs_dim, reward):
+        m = Transitions()
+        m.env_id, m.sim_id, m.count = 'Hopper-v5', 'bad_sim', 1
+        m.obs_dim, m.act_dim = obs_dim, HOPPER_ACT
+        m.episode_id, m.step_index = np.zeros(1, np.uint64), np.zeros(1, np.uint32)
+        m.obs = np.zeros(obs_dim, np.float32)
+        m.next_obs = np.zeros(obs_dim, np.float32)
+        m.action = np.zeros(HOPPER_ACT, np.float32)
+        m.reward = np.array([reward], np.float32)
+        m.terminated, m.truncated = np.zeros(1, np.uint8), np.zeros(1, np.uint8)
+        return m
+
+    listener.spin_until(lambda: pub.get_subscription_count() > 0, 30, 'replay subscription')
+    pub.publish(transitions(HOPPER_OBS + 2, 0.0))      # wrong dims
+    pub.publish(transitions(HOPPER_OBS, float('nan')))  # NaN reward
+    bad_lengths = transitions(HOPPER_OBS, 0.0)
+    bad_lengths.obs = np.zeros(HOPPER_OBS - 1, np.float32)  # says 11, carries 10
+    pub.publish(bad_lengths)
+
+    client = node.create_client(SampleBatch, graph.SAMPLE_BATCH)
+    assert client.wait_for_service(timeout_sec=30)
+    for size in (0, 5000):
+        future = client.call_async(SampleBatch.Request(batch_size=size))
+        rclpy.spin_until_future_complete(node, future, executor=listener.executor,
+                                         timeout_sec=30)
+        assert future.result().status == SampleBatch.Response.BAD_SIZE, future.result().message
+        assert 'batch_size' in future.result().message
+    good = client.call_async(SampleBatch.Request(batch_size=8))
+    rclpy.spin_until_future_complete(node, good, executor=listener.executor, timeout_sec=30)
+    assert good.result().status in (SampleBatch.Response.OK, SampleBatch.Response.RATE_LIMITED)
+
+    listener.spin_until(lambda: listener.latest[graph.REPLAY_STATS].rejected_transitions >= 3
+                        and listener.latest[graph.REPLAY_STATS].rejected_requests >= 2, 30,
+                        'the rejections to be counted')
+    stats = listener.latest[graph.REPLAY_STATS]
+    assert stats.last_rejection  # a reason is reported
+    listener.spin_until(lambda: listener.latest[graph.LEARNER_STATS].updates >
+                        updates_before + 50, 120, 'training to continue')
