@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 
 import numpy as np
@@ -102,7 +103,8 @@ def main() -> None:
     baseline = bench_cpprb(args.capacity, max(200, args.reps // 2), rng)
 
     print(f'replay core: sample {BATCH} + update {BATCH}, capacity {args.capacity:,}, '
-          f'obs {OBS_DIM}, act {ACT_DIM} (median us)')
+          f'obs {OBS_DIM}, act {ACT_DIM} (median us; load avg {os.getloadavg()[0]:.1f} '
+          f'on {os.cpu_count()} cpus)')
     print(f'{"strategy":<10} {"idx+w+upd":>10} {"full":>10}')
     for name, (core, full) in rows.items():
         note = '  (LA3P: 256 critic + 256 actor rows)' if name == 'la3p' else ''

@@ -152,7 +152,7 @@ def test_save_load_round_trip(name, tmp_path):
     b.add(**batch(10, start=100))                       # wrapped
     s = b.sample(6, rng)
     b.update_priorities(s.indices, rng.uniform(1, 2, s.indices.size), s.generation)
-    path = tmp_path / 'replay.npz'
+    path = tmp_path / 'replay.ckpt'                    # saved at exactly this path
     b.save(path)
     with np.load(path, allow_pickle=False) as f:        # plain arrays only, no pickle
         assert all(f[k].dtype != object for k in f.files)

@@ -117,7 +117,9 @@ class ReplayBuffer:
         self.strategy.load_state_dict(_sub(state, 'strategy/'))
 
     def save(self, path) -> None:
-        np.savez(path, **self.state_dict())
+        """np.savez to exactly ``path`` (through a file object, so no '.npz' is appended)."""
+        with open(path, 'wb') as f:
+            np.savez(f, **self.state_dict())
 
     def load(self, path) -> None:
         with np.load(path, allow_pickle=False) as f:
