@@ -238,6 +238,8 @@ class Trainer:
         s = ckpt.state
         saved = TrainConfig.from_dict(s['config']).to_dict()
         mine = self.config.to_dict()
+        for d in (saved, mine):          # the device may change (not bit-exact across devices)
+            d['agent'] = {k: v for k, v in d['agent'].items() if k != 'device'}
         diff = sorted(k for k in mine if k not in RESUMABLE_OVERRIDES and mine[k] != saved.get(k))
         if diff:
             raise ValueError(f'cannot resume {self.out}: config differs from the checkpoint in '
@@ -487,7 +489,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument('--updates-per-step', type=int)
     ap.add_argument('--batch-size', type=int, help='agent.batch_size')
     ap.add_argument('--checkpoint-every', type=int, help='env steps between checkpoints '
-                    '(taken at the next episode end; 0 = only none)')
+                    '(taken at the next episode end, and at the end of the run; 0 = none)')
     ap.add_argument('--resume', metavar='DIR', help='continue the run in DIR from its latest '
                     'checkpoint (DIR/config.yaml is used; only --steps may change)')
     ap.add_argument('--config', metavar='FILE', help='YAML TrainConfig (flags override it)')
