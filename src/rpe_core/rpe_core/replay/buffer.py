@@ -85,10 +85,12 @@ class ReplayBuffer:
         if not (valid.all() and idx.min() >= 0 and idx.max() < self.storage.size):
             valid &= (idx >= 0) & (idx < self.storage.size)
             idx, pri = idx[valid], pri[valid]
-        stale = self.storage.write_stamp[idx] > generation
-        n_stale = int(np.count_nonzero(stale))
-        if n_stale:
-            idx, pri = idx[~stale], pri[~stale]
+        n_stale = 0
+        if self.storage.inserts > generation:     # nothing written since: nothing stale
+            stale = self.storage.write_stamp[idx] > generation
+            n_stale = int(np.count_nonzero(stale))
+            if n_stale:
+                idx, pri = idx[~stale], pri[~stale]
         if idx.size and self.strategy.prioritised:
             self.strategy.update_priorities(idx, pri)
         return int(idx.size), n_stale

@@ -196,4 +196,7 @@ def _last_write_wins(idx: np.ndarray, val: np.ndarray):
     keep = np.empty(idx.size, dtype=bool)
     keep[-1] = True
     np.not_equal(idx[1:], idx[:-1], out=keep[:-1])
-    return idx[keep], val[order][keep]
+    val = val[order]
+    if keep.all():
+        return idx, val
+    return idx[keep], val[keep]
