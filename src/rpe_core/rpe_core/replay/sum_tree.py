@@ -54,7 +54,9 @@ class SumTree:
         self._levels = [np.zeros(s, dtype=np.float64) for s in reversed(sizes)]
         self._blocks = [lvl.reshape(-1, branching) for lvl in self._levels[1:]]
         self._ones = np.ones(branching, dtype=np.float64)
-        self._ones_k1 = np.ones(branching + 1, dtype=np.float64)
+        # Counts inclusive prefix sums 1..K-1 of a (B, K+1) prefix row (see _descend).
+        self._count_weights = np.ones(branching + 1, dtype=np.float64)
+        self._count_weights[[0, -1]] = 0.0
         # rows @ tri = (0, inclusive prefix sums) per row: tri[i, j + 1] = 1 for i <= j.
         self._tri = np.zeros((branching, branching + 1), dtype=np.float64)
         self._tri[:, 1:] = np.triu(np.ones((branching, branching)))
@@ -150,24 +152,23 @@ class SumTree:
         return idx, values, total
 
     def _descend(self, u: np.ndarray) -> np.ndarray:
-        cs = self._top_cumsum
-        top_n = self._levels[0].size
-        # Top: global search on the cumulative sums; side='right' skips zero-valued nodes.
-        node = np.searchsorted(cs, u, side='right') - 1
-        np.minimum(node, top_n - 1, out=node)
-        u = u - np.take(cs, node)
+        """Leaf index for each target u in [0, total); needs ``_top_cumsum`` up to date.
+
+        At every level the child is the number of inclusive prefix sums <= u, counted over
+        all children but the last: that is the first child whose prefix exceeds u (never a
+        zero-valued child), and is at most K-1 even if rounding puts u past the row's sum.
+        """
+        cs = self._top_cumsum                    # (0, inclusive prefix sums of the top)
+        node = np.searchsorted(cs[1:-1], u, side='right')
         k = self.branching
-        base = np.arange(u.size) * (k + 1)
-        for blocks in self._blocks:
+        for depth, blocks in enumerate(self._blocks):
+            u = u - np.take(cs, node) if depth == 0 else u - np.take(prefix, base + child)
             rows = np.take(blocks, node, axis=0)            # (B, K) children
-            prefix = rows @ self._tri                       # (B, K+1): 0, then inclusive sums
-            # child = number of inclusive sums <= u: the first child whose sum exceeds u,
-            # which is never a zero-valued child.
-            child = ((prefix <= u[:, None]) @ self._ones_k1).astype(np.int64)
-            child -= 1
-            np.minimum(child, k - 1, out=child)
-            u = u - np.take(prefix, base + child)
+            prefix = rows @ self._tri                       # (B, K+1): 0, inclusive sums
+            child = ((prefix <= u[:, None]) @ self._count_weights).astype(np.int64)
             node = node * k + child
+            if depth == 0:
+                base = np.arange(u.size) * (k + 1)
         return node
 
     # ------------------------------------------------------------------ checkpoint
