@@ -49,7 +49,7 @@ class SumTree:
         n_leaves = max(_next_pow2(capacity), branching)
         # levels[0] is the top (<= top_max nodes), levels[-1] the leaves.
         sizes = [n_leaves]
-        while sizes[-1] > top_max:
+        while sizes[-1] > top_max and sizes[-1] % branching == 0:
             sizes.append(sizes[-1] // branching)
         self._levels = [np.zeros(s, dtype=np.float64) for s in reversed(sizes)]
         self._blocks = [lvl.reshape(-1, branching) for lvl in self._levels[1:]]
