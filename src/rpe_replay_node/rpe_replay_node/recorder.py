@@ -16,7 +16,7 @@ Parameters
   chunk_size        uncompressed bytes per chunk (default 1 MiB)
   flush_period      s: a chunk older than this is closed and flushed, so that a kill -9
                     loses at most this much (default 1.0)
-  discovery_period  s (default 1.0)
+  discovery_period  s (default 0.25)
 
 Finalises the bag (summary, metadata.yaml) on SIGINT/SIGTERM. After a kill -9 the bag is
 readable up to its last flushed chunk; ``bag_tool recover BAG`` writes a complete copy.
@@ -77,7 +77,7 @@ class Recorder(Node):
         self.declare_parameter('compression', 'zstd')
         self.declare_parameter('chunk_size', 1 << 20)
         self.declare_parameter('flush_period', 1.0)
-        self.declare_parameter('discovery_period', 1.0)
+        self.declare_parameter('discovery_period', 0.25)
         self.declare_parameter("queue_depth", 10000)
         gp = self.get_parameter
         out = gp('output').value or str(default_output())
