@@ -8,6 +8,8 @@ off the wire is checked here (dimensions, lengths, finiteness) and a bad message
 """
 from __future__ import annotations
 
+import array
+
 import numpy as np
 
 from rpe_core.policy import PolicyParameters
@@ -21,6 +23,23 @@ class WireError(ValueError):
         super().__init__(f'{reason}: {detail}')
         self.reason = reason
         self.detail = detail
+
+
+def _array(typecode: str, dtype, values):
+    """numpy -> array.array: rclpy copies an array.array of the field's typecode in one
+    memcpy, but checks a numpy array element by element (12.7 ms vs 0.03 ms for the
+    72k floats of a TD3 actor, measured here)."""
+    a = array.array(typecode)
+    a.frombytes(np.ascontiguousarray(values, dtype=dtype).tobytes())
+    return a
+
+
+def _a_f32(values):
+    return _array('f', np.float32, values)
+
+
+def _a_u8(values):
+    return _array('B', np.uint8, values)
 
 
 def _f32(field) -> np.ndarray:
@@ -50,14 +69,14 @@ def fill_transitions(msg, batch: TransitionBatch, *, env_id: str, sim_id: str,
     msg.act_dim = int(batch.action.shape[1])
     msg.count = int(k)
     msg.policy_version = int(policy_version)
-    msg.episode_id = np.asarray(episode_id, dtype=np.uint64).reshape(k)
-    msg.step_index = np.asarray(step_index, dtype=np.uint32).reshape(k)
-    msg.obs = np.ascontiguousarray(batch.obs, dtype=np.float32).ravel()
-    msg.action = np.ascontiguousarray(batch.action, dtype=np.float32).ravel()
-    msg.reward = np.ascontiguousarray(batch.reward, dtype=np.float32).ravel()
-    msg.next_obs = np.ascontiguousarray(batch.next_obs, dtype=np.float32).ravel()
-    msg.terminated = np.asarray(batch.terminated, dtype=np.uint8).ravel()
-    msg.truncated = np.asarray(batch.truncated, dtype=np.uint8).ravel()
+    msg.episode_id = _array('Q', np.uint64, np.asarray(episode_id).reshape(k))
+    msg.step_index = _array('I', np.uint32, np.asarray(step_index).reshape(k))
+    msg.obs = _a_f32(batch.obs)
+    msg.action = _a_f32(batch.action)
+    msg.reward = _a_f32(batch.reward)
+    msg.next_obs = _a_f32(batch.next_obs)
+    msg.terminated = _a_u8(batch.terminated)
+    msg.truncated = _a_u8(batch.truncated)
     return msg
 
 
@@ -104,15 +123,15 @@ def fill_sample_response(response, batch: SampledBatch):
     response.count = len(data)
     response.obs_dim = int(data.obs.shape[1])
     response.act_dim = int(data.action.shape[1])
-    response.indices = np.asarray(batch.indices, dtype=np.int64)
-    response.weights = np.asarray(batch.weights, dtype=np.float32)
-    response.roles = np.asarray(batch.roles, dtype=np.uint8)
-    response.obs = data.obs.ravel()
-    response.action = data.action.ravel()
-    response.reward = data.reward
-    response.next_obs = data.next_obs.ravel()
-    response.terminated = (data.terminated != 0).astype(np.uint8)
-    response.truncated = (data.truncated != 0).astype(np.uint8)
+    response.indices = _array('q', np.int64, batch.indices)
+    response.weights = _a_f32(batch.weights)
+    response.roles = _a_u8(batch.roles)
+    response.obs = _a_f32(data.obs)
+    response.action = _a_f32(data.action)
+    response.reward = _a_f32(data.reward)
+    response.next_obs = _a_f32(data.next_obs)
+    response.terminated = _a_u8(data.terminated != 0)
+    response.truncated = _a_u8(data.truncated != 0)
     return response
 
 
@@ -146,8 +165,8 @@ def read_sample_response(response) -> SampledBatch:
 def fill_priority_update(msg, *, strategy: str, generation: int, indices, priorities):
     msg.strategy = strategy
     msg.generation = int(generation)
-    msg.indices = np.asarray(indices, dtype=np.int64).ravel()
-    msg.priorities = np.asarray(priorities, dtype=np.float32).ravel()
+    msg.indices = _array('q', np.int64, np.asarray(indices).ravel())
+    msg.priorities = _a_f32(np.asarray(priorities).ravel())
     return msg
 
 
@@ -174,7 +193,7 @@ def fill_policy(msg, params: PolicyParameters, *, env_id: str, updates: int):
     msg.names = list(params.names)
     msg.shape_ranks = [len(s) for s in params.shapes]
     msg.shape_dims = [int(d) for s in params.shapes for d in s]
-    msg.data = np.asarray(params.data, dtype=np.float32)
+    msg.data = _a_f32(params.data)
     msg.log_std_min = float(params.log_std_min)
     msg.log_std_max = float(params.log_std_max)
     return msg

@@ -38,7 +38,7 @@ from rpe_core.agents import SACAgent, TD3Agent
 from rpe_core.config import AgentConfig, TrainConfig
 from rpe_core.envs import get_env_spec
 from rpe_core.replay.strategies import make_strategy
-from rpe_interfaces.msg import FlowControl, PolicyParameters, PriorityUpdate, TrainingStats
+from rpe_interfaces.msg import PolicyParameters, PriorityUpdate, TrainingStats
 from rpe_interfaces.srv import SampleBatch
 from rpe_replay_node import graph
 
@@ -100,7 +100,6 @@ class LearnerNode(Node):
                                seed=self.config.seed)
         self.batch_size = self.config.agent.batch_size
         self.policy_version = 0
-        self.flow: FlowControl | None = None
         self.backoff_until = 0.0
         self.failed = collections.Counter()
         self.inflight: collections.deque = collections.deque()
@@ -120,7 +119,6 @@ class LearnerNode(Node):
                                                graph.STATS_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, graph.DIAGNOSTICS,
                                               graph.STATS_QOS)
-        self.create_subscription(FlowControl, graph.FLOW, self.on_flow, graph.LATCHED_QOS)
         self.create_timer(p['stats_period'], self.publish_stats)
         self.publish_policy()
         self.get_logger().info(
@@ -152,11 +150,6 @@ class LearnerNode(Node):
                                f'policy v{self.policy_version}')
 
     # ------------------------------------------------------------------ graph I/O
-    def on_flow(self, msg: FlowControl) -> None:
-        self.flow = msg
-        if msg.sampling_allowed:
-            self.backoff_until = 0.0
-
     def publish_policy(self) -> None:
         self.policy_version += 1
         msg = PolicyParameters()
@@ -208,7 +201,7 @@ class LearnerNode(Node):
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.algorithm, msg.strategy = self.config.algo, self.config.buffer
         msg.updates = self.agent.updates
-        msg.env_steps = self.flow.inserts if self.flow else 0
+        msg.env_steps = self.last_generation   # replay inserts when the last batch was drawn
         msg.policy_version = self.policy_version
         msg.critic_loss, msg.actor_loss = mean('critic_loss'), mean('actor_loss')
         msg.q_loss, msg.reward_loss = mean('q_loss'), mean('reward_loss')
@@ -260,8 +253,9 @@ class LearnerNode(Node):
                 self.failed[_STATUS.get(response.status, 'error')] += 1
                 if response.status in (SampleBatch.Response.RATE_LIMITED,
                                        SampleBatch.Response.NOT_READY):
-                    # Wait for the replay to say sampling is allowed again (or 50 ms).
-                    self.backoff_until = time.monotonic() + 0.05
+                    # The limiter frees a batch per insert: retry soon. (No flow
+                    # subscription here: its callbacks would cost the update loop more.)
+                    self.backoff_until = time.monotonic() + 0.002
                 else:
                     self.get_logger().warning(f'sample request failed: {response.message}',
                                               throttle_duration_sec=2.0)

@@ -29,7 +29,7 @@ from rclpy.node import Node
 from rpe_core.envs import EVAL_SEED_OFFSET, get_env_spec
 from rpe_core.run_dir import RunDir
 from rpe_core.trainer import build_parser, config_from_args
-from rpe_interfaces.msg import EvaluationResult, FlowControl, ReplayStats, TrainingStats
+from rpe_interfaces.msg import EvaluationResult, ReplayStats, TrainingStats
 from rpe_replay_node import graph
 
 LOG_EVERY = 1000   # env steps between train.csv rows (as rpe-train)
@@ -87,14 +87,12 @@ class Monitor(Node):
         super().__init__('train_monitor')
         self.run = run
         self.sims = sims
-        self.flow: FlowControl | None = None
         self.replay: ReplayStats | None = None
         self.learner: TrainingStats | None = None
         self.evaluations: list[EvaluationResult] = []
         self.last_eval = None
         self.create_subscription(EvaluationResult, graph.EVALUATION, self.on_eval,
                                  graph.EVALUATION_QOS)
-        self.create_subscription(FlowControl, graph.FLOW, self.on_flow, graph.LATCHED_QOS)
         self.create_subscription(ReplayStats, graph.REPLAY_STATS,
                                  lambda m: setattr(self, 'replay', m), graph.STATS_QOS)
         self.create_subscription(TrainingStats, graph.LEARNER_STATS,
@@ -102,10 +100,9 @@ class Monitor(Node):
 
     @property
     def inserts(self) -> int:
-        return int(self.flow.inserts) if self.flow else 0
-
-    def on_flow(self, msg):
-        self.flow = msg
+        # replay/stats, not replay/flow: flow moves with every insert and sample, and
+        # following it would cost the CPU the training processes need.
+        return int(self.replay.inserts) if self.replay else 0
 
     def on_eval(self, msg: EvaluationResult) -> None:
         # One sim evaluates; with several sims the step is the stack's total.
@@ -138,7 +135,7 @@ class Stack:
         self.start('replay', [executable('rpe_replay_node', 'replay')] + ros_args('replay', {
             'env_id': c.env, 'strategy': c.buffer, 'strategy_options': replay_options,
             'capacity': c.buffer_size, 'seed': c.seed,
-            'min_size_to_sample': max(c.start_steps, c.agent.batch_size),
+            'min_size_to_sample': max(c.start_steps, c.agent.batch_size), 'stats_period': 0.5,
             'samples_per_insert': float(c.updates_per_step),
             'error_buffer': float(max(a.error_buffer, c.updates_per_step))}))
         if not a.no_record:
@@ -214,7 +211,7 @@ def run_stack(args, config, out: Path, resume: bool) -> int:
     try:
         stack.launch(resume)
         while True:
-            executor.spin_once(timeout_sec=0.1)
+            executor.spin_once(timeout_sec=0.25)
             steps = monitor.inserts
             if bar is not None:
                 bar.n = min(steps, config.steps)

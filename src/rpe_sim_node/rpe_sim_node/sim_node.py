@@ -211,7 +211,7 @@ class SimNode(Node):
         msg.policy_version = policy.version
         msg.episodes = len(returns)
         msg.return_mean, msg.return_std = mean, std
-        msg.returns = np.asarray(returns, dtype=np.float32)
+        msg.returns = [float(r) for r in returns]
         self.eval_pub.publish(msg)
         self.last_eval_step = self.steps
         self.get_logger().info(f'evaluation at step {self.steps}: {mean:.1f} ± {std:.1f} '
