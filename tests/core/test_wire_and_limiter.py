@@ -1,0 +1,143 @@
+"""Message conversions (rpe_core.wire) and the sample-to-insert rate limiter: no ROS needed
+for the limiter; the wire tests use the real generated message classes."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from rpe_core import wire
+from rpe_core.policy import PolicyParameters
+from rpe_core.replay.api import SampledBatch, TransitionBatch
+from rpe_core.replay.rate_limiter import SampleToInsertRatio
+
+from rpe_interfaces.msg import PolicyParameters as PolicyMsg
+from rpe_interfaces.msg import PriorityUpdate, Transitions
+from rpe_interfaces.srv import SampleBatch
+
+
+def _batch(k=5, od=3, ad=2, seed=0):
+    rng = np.random.default_rng(seed)
+    return TransitionBatch(obs=rng.normal(size=(k, od)).astype(np.float32),
+                           action=rng.uniform(-1, 1, (k, ad)).astype(np.float32),
+                           reward=rng.normal(size=k).astype(np.float32),
+                           next_obs=rng.normal(size=(k, od)).astype(np.float32),
+                           terminated=np.array([0, 1, 0, 0, 0][:k], np.float32),
+                           truncated=np.array([0, 0, 0, 0, 1][:k], np.float32))
+
+
+def _transitions(batch=None):
+    batch = batch or _batch()
+    msg = wire.fill_transitions(Transitions(), batch, env_id='X-v0', sim_id='/sim',
+                                policy_version=7, episode_id=np.arange(len(batch)),
+                                step_index=np.arange(len(batch)))
+    return msg, batch
+
+
+def test_transitions_round_trip_through_cdr():
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    msg, batch = _transitions()
+    back = wire.read_transitions(deserialize_message(serialize_message(msg), Transitions),
+                                 obs_dim=3, act_dim=2, env_id='X-v0')
+    for f in ('obs', 'action', 'reward', 'next_obs', 'terminated', 'truncated'):
+        np.testing.assert_array_equal(getattr(back, f), getattr(batch, f))
+    assert msg.policy_version == 7 and msg.count == 5
+
+
+@pytest.mark.parametrize('mutate, reason', [
+    (lambda m: setattr(m, 'obs_dim', 4), 'wrong_dims'),
+    (lambda m: setattr(m, 'env_id', 'Other-v0'), 'wrong_env'),
+    (lambda m: setattr(m, 'count', 0), 'empty'),
+    (lambda m: setattr(m, 'reward', [0.0] * 4), 'bad_length'),
+    (lambda m: setattr(m, 'terminated', [0] * 6), 'bad_length'),
+    (lambda m: m.next_obs.__setitem__(2, float('inf')), 'non_finite'),
+    (lambda m: m.reward.__setitem__(0, float('nan')), 'non_finite'),
+    (lambda m: m.action.__setitem__(0, 3.0), 'action_range'),
+])
+def test_bad_transitions_are_rejected_with_a_reason(mutate, reason):
+    msg, _ = _transitions()
+    mutate(msg)
+    with pytest.raises(wire.WireError) as info:
+        wire.read_transitions(msg, obs_dim=3, act_dim=2, env_id='X-v0')
+    assert info.value.reason == reason
+
+
+def test_sample_response_round_trip():
+    batch = _batch()
+    sampled = SampledBatch(data=batch, indices=np.array([4, 1, 1, 0, 9]),
+                           weights=np.linspace(0.2, 1, 5).astype(np.float32),
+                           roles=np.array([0, 1, 2, 3, 0], np.uint8), generation=42)
+    response = wire.fill_sample_response(SampleBatch.Response(), sampled)
+    back = wire.read_sample_response(response)
+    np.testing.assert_array_equal(back.indices, sampled.indices)
+    np.testing.assert_array_equal(back.weights, sampled.weights)
+    np.testing.assert_array_equal(back.roles, sampled.roles)
+    np.testing.assert_array_equal(back.data.next_obs, batch.next_obs)
+    assert back.generation == 42
+    response.weights = response.weights[:-1]
+    with pytest.raises(wire.WireError, match='weights'):
+        wire.read_sample_response(response)
+    err = SampleBatch.Response(status=SampleBatch.Response.NOT_READY, message='filling')
+    with pytest.raises(wire.WireError, match='filling'):
+        wire.read_sample_response(err)
+
+
+def test_priority_update_checks_strategy_and_lengths():
+    msg = wire.fill_priority_update(PriorityUpdate(), strategy='rpe', generation=3,
+                                    indices=[1, 2], priorities=[0.5, 2.0])
+    idx, pri, gen = wire.read_priority_update(msg, strategy='rpe')
+    assert idx.tolist() == [1, 2] and pri.tolist() == [0.5, 2.0] and gen == 3
+    with pytest.raises(wire.WireError, match='per'):
+        wire.read_priority_update(msg, strategy='per')
+    msg.priorities = [1.0]
+    with pytest.raises(wire.WireError, match='1 priorities'):
+        wire.read_priority_update(msg, strategy='rpe')
+
+
+def test_policy_round_trip_and_layout_errors():
+    data = np.arange(2 * 3 + 3, dtype=np.float32)
+    params = PolicyParameters(version=5, algorithm='td3', names=['layers.0.weight',
+                              'layers.0.bias'], shapes=[(3, 2), (3,)], data=data, obs_dim=2,
+                              act_dim=3)
+    msg = wire.fill_policy(PolicyMsg(), params, env_id='X-v0', updates=11)
+    back = wire.read_policy(msg)
+    assert back.shapes == [(3, 2), (3,)] and back.version == 5
+    np.testing.assert_array_equal(back.data, data)
+    msg.shape_ranks = [2]
+    with pytest.raises(wire.WireError, match='names'):
+        wire.read_policy(msg)
+
+
+# ------------------------------------------------------------------------ rate limiter
+def test_limiter_holds_the_credit_within_the_error_buffer():
+    """Simulate a fast producer and a fast consumer that always act when allowed: the
+    credit never leaves [-error_buffer, +error_buffer]."""
+    limiter = SampleToInsertRatio(samples_per_insert=1.0, min_size_to_sample=100,
+                                  error_buffer=10)
+    rng = np.random.default_rng(0)
+    inserts = batches = 0
+    for _ in range(20_000):
+        if rng.random() < 0.5:
+            if inserts < limiter.allowed_inserts(batches):
+                inserts += 1
+        elif limiter.can_sample(inserts, batches):
+            batches += 1
+        if inserts >= 100:
+            assert -10 <= limiter.credit(inserts, batches) <= 10
+    assert abs(limiter.ratio(inserts, batches) - 1.0) <= 10 / (inserts - 100)
+
+
+def test_limiter_edges():
+    limiter = SampleToInsertRatio(2.0, min_size_to_sample=10, error_buffer=4)
+    assert not limiter.can_sample(9, 0)
+    assert limiter.can_sample(10, 0)
+    assert limiter.allowed_inserts(0) == 10 + 2       # floor(4 / 2)
+    assert math.isnan(limiter.ratio(10, 0))
+    off = SampleToInsertRatio(0.0, min_size_to_sample=5)
+    assert off.can_sample(5, 10**9) and off.allowed_inserts(0) > 10**18
+    with pytest.raises(ValueError):
+        SampleToInsertRatio(1.0, min_size_to_sample=0)
+    with pytest.raises(ValueError):
+        SampleToInsertRatio(4.0, min_size_to_sample=1, error_buffer=2)
