@@ -760,7 +760,7 @@ def _decode_transitions(buf: np.ndarray, off: np.ndarray, length: np.ndarray):
     bad_encap = np.zeros(m, bool)
     if m:
         safe0 = np.where(length >= 4, off, 0)
-        bad_encap = (buf[safe0] != 0) | (buf[safe0 + 1] != 1)
+        bad_encap = ((buf[safe0] != 0) | (buf[safe0 + 1] != 1)) & (length >= 4)
         ok &= ~bad_encap
 
     def u32(p):
