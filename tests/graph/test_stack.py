@@ -226,3 +226,26 @@ def test_bad_inputs_are_rejected_and_counted_while_training_continues(
     assert stats.last_rejection  # a reason is reported
     listener.spin_until(lambda: listener.latest[graph.LEARNER_STATS].updates >
                         updates_before + 50, 120, 'training to continue')
+
+
+def test_parameters_file_configures_the_nodes(spawn, listener, tmp_path):
+    """config/stack.yaml (the launch file's parameters) is a valid ROS parameters file."""
+    import py_compile
+
+    from ament_index_python.packages import get_package_share_directory
+    from rpe_interfaces.msg import ReplayStats
+    from rpe_replay_node import graph
+
+    share = get_package_share_directory('rpe_learner_node')
+    py_compile.compile(f'{share}/launch/train.launch.py', doraise=True)
+    params = yaml.safe_load(open(f'{share}/config/stack.yaml'))
+    params['replay']['ros__parameters'].update(strategy='lap', capacity=1000)
+    path = tmp_path / 'stack.yaml'
+    path.write_text(yaml.safe_dump(params))
+    spawn(['ros2', 'run', 'rpe_replay_node', 'replay', '--ros-args', '--params-file', str(path),
+           '-p', 'stats_period:=0.2'], name='replay')
+    listener.watch(ReplayStats, graph.REPLAY_STATS)
+    listener.spin_until(lambda: graph.REPLAY_STATS in listener.latest, 60, 'replay stats')
+    stats = listener.latest[graph.REPLAY_STATS]
+    assert stats.strategy == 'lap' and stats.capacity == 1000
+    assert stats.target_ratio == pytest.approx(1.0)
