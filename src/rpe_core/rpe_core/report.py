@@ -157,6 +157,11 @@ def group_runs(runs: list[dict]) -> 'OrderedDict[tuple, list[dict]]':
 def summarise(groups, last_n: int = LAST_N) -> list[dict]:
     out = []
     for (env, algo, buf), runs in groups.items():
+        seeds = [r['seed'] for r in runs]
+        dup = sorted({str(x) for x in seeds if seeds.count(x) > 1})
+        if dup:
+            print(f'rpe-report: warning: {env} {algo}/{buf} has several runs with seed(s) '
+                  f'{", ".join(dup)}; each counts as one sample', file=sys.stderr)
         scores = [run_score(r, last_n) for r in runs if r['returns'].size]
         mean, ci, std = mean_ci95(scores)
         out.append({'env': env, 'algo': algo, 'buffer': buf, 'n_seeds': len(scores),
@@ -265,6 +270,8 @@ def plot_curves(groups, out_dir: Path, window: int = WINDOW) -> list[Path]:
                 continue
             steps, mean, std = curve(runs, window)
             if steps.size == 0:
+                print(f'rpe-report: {env} {algo}/{buf}: its seeds share no evaluation step; '
+                      f'no curve drawn', file=sys.stderr)
                 continue
             line, = ax.plot(steps, mean, label=f'{algo.upper()} {buf} (n={len(runs)})')
             ax.fill_between(steps, mean - std, mean + std, alpha=0.2, color=line.get_color())
