@@ -24,14 +24,14 @@ from . import bags
 
 
 def play(bag, rate: float = 1.0, topics=None, loop: bool = False,
-         wait_for_subscribers: float = 2.0, start_paused: bool = False,
+         wait_for_subscribers: float = 2.0, delay: float = 1.0,
          node_name: str = 'rosbag2_player', log=print) -> int:
     """Publish a bag's messages (their recorded CDR bytes) with recorded timing / rate.
 
     Publishers use the recorded type and offered QoS (reliability, durability; depth at
     least 1000). Before the first message the player waits up to
-    ``wait_for_subscribers`` s for every topic to have a subscriber (DDS discovery would
-    otherwise drop the first messages), and before exiting it waits for reliable
+    ``wait_for_subscribers`` s for every topic to have a subscriber, then ``delay`` s
+    (DDS discovery would otherwise drop the first messages), and before exiting it waits for reliable
     subscribers to acknowledge everything. ``rate`` <= 0 plays as fast as possible.
     Returns the number of messages published.
     """
@@ -75,6 +75,9 @@ def play(bag, rate: float = 1.0, topics=None, loop: bool = False,
         while time.monotonic() < deadline and any(p.get_subscription_count() == 0
                                                   for p in pubs.values()):
             time.sleep(0.02)
+        # Matching is not symmetric: a subscriber may not have matched this publisher yet
+        # when we see it (volatile topics would lose the first messages): wait ``delay``.
+        time.sleep(max(0.0, delay))
         sent = 0
         while True:
             report = bags.LoadReport()
@@ -136,6 +139,8 @@ def main(argv=None) -> int:
     p.add_argument('--topics', nargs='+')
     p.add_argument('--loop', '-l', action='store_true')
     p.add_argument('--wait-for-subscribers', type=float, default=2.0)
+    p.add_argument('--delay', '-d', type=float, default=1.0,
+                   help='s to wait after the subscribers appeared, before the first message')
     p = sub.add_parser('load', help='check what load_transitions reads')
     p.add_argument('bag')
     _add_load_args(p)
@@ -158,7 +163,7 @@ def main(argv=None) -> int:
                   + ', '.join(f'{t}: {c}' for t, c in sorted(res['topics'].items())))
         elif args.cmd == 'play':
             play(args.bag, rate=args.rate, topics=args.topics, loop=args.loop,
-                 wait_for_subscribers=args.wait_for_subscribers)
+                 wait_for_subscribers=args.wait_for_subscribers, delay=args.delay)
         elif args.cmd == 'load':
             data, pri, rep = bags.load_transitions(args.bag, args.obs_dim, args.act_dim,
                                                    args.env_id)

@@ -51,7 +51,7 @@ MCAP_MAGIC = b'\x89MCAP0\r\n'
 BAG_VERSION = 8            # rosbag2 metadata version of Jazzy
 
 
-class BagError(Exception):
+class BagError(ValueError):
     """A bag that cannot be read at all (missing, not a bag, no readable file)."""
 
 
