@@ -30,13 +30,14 @@ def publisher(spawn):
 
 def test_topic_list_info_type_and_node_list(publisher, ros2):
     procs = {
-        'list': start_ros2('topic', 'list'),
-        'list_t': start_ros2('topic', 'list', '-t'),
+        # Seven graph queries start at once on a 2-core CI machine: give discovery time.
+        'list': start_ros2('topic', 'list', '--spin-time', '4'),
+        'list_t': start_ros2('topic', 'list', '-t', '--spin-time', '4'),
         'info': start_ros2('topic', 'info', '/rpe/transitions'),
         'info_v': start_ros2('topic', 'info', '/rpe/episode_stats', '--verbose'),
         'type': start_ros2('topic', 'type', '/rpe/episode_stats'),
-        'nodes': start_ros2('node', 'list'),
-        'services': start_ros2('service', 'list', '-t'),
+        'nodes': start_ros2('node', 'list', '--spin-time', '4'),
+        'services': start_ros2('service', 'list', '-t', '--spin-time', '4'),
     }
     out = {k: finish(p) for k, p in procs.items()}
     for k, r in out.items():

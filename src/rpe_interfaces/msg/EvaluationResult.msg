@@ -4,6 +4,7 @@ string env_id
 string sim_id
 uint64 env_steps           # environment steps of the training sim at evaluation time
 uint64 policy_version
+uint64 policy_updates      # learner updates behind the evaluated policy
 uint32 episodes
 float32 return_mean
 float32 return_std

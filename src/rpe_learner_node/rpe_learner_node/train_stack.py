@@ -33,6 +33,18 @@ from rpe_interfaces.msg import EvaluationResult, ReplayStats, TrainingStats
 from rpe_replay_node import graph
 
 LOG_EVERY = 1000   # env steps between train.csv rows (as rpe-train)
+REPLAY_FILE = 'replay.npz'
+
+
+def saved_inserts(out: Path) -> int | None:
+    """Transitions stored in a run's saved replay buffer (None if there is none)."""
+    import numpy as np
+
+    path = out / 'checkpoints' / REPLAY_FILE
+    if not path.exists():
+        return None
+    with np.load(path, allow_pickle=False) as f:
+        return int(f['storage/inserts'])
 
 
 def executable(package: str, name: str) -> str:
@@ -110,7 +122,7 @@ class Monitor(Node):
         self.evaluations.append(msg)
         self.last_eval = (step, float(msg.return_mean))
         self.run.log_eval(step, msg.return_mean, msg.return_std, msg.episodes,
-                          updates=self.learner.updates if self.learner else 0,
+                          updates=int(msg.policy_updates),
                           return_min=min(msg.returns) if len(msg.returns) else None,
                           return_max=max(msg.returns) if len(msg.returns) else None)
 
@@ -129,7 +141,8 @@ class Stack:
                                 start_new_session=True, env={**os.environ, 'PYTHONUNBUFFERED': '1'})
         self.children.append((name, proc))
 
-    def launch(self, resume: bool) -> None:
+    def launch(self, resume_steps: int | None) -> None:
+        resume = resume_steps is not None
         c, a = self.config, self.args
         replay_options = yaml.safe_dump(dict(c.replay), default_flow_style=True).strip()
         self.start('replay', [executable('rpe_replay_node', 'replay')] + ros_args('replay', {
@@ -137,7 +150,8 @@ class Stack:
             'capacity': c.buffer_size, 'seed': c.seed,
             'min_size_to_sample': max(c.start_steps, c.agent.batch_size), 'stats_period': 0.5,
             'samples_per_insert': float(c.updates_per_step),
-            'error_buffer': float(max(a.error_buffer, c.updates_per_step))}))
+            'error_buffer': float(max(a.error_buffer, c.updates_per_step)),
+            'buffer_file': str(self.out / 'checkpoints' / REPLAY_FILE)}))
         if not a.no_record:
             bag = Path(a.bag) if a.bag else Path('bags') / self.out.name
             self.bag = bag
@@ -149,8 +163,9 @@ class Stack:
             'checkpoint_every': 5000, 'resume': resume,
             'requests_in_flight': a.requests_in_flight, 'policy_period': a.policy_period,
             'torch_threads': a.threads}))
-        per_sim = [c.steps // a.sims + (1 if i < c.steps % a.sims else 0)
-                   for i in range(a.sims)]
+        def split(n):
+            return [n // a.sims + (1 if i < n % a.sims else 0) for i in range(a.sims)]
+        per_sim, done_per_sim = split(c.steps), split(resume_steps or 0)
         for i in range(a.sims):
             name = 'sim' if a.sims == 1 else f'sim_{i}'
             self.start(name, [executable('rpe_sim_node', 'sim')] + ros_args(name, {
@@ -160,7 +175,8 @@ class Stack:
                 'transitions_per_message': a.transitions_per_message,
                 # Sim 0 evaluates (the paper's protocol on its own eval env).
                 'eval_every': math.ceil(c.eval_every / a.sims) if i == 0 else 0,
-                'eval_episodes': c.eval_episodes, 'max_steps': per_sim[i]}))
+                'eval_episodes': c.eval_episodes, 'max_steps': per_sim[i],
+                'initial_steps': done_per_sim[i]}))
 
     def failed_child(self) -> str | None:
         for name, proc in self.children:
@@ -186,7 +202,12 @@ class Stack:
 
 def run_stack(args, config, out: Path, resume: bool) -> int:
     spec = get_env_spec(config.env)   # fails early and clearly on a bad env id
-    run = RunDir(out, resume_step=0 if resume else None)
+    resume_steps = None
+    if resume:
+        resume_steps = saved_inserts(out)
+        if resume_steps is None:
+            raise ValueError(f'{out}: no {REPLAY_FILE} checkpoint to resume from')
+    run = RunDir(out, resume_step=resume_steps)
     resolved = config.to_dict()
     resolved['meta'] = {'mode': 'ros2-stack', 'env_spec': spec.to_dict(),
                         'eval_seed': config.seed + EVAL_SEED_OFFSET,
@@ -209,7 +230,7 @@ def run_stack(args, config, out: Path, resume: bool) -> int:
     next_log = LOG_EVERY
     final_eval_step = config.steps if args.sims == 1 else None
     try:
-        stack.launch(resume)
+        stack.launch(resume_steps)
         while True:
             executor.spin_once(timeout_sec=0.25)
             steps = monitor.inserts

@@ -15,6 +15,7 @@ All callbacks run on one single-threaded executor, so the buffer needs no lock.
 from __future__ import annotations
 
 import collections
+import sys
 import time
 
 import numpy as np
@@ -98,6 +99,9 @@ class ReplayNode(Node):
         self.create_service(SampleBatch, graph.SAMPLE_BATCH, self.on_sample)
         self.create_timer(p['stats_period'], self.publish_stats)
 
+        self.buffer_file = p['buffer_file']
+        if self.buffer_file:
+            self.load_buffer()
         if p['preload_bag']:
             self._preload(p['preload_bag'])
         self.publish_flow(force=True)
@@ -121,6 +125,7 @@ class ReplayNode(Node):
             'max_batch_size': 8192,
             'stats_period': 1.0,
             'preload_bag': '',           # rosbag2 directory to load before serving
+            'buffer_file': '',           # .npz: loaded at start if present, saved at shutdown
         }
         for name, value in defaults.items():
             self.declare_parameter(name, value)
@@ -154,6 +159,44 @@ class ReplayNode(Node):
                                               self.buffer.inserts)
         self.get_logger().info(f'preloaded {len(arrays.reward)} transitions from {bag} '
                                f'(skipped {report.skipped}: {dict(report.reasons)})')
+
+    # ------------------------------------------------------------------ persistence
+    def load_buffer(self) -> None:
+        import os
+        if not os.path.exists(self.buffer_file):
+            return
+        if self.buffer is None:
+            with np.load(self.buffer_file, allow_pickle=False) as f:
+                obs_dim, act_dim = int(f['obs_dim']), int(f['act_dim'])
+            self._create_buffer(obs_dim, act_dim)
+        try:
+            self.buffer.load(self.buffer_file)
+            with np.load(self.buffer_file, allow_pickle=False) as f:
+                self.batches_served = int(f['batches_served'])
+        except (OSError, ValueError, KeyError) as exc:
+            self.get_logger().error(f'buffer_file {self.buffer_file!r} not loaded: {exc}')
+            return
+        self.get_logger().info(f'loaded {self.buffer.size} transitions ({self.buffer.inserts} '
+                               f'inserts, {self.batches_served} batches) from '
+                               f'{self.buffer_file}')
+
+    def save_buffer(self) -> None:
+        if not (self.buffer_file and self.buffer is not None):
+            return
+        import os
+        while self.staged:  # received but held back by the limiter: keep them too
+            batch = self.staged.popleft()
+            self.buffer.add(batch.obs, batch.action, batch.reward, batch.next_obs,
+                            batch.terminated, batch.truncated)
+        self.staged_count = 0
+        tmp = self.buffer_file + '.tmp.npz'
+        state = self.buffer.state_dict()
+        state.update(obs_dim=np.array(self.buffer.storage.obs_dim),
+                     act_dim=np.array(self.buffer.storage.act_dim),
+                     batches_served=np.array(self.batches_served))
+        np.savez(tmp, **state)
+        os.replace(tmp, self.buffer_file)  # atomic: a kill mid-save keeps the old file
+        self.get_logger().info(f'saved {self.buffer.size} transitions to {self.buffer_file}')
 
     # ------------------------------------------------------------------ counting
     def _reject(self, reason: str, detail: str, what: str, count: int = 1) -> None:
@@ -352,7 +395,7 @@ class ReplayNode(Node):
         self.diag_pub.publish(array)
 
 
-def main(args=None) -> None:
+def main(args=None) -> int:
     rclpy.init(args=args)
     node = None
     try:
@@ -360,11 +403,16 @@ def main(args=None) -> None:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except ValueError as exc:  # bad parameters
+        print(f'replay: {exc}', file=sys.stderr)
+        return 2
     finally:
         if node is not None:
+            node.save_buffer()
             node.destroy_node()
         rclpy.try_shutdown()
+    return 0
 
 
 if __name__ == '__main__':
-    main()
+    sys.exit(main())

@@ -43,6 +43,7 @@ class SimNode(Node):
             'eval_every': 10_000,         # [paper] env steps between evaluations (0 = never)
             'eval_episodes': 10,          # [paper]
             'max_steps': 0,               # stop stepping after this many steps (0 = never)
+            'initial_steps': 0,           # steps already done (resuming a run)
             'wait_for_replay': True,      # do not step before a replay node listens
             'stats_period': 1.0,
             'policy_wait_timeout': 30.0,  # s to wait for a first policy before an evaluation
@@ -64,12 +65,13 @@ class SimNode(Node):
         self.obs = np.asarray(obs, dtype=np.float32)
 
         self.policy: NumpyPolicy | None = None
+        self.policy_updates = 0
         self.rejected_policies = 0
         self.last_rejection = ''
         self.flow: FlowControl | None = None
         self.sent = 0            # transitions this sim has published
         self.acknowledged = 0    # of those, received by the replay (from replay/flow)
-        self.steps = 0
+        self.steps = int(p['initial_steps'])
         self.episodes = 0
         self.ep_return, self.ep_len = 0.0, 0
         self.last_eval_step = -1
@@ -105,6 +107,7 @@ class SimNode(Node):
             if msg.env_id and msg.env_id != self.env_id:
                 raise ValueError(f'policy for {msg.env_id}, this sim runs {self.env_id}')
             self.policy = NumpyPolicy.from_parameters(params)  # validates shapes, finiteness
+            self.policy_updates = int(msg.updates)
         except ValueError as exc:
             self.rejected_policies += 1
             self.last_rejection = str(exc)
@@ -209,6 +212,7 @@ class SimNode(Node):
         msg.env_id, msg.sim_id = self.env_id, self.sim_id
         msg.env_steps = self.steps
         msg.policy_version = policy.version
+        msg.policy_updates = self.policy_updates
         msg.episodes = len(returns)
         msg.return_mean, msg.return_std = mean, std
         msg.returns = [float(r) for r in returns]

@@ -60,14 +60,29 @@ def named_wait(args) -> float:
     return NAMED_WAIT if args.spin_time is None else args.spin_time
 
 
-def wait_for_discovery(node, spin_time: float, until=None) -> bool:
-    """Give discovery ``spin_time`` seconds; stop early once ``until()`` holds."""
-    deadline = time.monotonic() + spin_time
+def wait_for_discovery(node, spin_time: float, until=None, settle=None) -> bool:
+    """Give discovery ``spin_time`` seconds; stop early once ``until()`` holds.
+
+    ``settle()`` (lists): a snapshot of what is discovered; after ``spin_time`` keep
+    waiting while it still changes (up to 3x longer), since a busy machine can need more
+    than the nominal time to discover every endpoint (there is no daemon to ask).
+    """
+    start = time.monotonic()
+    deadline = start + spin_time
+    last, last_change = None, start
     while True:
         if until is not None and until():
             return True
-        if time.monotonic() >= deadline:
-            return until is None
+        now = time.monotonic()
+        if settle is not None:
+            snap = settle()
+            if snap != last:
+                last, last_change = snap, now
+        if now >= deadline:
+            if settle is None or now >= start + 3 * spin_time:
+                return until is None
+            if last and now - last_change >= min(0.5, spin_time / 2):
+                return True
         time.sleep(0.05)
 
 

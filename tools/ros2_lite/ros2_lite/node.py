@@ -17,7 +17,7 @@ def _nodes(node, include_hidden: bool) -> list[tuple[str, str, str]]:
 
 def do_list(args) -> int:
     with graph_node(args) as node:
-        wait_for_discovery(node, list_wait(args))
+        wait_for_discovery(node, list_wait(args), settle=lambda: node.get_node_names_and_namespaces())
         nodes = _nodes(node, args.all)
     if args.count_nodes:
         print(len(nodes))

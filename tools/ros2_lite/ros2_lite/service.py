@@ -13,7 +13,7 @@ def _services(node, include_hidden: bool):
 
 def do_list(args) -> int:
     with graph_node(args) as node:
-        wait_for_discovery(node, list_wait(args))
+        wait_for_discovery(node, list_wait(args), settle=lambda: node.get_service_names_and_types())
         services = _services(node, args.include_hidden_services)
     if args.count_services:
         print(len(services))

@@ -60,7 +60,7 @@ def _resolve_type(node, topic: str, type_name: str | None, wait: float):
 
 def do_list(args) -> int:
     with graph_node(args) as node:
-        wait_for_discovery(node, list_wait(args))
+        wait_for_discovery(node, list_wait(args), settle=lambda: node.get_topic_names_and_types())
         topics = _names_and_types(node, args.include_hidden_topics)
         counts = {name: (node.count_publishers(name), node.count_subscribers(name))
                   for name, _ in topics}

@@ -93,7 +93,7 @@ class TransitionStorage:
                 raise ValueError(f'{name} contains non-finite values (nan/inf)')
         for name in ('terminated', 'truncated'):
             flags = expected[name][0]
-            if not np.isin(flags, (0, 1)).all():
+            if not ((flags == 0) | (flags == 1)).all():  # (np.isin costs ~30 us a call)
                 raise ValueError(f'{name} must be 0/1 or bool')
 
     # ------------------------------------------------------------------ reading
