@@ -49,7 +49,8 @@ def main(argv=None):
     ap.add_argument('--count', type=int, default=100)
     ap.add_argument('--k', type=int, default=1)
     ap.add_argument('--rate', type=float, default=0.0, help='messages/s (0 = as fast as possible)')
-    ap.add_argument('--topic', default='/transitions')
+    ap.add_argument('--topic', default='transitions')
+    ap.add_argument('--ns', default='', help='node namespace (relative topics go under it)')
     ap.add_argument('--seed', type=int, default=0)
     ap.add_argument('--obs-dim', type=int, default=11)
     ap.add_argument('--act-dim', type=int, default=3)
@@ -66,7 +67,7 @@ def main(argv=None):
     from rpe_interfaces.msg import PriorityUpdate, Transitions
 
     rclpy.init()
-    node = rclpy.create_node('pub_transitions')
+    node = rclpy.create_node('pub_transitions', namespace=args.ns or None)
     qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000,
                      reliability=ReliabilityPolicy.RELIABLE)
     pub = node.create_publisher(Transitions, args.topic, qos)

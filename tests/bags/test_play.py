@@ -3,6 +3,7 @@ if live and ends up with exactly the recorded transitions; a raw subscriber rece
 recorded CDR bytes unchanged, with the recorded timing scaled by --rate."""
 from __future__ import annotations
 
+import os
 import pathlib
 import subprocess
 import time
@@ -16,6 +17,9 @@ REPO = pathlib.Path(__file__).resolve().parents[2]
 SAMPLE = REPO / 'bags' / 'sample_hopper'
 ENV = str(REPO / 'scripts' / 'with-env')
 pytestmark = pytest.mark.graph
+# Other engineers' stacks may share a domain id by chance: play into our own namespace.
+NS = f'/play{os.getpid()}'
+REMAP = ['--remap', f'/transitions:={NS}/transitions']
 
 from rpe_replay_node import bags  # noqa: E402
 
@@ -33,13 +37,13 @@ def test_play_into_raw_subscriber_exact_bytes_and_timing(ros_context):
     times = [ts for _t, _ty, ts, _d, _q in bags.iter_messages(SAMPLE, {'/transitions'})]
     node = rclpy.create_node('play_sink', context=ros_context)
     got, when = [], []
-    node.create_subscription(Transitions, '/transitions',
+    node.create_subscription(Transitions, f'{NS}/transitions',
                              lambda d: (got.append(d), when.append(time.monotonic())),
                              QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=1,
                                         reliability=ReliabilityPolicy.RELIABLE), raw=True)
     rate = 4.0
     proc = subprocess.Popen([ENV, 'ros2', 'bag', 'play', str(SAMPLE), '--rate', str(rate),
-                             '--topics', '/transitions', '--delay', '2'], cwd=REPO,
+                             '--topics', '/transitions', '--delay', '2', *REMAP], cwd=REPO,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         try:
@@ -67,21 +71,21 @@ def test_play_into_live_replay_node_fills_buffer_exactly(ros_context, spawn):
     data, _, rep = bags.load_transitions(SAMPLE)
     n = rep.loaded
     replay = spawn([ENV, 'ros2', 'run', 'rpe_replay_node', 'replay', '--ros-args',
-                    '-p', 'strategy:=uniform', '-p', 'capacity:=20000',
+                    '-r', f'__ns:={NS}', '-p', 'strategy:=uniform', '-p', 'capacity:=20000',
                     '-p', 'min_size_to_sample:=1', '-p', 'samples_per_insert:=0.0',
                     '-p', 'env_id:=Hopper-v5', '-p', 'stats_period:=0.2'], name='replay')
     wait_for(lambda: 'replay ready' in replay.log() or not replay.alive(), 60,
              what='replay node ready')
     assert replay.alive(), replay.log()
-    r = _play('--rate', '10', '--topics', '/transitions', '--delay', '2')
+    r = _play('--rate', '10', '--topics', '/transitions', '--delay', '2', *REMAP)
     assert r.returncode == 0, r.stdout + r.stderr
     node = rclpy.create_node('play_check', context=ros_context)
     stats = []
-    node.create_subscription(ReplayStats, 'replay/stats', stats.append, 10)
+    node.create_subscription(ReplayStats, f'{NS}/replay/stats', stats.append, 10)
     spin_until(node, lambda: stats and stats[-1].inserts >= n, 30, what='inserts == bag')
     assert stats[-1].inserts == n and stats[-1].size == n, replay.log()
     assert stats[-1].rejected_transitions == 0
-    client = node.create_client(SampleBatch, 'sample_batch')
+    client = node.create_client(SampleBatch, f'{NS}/sample_batch')
     assert client.wait_for_service(timeout_sec=20)
     seen = np.zeros(n, bool)
     for _ in range(4):
@@ -110,11 +114,11 @@ def test_replay_node_preload_bag_parameter(ros_context, spawn):
     import rclpy
     from rpe_interfaces.msg import ReplayStats
     replay = spawn([ENV, 'ros2', 'run', 'rpe_replay_node', 'replay', '--ros-args',
-                    '-p', f'preload_bag:={SAMPLE}', '-p', 'env_id:=Hopper-v5',
+                    '-r', f'__ns:={NS}', '-p', f'preload_bag:={SAMPLE}', '-p', 'env_id:=Hopper-v5',
                     '-p', 'capacity:=20000', '-p', 'stats_period:=0.2'], name='replay')
     node = rclpy.create_node('preload_check', context=ros_context)
     stats = []
-    node.create_subscription(ReplayStats, 'replay/stats', stats.append, 10)
+    node.create_subscription(ReplayStats, f'{NS}/replay/stats', stats.append, 10)
     spin_until(node, lambda: bool(stats), 60, what='replay stats')
     assert stats[-1].size == bags.load_transitions(SAMPLE)[2].loaded, replay.log()
     node.destroy_node()

@@ -3,6 +3,7 @@ back by rosbags and by mcap + mcap-ros2-support; SIGINT/SIGTERM finalise; kill -
 every flushed chunk readable and `bag_tool recover` completes it; size split."""
 from __future__ import annotations
 
+import os
 import pathlib
 import signal
 import sys
@@ -25,16 +26,23 @@ ENV = str(REPO / 'scripts' / 'with-env')
 pytestmark = pytest.mark.graph
 
 
+# Other engineers' stacks may share a domain id by chance: every test uses its own
+# namespace and records only its topics.
+NS = f'/rec{os.getpid()}'
+TOPICS = f'topics:=[{NS}/transitions,{NS}/priority_updates]'
+
+
 def _recorder(spawn, out, *params):
     args = [ENV, 'ros2', 'run', 'rpe_replay_node', 'recorder', '--ros-args',
-            '-p', f'output:={out}']
+            '-p', f'output:={out}', '-p', TOPICS]
     for p in params:
         args += ['-p', p]
     return spawn(args, name='recorder')
 
 
 def _publisher(spawn, *args):
-    return spawn([ENV, 'python', str(HERE / 'pub_transitions.py'), *args], name='pub')
+    return spawn([ENV, 'python', str(HERE / 'pub_transitions.py'), '--ns', NS, *args],
+                 name='pub')
 
 
 def _expected(n, k, seed):
@@ -63,8 +71,8 @@ def test_record_publish_finalise_two_readers(spawn, tmp_path, sig):
     assert info['complete'] and info['has_metadata']
     a, b = _rosbags_messages(out), _mcap_messages(out)
     assert len(a) == len(b) == 300
-    ta = [m for t, _, m in a if t == '/transitions']
-    tb = [m for t, _, m in b if t == '/transitions']
+    ta = [m for t, _, m in a if t == f'{NS}/transitions']
+    tb = [m for t, _, m in b if t == f'{NS}/transitions']
     assert len(ta) == len(tb) == n
     exp = _expected(n, k, 3)
     np.testing.assert_array_equal(np.concatenate([m.obs for m in ta]), exp['obs'].ravel())
@@ -83,7 +91,7 @@ def test_record_publish_finalise_two_readers(spawn, tmp_path, sig):
     meta = bags.read_metadata(out)
     tmeta = {t['topic_metadata']['name']: t['topic_metadata']
              for t in meta['topics_with_message_count']}
-    q = bags.parse_qos_yaml(tmeta['/transitions']['offered_qos_profiles'])
+    q = bags.parse_qos_yaml(tmeta[f'{NS}/transitions']['offered_qos_profiles'])
     assert q[0]['reliability'] == 1 and q[0]['durability'] == 2 and 'history' in q[0]
 
 

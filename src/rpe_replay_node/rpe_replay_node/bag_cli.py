@@ -24,7 +24,7 @@ from . import bags
 
 
 def play(bag, rate: float = 1.0, topics=None, loop: bool = False,
-         wait_for_subscribers: float = 2.0, delay: float = 1.0,
+         wait_for_subscribers: float = 2.0, delay: float = 1.0, remap=None,
          node_name: str = 'rosbag2_player', log=print) -> int:
     """Publish a bag's messages (their recorded CDR bytes) with recorded timing / rate.
 
@@ -33,6 +33,7 @@ def play(bag, rate: float = 1.0, topics=None, loop: bool = False,
     ``wait_for_subscribers`` s for every topic to have a subscriber, then ``delay`` s
     (DDS discovery would otherwise drop the first messages), and before exiting it waits for reliable
     subscribers to acknowledge everything. ``rate`` <= 0 plays as fast as possible.
+    ``remap``: {recorded topic: topic to publish on} (``--remap FROM:=TO``).
     Returns the number of messages published.
     """
     import rclpy
@@ -67,7 +68,7 @@ def play(bag, rate: float = 1.0, topics=None, loop: bool = False,
                                else ReliabilityPolicy.RELIABLE)
             qos.durability = (DurabilityPolicy.TRANSIENT_LOCAL if q.get('durability') in (1, 'transient_local')
                               else DurabilityPolicy.VOLATILE)
-            pubs[topic] = node.create_publisher(cls, topic, qos)
+            pubs[topic] = node.create_publisher(cls, (remap or {}).get(topic, topic), qos)
         if not pubs:
             log('[play] nothing to play')
             return 0
@@ -107,6 +108,16 @@ def play(bag, rate: float = 1.0, topics=None, loop: bool = False,
             rclpy.try_shutdown()
 
 
+def parse_remaps(items) -> dict:
+    out = {}
+    for item in items or []:
+        if ':=' not in item:
+            raise SystemExit(f'bad remap {item!r}: use FROM:=TO')
+        a, b = item.split(':=', 1)
+        out[a] = b
+    return out
+
+
 def _add_load_args(ap):
     ap.add_argument('--env-id')
     ap.add_argument('--obs-dim', type=int)
@@ -139,6 +150,7 @@ def main(argv=None) -> int:
     p.add_argument('--topics', nargs='+')
     p.add_argument('--loop', '-l', action='store_true')
     p.add_argument('--wait-for-subscribers', type=float, default=2.0)
+    p.add_argument('--remap', '-m', nargs='+', default=[], metavar='FROM:=TO')
     p.add_argument('--delay', '-d', type=float, default=1.0,
                    help='s to wait after the subscribers appeared, before the first message')
     p = sub.add_parser('load', help='check what load_transitions reads')
@@ -163,7 +175,8 @@ def main(argv=None) -> int:
                   + ', '.join(f'{t}: {c}' for t, c in sorted(res['topics'].items())))
         elif args.cmd == 'play':
             play(args.bag, rate=args.rate, topics=args.topics, loop=args.loop,
-                 wait_for_subscribers=args.wait_for_subscribers, delay=args.delay)
+                 wait_for_subscribers=args.wait_for_subscribers, delay=args.delay,
+                 remap=parse_remaps(args.remap))
         elif args.cmd == 'load':
             data, pri, rep = bags.load_transitions(args.bag, args.obs_dim, args.act_dim,
                                                    args.env_id)

@@ -148,20 +148,36 @@ class Recorder(Node):
                 else DurabilityPolicy.VOLATILE)
             conn = self.writer.add_topic(topic, msgtype, [qos_to_dict(q) for q in offered])
             self.counts[topic] = 0
-            sub = self.create_subscription(cls, topic, self._callback(topic, conn), qos,
-                                           raw=True)
+            holder = []
+            sub = self.create_subscription(cls, topic, self._callback(topic, conn, holder),
+                                           qos, raw=True)
+            holder.append(sub)
             self.subs[topic] = (sub, conn)
             self.get_logger().info(f'recording {topic} [{msgtype}]')
 
-    def _callback(self, topic, conn):
+    def _callback(self, topic, conn, holder):
         write = self.writer.write
         counts = self.counts
         now = time.time_ns
 
         def cb(data):
+            # The executor's per-callback cost dominates at high rates: after the message
+            # it delivered, take what else is queued on this subscription directly
+            # (bounded, so timers and other topics still get their turn).
             try:
                 write(conn, now(), data)
-                counts[topic] += 1
+                n = 1
+                sub = holder[0]
+                handle, msg_type = sub.handle, sub.msg_type
+                with handle:
+                    take = handle.take_message
+                    while n < 256:
+                        got = take(msg_type, True)
+                        if got is None:
+                            break
+                        write(conn, now(), got[0])
+                        n += 1
+                counts[topic] += n
             except Exception as exc:  # noqa: BLE001 - count and log, keep recording
                 self.errors += 1
                 self.last_error = f'{topic}: write failed: {exc}'

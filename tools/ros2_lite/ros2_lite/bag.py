@@ -4,6 +4,7 @@ Same meaning as rosbag2's verbs, for rosbag2 MCAP bags:
 
     ros2 bag info BAG
     ros2 bag play BAG [--rate R] [--topics T ...] [--loop] [--delay S]
+                      [--remap FROM:=TO ...]
     ros2 bag record [-o OUT] [-a | TOPIC ...] [--max-bag-size BYTES]
                     [--compression-format zstd]   (rpe_replay_node's recorder)
 
@@ -53,6 +54,7 @@ def main(argv: list[str]) -> int:
         ap.add_argument('-s', '--storage', default='mcap')
         ap.add_argument('--wait-for-subscribers', type=float, default=2.0,
                         help='s to wait for subscribers before the first message')
+        ap.add_argument('-m', '--remap', nargs='+', default=[], metavar='FROM:=TO')
         ap.add_argument('-d', '--delay', type=float, default=1.0,
                         help='s to sleep after that, before the first message')
         args = ap.parse_args(rest)
@@ -61,7 +63,8 @@ def main(argv: list[str]) -> int:
             return 2
         try:
             bag_cli.play(args.bag_path, rate=args.rate, topics=args.topics, loop=args.loop,
-                         wait_for_subscribers=args.wait_for_subscribers, delay=args.delay)
+                         wait_for_subscribers=args.wait_for_subscribers, delay=args.delay,
+                         remap=bag_cli.parse_remaps(args.remap))
         except bags.BagError as exc:
             print(f'[ERROR] [ros2bag]: {exc}', file=sys.stderr)
             return 1
