@@ -307,7 +307,15 @@ def main(argv=None) -> int:
         raise SystemExit('train: --sims must be >= 1')
     if args.offline_bag:
         from rpe_learner_node.offline import train_offline
-        return train_offline(args.offline_bag, config.steps, out, config)
+        try:
+            summary = train_offline(args.offline_bag, config.steps, out, config,
+                                    threads=args.threads)
+        except (OSError, ValueError) as exc:
+            print(f'train: {exc}', file=sys.stderr)
+            return 2
+        print(f'train: offline from {args.offline_bag}: {summary.get("updates")} updates '
+              f'-> {out}')
+        return 0
     if not resume and (out / RunDir.EVAL).exists():
         raise SystemExit(f'train: {out} already holds a run; use --resume {out} or another --out')
     try:
