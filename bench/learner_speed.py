@@ -110,6 +110,8 @@ def main(argv=None) -> int:
     ap.add_argument('--sac', action='store_true', help='also SAC + RPE-PER vs SB3 SAC')
     ap.add_argument('--buffer', default='rpe')
     ap.add_argument('--seed', type=int, default=0)
+    ap.add_argument('--repeat', type=int, default=1, help='alternate ours/SB3 this many times '
+                    'and report the medians (use on a noisy, shared machine)')
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     kw = dict(env_id=args.env, warmup=args.warmup, settle=args.settle, measure=args.measure,
@@ -117,23 +119,29 @@ def main(argv=None) -> int:
     rows = []
     algos = ['td3'] + (['sac'] if args.sac else [])
     for algo in algos:
-        o = ours(algo, args.buffer, **kw)
-        b = sb3(algo, **kw)
+        os_, bs_ = [], []
+        for _ in range(max(1, args.repeat)):
+            os_.append(ours(algo, args.buffer, **kw))
+            bs_.append(sb3(algo, **kw))
+        o = {'steps_per_s': float(np.median([x['steps_per_s'] for x in os_])),
+             'all': [round(x['steps_per_s'], 1) for x in os_]}
+        b = {'steps_per_s': float(np.median([x['steps_per_s'] for x in bs_])),
+             'all': [round(x['steps_per_s'], 1) for x in bs_]}
         rows.append((algo, o, b))
     print(f'learner loop on {args.env}, {args.measure} measured steps after {args.warmup} '
           f'random + {args.settle} learning steps; device {args.device}, torch threads '
           f'{args.threads}, torch {torch.__version__}')
-    print(f"| algo | ours ({args.buffer}) steps/s | SB3 steps/s | ratio |")
-    print('| --- | --- | --- | --- |')
+    print(f"| algo | ours ({args.buffer}) steps/s | SB3 steps/s | ratio | runs (ours / SB3) |")
+    print('| --- | --- | --- | --- | --- |')
     for algo, o, b in rows:
         print(f"| {algo} | {o['steps_per_s']:.1f} | {b['steps_per_s']:.1f} | "
-              f"{o['steps_per_s'] / b['steps_per_s']:.2f}x |")
+              f"{o['steps_per_s'] / b['steps_per_s']:.2f}x | {o['all']} / {b['all']} |")
     algo, o, b = rows[0]
     result = {'bench': 'learner_speed', 'value': round(o['steps_per_s'], 2), 'unit': 'steps/s',
               'baseline': round(b['steps_per_s'], 2),
               'ratio': round(o['steps_per_s'] / b['steps_per_s'], 3),
               'env': args.env, 'device': args.device, 'threads': args.threads,
-              'buffer': args.buffer}
+              'buffer': args.buffer, 'repeat': args.repeat}
     for algo, o, b in rows[1:]:
         result[f'{algo}_value'] = round(o['steps_per_s'], 2)
         result[f'{algo}_baseline'] = round(b['steps_per_s'], 2)

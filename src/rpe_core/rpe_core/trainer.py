@@ -158,7 +158,6 @@ class Trainer:
         elif (self.out / RunDir.EVAL).exists() or (self.out / 'checkpoints').exists():
             raise FileExistsError(f'{self.out} already holds a run; use --resume {self.out} to '
                                   f'continue it, or choose another --out')
-        self.run = RunDir(self.out, resume_step=(ckpt.step if ckpt else 0) if resume else None)
 
         c = config
         random.seed(c.seed)
@@ -184,8 +183,10 @@ class Trainer:
         self.needs_reset = False     # an episode ended and env.reset() is still due
         obs, _ = self.env.reset(seed=c.seed)
         self.obs = np.asarray(obs, dtype=np.float32)
-        if ckpt is not None:
-            self._restore(ckpt)
+        wall_offset = self._restore(ckpt) if ckpt is not None else 0.0
+        # the run directory is touched only once everything above succeeded
+        self.run = RunDir(self.out, resume_step=(ckpt.step if ckpt else 0) if resume else None)
+        self.run.set_wall_offset(wall_offset)
         self.run.write_config(self._resolved_config())
 
     # --- config / checkpoints ------------------------------------------------------------
@@ -257,7 +258,6 @@ class Trainer:
         self.next_ckpt = s['next_ckpt']
         self.ckpt_pending = bool(s['ckpt_pending'])
         self.last_ckpt_step = self.t
-        self.run.set_wall_offset(float(s['wall_time']))
         set_env_rng_state(self.env, s['env_rng'])
         if not s['at_episode_boundary']:
             warnings.warn(f'checkpoint at step {self.t} was taken mid-episode; the episode is '
@@ -266,6 +266,7 @@ class Trainer:
         self.obs = np.asarray(obs, dtype=np.float32)
         self.ep_return, self.ep_len = 0.0, 0
         self.resumed_from = self.t
+        return float(s['wall_time'])
 
     # --- evaluation / logging ------------------------------------------------------------
     def _policy(self):
