@@ -61,15 +61,16 @@ def small_config(tmp_path):
 
 def test_train_command_end_to_end(spawn, tmp_path, listener):
     """`ros2 run rpe_learner_node train` runs the stack and writes rpe-train's run files;
-    `ros2 topic echo` shows statistics while it runs."""
+    `ros2 topic echo` shows statistics while it runs; the recorder's bag holds exactly what
+    the replay buffer received, read back by two independent readers."""
     from rpe_interfaces.msg import TrainingStats
     from rpe_replay_node import graph
 
-    out = tmp_path / 'run'
+    out, bag = tmp_path / 'run', tmp_path / 'bag'
     proc = spawn(['ros2', 'run', 'rpe_learner_node', 'train', '--algo', 'td3', '--buffer', 'rpe',
                   '--env', 'Hopper-v5', '--steps', '2000', '--start-steps', '500',
                   '--eval-every', '1000', '--eval-episodes', '2', '--seed', '3',
-                  '--out', str(out), '--no-record', '--no-progress',
+                  '--out', str(out), '--bag', str(bag), '--no-progress',
                   '--set', 'agent.batch_size=64', '--set', 'agent.hidden=[64,64]'],
                  name='train')
     listener.watch(TrainingStats, graph.LEARNER_STATS)
@@ -94,6 +95,35 @@ def test_train_command_end_to_end(spawn, tmp_path, listener):
     assert (out / 'checkpoints' / 'learner' / 'learner.pt').exists()
     summary = yaml.safe_load((out / 'summary.json').read_text())
     assert summary['steps'] == 2000 and summary['evaluations'] == 2
+
+    # The bag: every transition the replay stored, bit for bit (rosbags-based loader), and
+    # the same message counts through the official mcap + mcap-ros2 reader.
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    from rpe_replay_node.bags import load_transitions
+
+    arrays, _, report = load_transitions(bag, obs_dim=HOPPER_OBS, act_dim=HOPPER_ACT)
+    assert report.skipped == 0
+    with np.load(out / 'checkpoints' / 'replay.npz', allow_pickle=False) as saved:
+        stored = {k: saved[k] for k in saved.files}
+    assert int(stored['storage/inserts']) == 2000 == len(arrays.reward)
+    for field in ('obs', 'action', 'reward', 'next_obs', 'terminated', 'truncated'):
+        np.testing.assert_array_equal(stored[f'storage/{field}'], getattr(arrays, field),
+                                      err_msg=field)
+    counts, first_eval = {}, None
+    for mcap_file in sorted(bag.glob('*.mcap')):
+        with open(mcap_file, 'rb') as fh:
+            reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+            assert reader.get_header().profile == 'ros2'
+            for schema, channel, message, decoded in reader.iter_decoded_messages():
+                counts[channel.topic] = counts.get(channel.topic, 0) + (
+                    decoded.count if channel.topic == '/transitions' else 1)
+                if channel.topic == '/evaluation' and first_eval is None:
+                    first_eval = decoded
+    assert counts['/transitions'] == 2000
+    assert counts['/evaluation'] == 2 and first_eval.env_steps == 1000
+    assert counts['/policy'] >= 2 and counts['/priority_updates'] > 100
+    assert {'/learner/stats', '/replay/stats', '/episodes', '/diagnostics'} <= set(counts)
 
 
 def test_two_sims_feed_one_replay_and_ratio_holds(spawn, small_config, listener):

@@ -176,6 +176,7 @@ class Stack:
                 # Sim 0 evaluates (the paper's protocol on its own eval env).
                 'eval_every': math.ceil(c.eval_every / a.sims) if i == 0 else 0,
                 'eval_episodes': c.eval_episodes, 'max_steps': per_sim[i],
+                'min_subscribers': 1 if a.no_record else 2,
                 'initial_steps': done_per_sim[i]}))
 
     def failed_child(self) -> str | None:

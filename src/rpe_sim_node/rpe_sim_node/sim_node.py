@@ -45,6 +45,8 @@ class SimNode(Node):
             'max_steps': 0,               # stop stepping after this many steps (0 = never)
             'initial_steps': 0,           # steps already done (resuming a run)
             'wait_for_replay': True,      # do not step before a replay node listens
+            'min_subscribers': 1,         # ... and this many transitions subscribers (2 with
+                                          # a recorder: the bag then holds every transition)
             'stats_period': 1.0,
             'policy_wait_timeout': 30.0,  # s to wait for a first policy before an evaluation
         }
@@ -123,7 +125,8 @@ class SimNode(Node):
     def may_step(self) -> bool:
         """Back-pressure: step only while the replay's limiter allows more inserts."""
         if self.p['wait_for_replay'] and (
-                self.flow is None or self.transitions_pub.get_subscription_count() == 0):
+                self.flow is None or self.transitions_pub.get_subscription_count()
+                < self.p['min_subscribers']):
             return False
         if self.flow is None:
             return True
