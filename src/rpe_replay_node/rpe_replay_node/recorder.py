@@ -79,6 +79,11 @@ class Recorder(Node):
         self.declare_parameter('flush_period', 1.0)
         self.declare_parameter('discovery_period', 0.25)
         self.declare_parameter("queue_depth", 10000)
+        # 'NAME:SECONDS': record at most one message per SECONDS on topics whose last name
+        # is NAME (plus the last one, written at close). The actor is ~290 KB a message
+        # and is published every few updates: unthrottled, a 1M-step run would record
+        # ~30 GB of policies. '' entries or SECONDS <= 0 record everything.
+        self.declare_parameter('throttle', ['policy:10.0'])
         gp = self.get_parameter
         out = gp('output').value or str(default_output())
         self.explicit = [t for t in (gp('topics').value or []) if t]
@@ -96,6 +101,17 @@ class Recorder(Node):
         self.closed = False
         self.flush_period = float(gp('flush_period').value)
         self.queue_depth = int(gp('queue_depth').value)
+        self.throttle = {}
+        for item in gp('throttle').value or []:
+            if not item:
+                continue
+            name, _, seconds = item.rpartition(':')
+            try:
+                if float(seconds) > 0:
+                    self.throttle[name.strip('/')] = float(seconds)
+            except ValueError:
+                raise ValueError(f'throttle entries are NAME:SECONDS, got {item!r}')
+        self.held = {}           # topic -> (conn, latest skipped message) of throttled topics
         from diagnostic_msgs.msg import DiagnosticArray
         self._diag_cls = DiagnosticArray
         self.status_pub = self.create_publisher(DiagnosticArray, '/recorder/status', 10)
@@ -155,10 +171,28 @@ class Recorder(Node):
             self.subs[topic] = (sub, conn)
             self.get_logger().info(f'recording {topic} [{msgtype}]')
 
+    def _period(self, topic: str) -> float:
+        for name, seconds in self.throttle.items():
+            if topic.strip('/') == name or topic.endswith('/' + name):
+                return seconds
+        return 0.0
+
     def _callback(self, topic, conn, holder):
-        write = self.writer.write
         counts = self.counts
         now = time.time_ns
+        period_ns = int(self._period(topic) * 1e9)
+        if period_ns:
+            last = [-period_ns]
+
+            def write(conn, stamp, data):
+                if stamp - last[0] >= period_ns:
+                    last[0] = stamp
+                    self.writer.write(conn, stamp, data)
+                    self.held.pop(topic, None)
+                else:
+                    self.held[topic] = (conn, stamp, data)
+        else:
+            write = self.writer.write
 
         def cb(data):
             # The executor's per-callback cost dominates at high rates: after the message
@@ -211,6 +245,8 @@ class Recorder(Node):
         if self.closed:
             return
         self.closed = True
+        for conn, stamp, data in self.held.values():   # the latest policy, always
+            self.writer.write(conn, stamp, data)
         self.writer.close()
         total = self.writer.message_count
         summary = ', '.join(f'{t}: {c}' for t, c in sorted(self.counts.items()))
