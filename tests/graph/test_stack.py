@@ -122,7 +122,9 @@ def test_train_command_end_to_end(spawn, tmp_path, listener):
                     first_eval = decoded
     assert counts['/transitions'] == 2000
     assert counts['/evaluation'] == 2 and first_eval.env_steps == 1000
-    assert counts['/policy'] >= 2 and counts['/priority_updates'] > 100
+    # The policy topic is throttled to one message per 10 s, plus the final one.
+    assert 2 <= counts['/policy'] <= summary['wall_time'] / 10 + 2
+    assert counts['/priority_updates'] > 100
     assert {'/learner/stats', '/replay/stats', '/episodes', '/diagnostics'} <= set(counts)
 
 
