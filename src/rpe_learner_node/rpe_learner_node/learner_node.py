@@ -31,6 +31,7 @@ import rclpy
 import torch
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rpe_core import wire
@@ -262,8 +263,7 @@ class LearnerNode(Node):
                     self.backoff_until = time.monotonic() + 0.2
         if rclpy.ok():
             self.publish_policy()
-        self.save_checkpoint()
-        self.get_logger().info(f'stopped after {self.agent.updates} updates')
+            self.get_logger().info(f'stopped after {self.agent.updates} updates')
 
 
 _STATUS = {SampleBatch.Response.NOT_READY: 'not_ready', SampleBatch.Response.BAD_SIZE: 'bad_size',
@@ -284,13 +284,17 @@ def main(args=None) -> int:
             while rclpy.ok():
                 executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
-        if node is not None:
-            node.save_checkpoint()
+        pass
+    except RCLError:
+        if rclpy.ok():
+            raise
+        # Shut down by a signal mid-publish: not an error.
     except ValueError as exc:  # bad parameters
         print(f'learner: {exc}', file=sys.stderr)
         return 2
     finally:
         if node is not None:
+            node.save_checkpoint()   # on every exit: SIGINT, SIGTERM, max_updates
             node.destroy_node()
         rclpy.try_shutdown()
     return 0

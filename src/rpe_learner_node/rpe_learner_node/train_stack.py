@@ -47,6 +47,20 @@ def saved_inserts(out: Path) -> int | None:
         return int(f['storage/inserts'])
 
 
+def _die_with_parent() -> None:
+    """In a child: get SIGTERM when the launcher dies, even by SIGKILL (Linux), so no
+    node outlives the command that started it."""
+    try:
+        import ctypes
+        ctypes.CDLL('libc.so.6', use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
 def executable(package: str, name: str) -> str:
     """Path of an ament package's executable, as ``ros2 run`` resolves it."""
     try:
@@ -138,7 +152,8 @@ class Stack:
         log = open(self.logs / f'{name}.log', 'ab')
         # Own session: Ctrl-C reaches the launcher only, which then stops children in order.
         proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                start_new_session=True, env={**os.environ, 'PYTHONUNBUFFERED': '1'})
+                                start_new_session=True, preexec_fn=_die_with_parent,
+                                env={**os.environ, 'PYTHONUNBUFFERED': '1'})
         self.children.append((name, proc))
 
     def launch(self, resume_steps: int | None) -> None:
@@ -218,6 +233,10 @@ def run_stack(args, config, out: Path, resume: bool) -> int:
                         'ros_domain_id': os.environ.get('ROS_DOMAIN_ID', '0')}
     run.write_config(resolved)
     stack = Stack(args, config, out)
+    # Ctrl-C and SIGTERM stop the stack cleanly. Installed explicitly: a process started
+    # in the background by a shell inherits an *ignored* SIGINT.
+    signal.signal(signal.SIGINT, _interrupt)
+    signal.signal(signal.SIGTERM, _interrupt)
     rclpy.init(signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     monitor = Monitor(run, args.sims)
     executor = SingleThreadedExecutor()

@@ -189,6 +189,7 @@ class ReplayNode(Node):
             self.buffer.add(batch.obs, batch.action, batch.reward, batch.next_obs,
                             batch.terminated, batch.truncated)
         self.staged_count = 0
+        os.makedirs(os.path.dirname(os.path.abspath(self.buffer_file)), exist_ok=True)
         tmp = self.buffer_file + '.tmp.npz'
         state = self.buffer.state_dict()
         state.update(obs_dim=np.array(self.buffer.storage.obs_dim),

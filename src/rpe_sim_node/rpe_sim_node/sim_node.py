@@ -20,6 +20,7 @@ import time
 
 import numpy as np
 import rclpy
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rpe_core import wire
@@ -279,6 +280,10 @@ def main(args=None) -> int:
         node.run(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RCLError:
+        if rclpy.ok():
+            raise
+        # Shut down by a signal mid-publish: not an error.
     except ValueError as exc:  # bad parameters (unknown env id, ...)
         print(f'sim: {exc}', file=sys.stderr)
         return 2
