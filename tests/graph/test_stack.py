@@ -281,3 +281,42 @@ def test_parameters_file_configures_the_nodes(spawn, listener, tmp_path):
     stats = listener.latest[graph.REPLAY_STATS]
     assert stats.strategy == 'lap' and stats.capacity == 1000
     assert stats.target_ratio == pytest.approx(1.0)
+
+
+def test_ctrl_c_stops_the_stack_cleanly_and_resume_continues(spawn, tmp_path, listener):
+    """SIGINT to `train` stops every child, saves the learner and the buffer; `--resume`
+    continues the run from there (evaluations after the resumed step are appended)."""
+    import os
+
+    from rpe_interfaces.msg import TrainingStats
+    from rpe_replay_node import graph
+
+    out = tmp_path / 'run'
+    small = ['--set', 'agent.batch_size=64', '--set', 'agent.hidden=[64,64]']
+    proc = spawn(['ros2', 'run', 'rpe_learner_node', 'train', '--algo', 'sac', '--buffer',
+                  'la3p', '--env', 'Hopper-v5', '--steps', '100000', '--start-steps', '300',
+                  '--eval-every', '500', '--eval-episodes', '1', '--out', str(out),
+                  '--no-record', '--no-progress'] + small, name='train')
+    listener.watch(TrainingStats, graph.LEARNER_STATS)
+    listener.spin_until(lambda: graph.LEARNER_STATS in listener.latest and
+                        listener.latest[graph.LEARNER_STATS].updates > 300, 240, 'training')
+    os.kill(proc.popen.pid, signal.SIGINT)
+    assert proc.popen.wait(60) == 130, proc.log()[-2000:]
+    leftovers = subprocess.run(['pgrep', '-f', str(out)], capture_output=True, text=True)
+    assert leftovers.stdout.strip() == '', 'children outlived the launcher'
+    assert (out / 'checkpoints' / 'learner' / 'learner.pt').exists()
+    with np.load(out / 'checkpoints' / 'replay.npz', allow_pickle=False) as saved:
+        stored = int(saved['storage/inserts'])
+    assert stored >= 600
+    evals_before = read_csv(out / 'eval.csv')
+
+    resumed = spawn(['ros2', 'run', 'rpe_learner_node', 'train', '--resume', str(out),
+                     '--steps', str(stored + 600), '--no-record', '--no-progress'],
+                    name='resume')
+    assert resumed.popen.wait(300) == 0, resumed.log()[-3000:]
+    evals = read_csv(out / 'eval.csv')
+    steps = [int(r['step']) for r in evals]
+    assert steps == sorted(set(steps)), steps                 # no duplicates
+    assert steps[:len(evals_before)] == [int(r['step']) for r in evals_before]
+    assert steps[-1] == stored + 600 and len(steps) > len(evals_before)
+    assert int(evals[-1]['updates']) > int(evals_before[-1]['updates'])
