@@ -412,3 +412,32 @@ def test_real_strategies_end_to_end(algo, name):
             buf.update_priorities(res.indices, res.priorities, res.generation)
         else:
             assert name == 'uniform'
+
+
+def test_score_on_insert_uses_the_reward_head_rpe():
+    """Algorithm 1's score-at-insert: priorities from R(s,a) - r of the current critic,
+    equal to what the strategy computes from those errors by hand."""
+    import torch as _torch
+
+    from rpe_core.agents import TD3Agent
+    from rpe_core.config import AgentConfig
+    from rpe_core.replay.api import TransitionBatch
+    from rpe_core.replay.strategies import make_strategy
+
+    _torch.manual_seed(0)
+    strategy = make_strategy('rpe', 10, score_on_insert=True)
+    agent = TD3Agent(3, 2, strategy, AgentConfig(hidden=(16, 16)), seed=0)
+    rng = np.random.default_rng(0)
+    data = TransitionBatch(obs=rng.normal(size=(4, 3)).astype(np.float32),
+                           action=rng.uniform(-1, 1, (4, 2)).astype(np.float32),
+                           reward=rng.normal(size=4).astype(np.float32),
+                           next_obs=rng.normal(size=(4, 3)).astype(np.float32),
+                           terminated=np.zeros(4, np.float32), truncated=np.zeros(4, np.float32))
+    pri = agent.score(data)
+    with _torch.no_grad():
+        _, r_hat, _ = agent.critic(_torch.as_tensor(data.obs), _torch.as_tensor(data.action))
+    rpe = np.abs(r_hat.numpy() - data.reward).mean(0)
+    np.testing.assert_allclose(pri, (rpe + strategy.eps) ** strategy.alpha, rtol=1e-5)
+    plain = TD3Agent(3, 2, make_strategy('per', 10), AgentConfig(hidden=(16, 16)), seed=0)
+    with pytest.raises(ValueError, match='reward head'):
+        plain.score(data)

@@ -247,6 +247,26 @@ class _Agent:
         return UpdateResult(indices=crit.indices, priorities=priorities,
                             generation=int(batch.generation), stats=stats)
 
+    @torch.no_grad()
+    def score(self, data) -> np.ndarray:
+        """Priorities for transitions being stored (RPE-PER's Algorithm 1 scores a
+        transition when it enters the buffer; ``score_on_insert``).
+
+        One critic forward: RPE = R(s,a) - r from the reward heads. The TD error is not
+        computed (it would need the target networks and their noise, which would shift
+        the agent's random stream); RPE-PER's priority does not use it.
+        """
+        if not self.model_heads:
+            raise ValueError(f'{self.strategy.name}: scoring at insert needs the reward head')
+        obs, action = self._tensor(data.obs), self._tensor(data.action)
+        _, r_hat, s_hat = self.critic(obs, action)
+        reward_err = (r_hat - self._tensor(data.reward)).cpu().numpy()
+        state_err = (s_hat - self._tensor(data.next_obs)).pow(2).mean(-1).cpu().numpy()
+        kwargs = {'xi': self.xi} if _ERRORS_HAVE_XI else {}
+        errors = CriticErrors(td=np.zeros_like(reward_err), reward_err=reward_err,
+                              state_err=state_err, **kwargs)
+        return np.asarray(self.strategy.compute_priorities(errors), dtype=np.float32)
+
     def _calibrate_xi(self, td, reward_err, state_err) -> None:
         """Reference code, once after the first update: xi2 = mean(TD^2)/mean(reward err),
         xi3 = mean(TD^2)/mean(state err) (means over both critics and the batch), xi1 kept.
