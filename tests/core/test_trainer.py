@@ -180,3 +180,30 @@ def test_rpe_per_learns_pendulum(tmp_path, algo):
                                  f'threshold {threshold:.1f}')
     assert ev[-1] > ev[0]
     assert s['updates'] == steps - 1000
+
+
+def test_score_on_insert_gives_new_transitions_the_agents_score(tmp_path, monkeypatch):
+    """replay.score_on_insert (RPE-PER's Algorithm 1): after the warm-up each stored
+    transition gets agent.score(...) as its priority instead of the running maximum."""
+    from rpe_core import agents
+    from rpe_core.trainer import Trainer
+
+    marker = np.float32(0.123)
+    calls = []
+
+    def fake_score(self, data):
+        calls.append(len(data))
+        return np.full(len(data), marker, np.float32)
+
+    monkeypatch.setattr(agents._Agent, 'score', fake_score)
+    cfg = _cfg('td3', 'rpe', steps=700, buffer_size=1000, checkpoint_every=0,
+               replay={'score_on_insert': True})
+    tr = Trainer(cfg, tmp_path / 'run', progress=False)
+    try:
+        tr.train()
+        pri = tr.buffer.strategy.get_priorities(np.arange(tr.buffer.size))
+    finally:
+        tr.close()
+    assert calls == [1] * (700 - 500)            # one score per stored step after warm-up
+    assert not np.any(pri[:500] == marker)      # warm-up slots: running max, then updates
+    assert np.count_nonzero(pri[500:] == marker) > 0

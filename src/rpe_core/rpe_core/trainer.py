@@ -335,6 +335,7 @@ class Trainer:
         env, buffer, agent, rng = self.env, self.buffer, self.agent, self.rng
         act_dim = self.spec.act_dim
         start_steps, bs, ups = c.start_steps, self.batch_size, c.updates_per_step
+        score_on_insert = bool(getattr(self.strategy, 'score_on_insert', False))
         eval_every, ckpt_every = c.eval_every, c.checkpoint_every
         bar = self._bar()
         self._bar_postfix(bar)
@@ -358,8 +359,13 @@ class Trainer:
                     action = agent.act(obs, explore=True, rng=rng)
                 next_obs, reward, terminated, truncated, _ = env.step(action)
                 next_obs = np.asarray(next_obs, dtype=np.float32)
-                buffer.add(obs, action, float(reward), next_obs, bool(terminated),
-                           bool(truncated))
+                idx = buffer.add(obs, action, float(reward), next_obs, bool(terminated),
+                                 bool(truncated))
+                if score_on_insert and t >= start_steps:
+                    # RPE-PER's Algorithm 1: score the new transition with the current
+                    # reward head instead of giving it the running max priority.
+                    buffer.update_priorities(idx, agent.score(buffer.storage.get(idx)),
+                                             buffer.inserts)
                 self.ep_return += float(reward)
                 self.ep_len += 1
                 if t >= start_steps and buffer.size >= bs:

@@ -325,6 +325,10 @@ def main(argv=None) -> int:
     config, out, resume = config_from_args(args)
     if args.sims < 1:
         raise SystemExit('train: --sims must be >= 1')
+    if config.replay.get('score_on_insert') and not args.offline_bag:
+        # The replay node has no critic to score with; the learner sees only samples.
+        raise SystemExit('train: replay.score_on_insert is supported by rpe-train only, '
+                         'not by the ROS stack')
     if args.offline_bag:
         from rpe_learner_node.offline import train_offline
         try:
