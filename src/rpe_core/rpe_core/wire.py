@@ -101,9 +101,9 @@ def read_transitions(msg, *, obs_dim: int | None = None, act_dim: int | None = N
     _expect_len('next_obs', next_obs, k * od)
     _expect_len('terminated', terminated, k)
     _expect_len('truncated', truncated, k)
-    for name, array in (('obs', obs), ('action', action), ('reward', reward),
-                        ('next_obs', next_obs)):
-        if not np.isfinite(array).all():
+    for name, values in (('obs', obs), ('action', action), ('reward', reward),
+                         ('next_obs', next_obs)):
+        if not np.isfinite(values).all():
             raise WireError('non_finite', f'{name} contains NaN or inf')
     if np.abs(action).max() > 1.0 + 1e-5:
         raise WireError('action_range', 'actions must be normalised to [-1, 1]')
@@ -148,10 +148,10 @@ def read_sample_response(response) -> SampledBatch:
         response.truncated)
     _expect_len('obs', obs, b * od)
     _expect_len('action', action, b * ad)
-    for name, array in (('reward', reward), ('indices', indices), ('weights', weights),
-                        ('roles', roles), ('terminated', terminated),
-                        ('truncated', truncated)):
-        _expect_len(name, array, b)
+    for name, values in (('reward', reward), ('indices', indices), ('weights', weights),
+                         ('roles', roles), ('terminated', terminated),
+                         ('truncated', truncated)):
+        _expect_len(name, values, b)
     _expect_len('next_obs', next_obs, b * od)
     data = TransitionBatch(
         obs=obs.reshape(b, od), action=action.reshape(b, ad), reward=reward,

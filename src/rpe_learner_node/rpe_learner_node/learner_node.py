@@ -31,8 +31,6 @@ import rclpy
 import torch
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy._rclpy_pybind11 import RCLError
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rpe_core import wire
 from rpe_core.agents import SACAgent, TD3Agent
@@ -271,33 +269,18 @@ _STATUS = {SampleBatch.Response.NOT_READY: 'not_ready', SampleBatch.Response.BAD
            SampleBatch.Response.INTERNAL_ERROR: 'internal_error'}
 
 
+def _run(node: LearnerNode, executor) -> None:
+    node.run(executor)
+    if node.p['max_updates']:
+        # Stay on the graph so the final policy stays latched, until shut down.
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+
+
 def main(args=None) -> int:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = LearnerNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        node.run(executor)
-        if node.p['max_updates']:
-            # Stay on the graph so the final policy stays latched, until shut down.
-            while rclpy.ok():
-                executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RCLError:
-        if rclpy.ok():
-            raise
-        # Shut down by a signal mid-publish: not an error.
-    except ValueError as exc:  # bad parameters
-        print(f'learner: {exc}', file=sys.stderr)
-        return 2
-    finally:
-        if node is not None:
-            node.save_checkpoint()   # on every exit: SIGINT, SIGTERM, max_updates
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    # Checkpoint on every exit: SIGINT, SIGTERM, max_updates.
+    return graph.run_node('learner', LearnerNode, run=_run,
+                          on_exit=LearnerNode.save_checkpoint, args=args)
 
 
 if __name__ == '__main__':

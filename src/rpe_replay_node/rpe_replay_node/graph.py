@@ -31,3 +31,45 @@ STATS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
 # Evaluations are rare and must reach the run-directory writer even if it joins late.
 EVALUATION_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def run_node(label: str, node_class, run=None, on_exit=None, args=None) -> int:
+    """The lifecycle every rpe-ros node shares; returns the process exit code.
+
+    Builds ``node_class()`` (a ValueError there is a bad parameter: one clear line, exit
+    2), then ``run(node, executor)`` or spins, until SIGINT/SIGTERM (rclpy's handlers shut
+    the context down; a publish that a signal interrupts is not an error), and always
+    calls ``on_exit(node)`` (checkpoints, buffer files) before destroying the node.
+    """
+    import sys
+
+    import rclpy
+    from rclpy._rclpy_pybind11 import RCLError
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+    rclpy.init(args=args)
+    node = None
+    try:
+        try:
+            node = node_class()
+        except ValueError as exc:
+            print(f'{label}: {exc}', file=sys.stderr)
+            return 2
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        if run is None:
+            executor.spin()
+        else:
+            run(node, executor)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except RCLError:
+        if rclpy.ok():
+            raise
+    finally:
+        if node is not None:
+            if on_exit is not None:
+                on_exit(node)
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0

@@ -19,10 +19,8 @@ import sys
 import time
 
 import numpy as np
-import rclpy
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rpe_core import wire
 from rpe_core.replay.api import TransitionBatch
@@ -397,22 +395,7 @@ class ReplayNode(Node):
 
 
 def main(args=None) -> int:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = ReplayNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ValueError as exc:  # bad parameters
-        print(f'replay: {exc}', file=sys.stderr)
-        return 2
-    finally:
-        if node is not None:
-            node.save_buffer()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return graph.run_node('replay', ReplayNode, on_exit=ReplayNode.save_buffer, args=args)
 
 
 if __name__ == '__main__':

@@ -20,8 +20,6 @@ import time
 
 import numpy as np
 import rclpy
-from rclpy._rclpy_pybind11 import RCLError
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rpe_core import wire
 from rpe_core.envs import EVAL_SEED_OFFSET, env_spec, evaluate, make_env
@@ -271,27 +269,7 @@ class SimNode(Node):
 
 
 def main(args=None) -> int:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = SimNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        node.run(executor)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RCLError:
-        if rclpy.ok():
-            raise
-        # Shut down by a signal mid-publish: not an error.
-    except ValueError as exc:  # bad parameters (unknown env id, ...)
-        print(f'sim: {exc}', file=sys.stderr)
-        return 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return graph.run_node('sim', SimNode, run=SimNode.run, args=args)
 
 
 if __name__ == '__main__':
