@@ -49,7 +49,7 @@ def stack(env_id: str, warmup: int, settle: int, measure: int, threads: int, see
     """Steady-state rates of the whole graph, measured from outside it."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
-    from rpe_interfaces.msg import FlowControl, TrainingStats
+    from rpe_interfaces.msg import ReplayStats, TrainingStats
     from rpe_replay_node import graph
 
     total = warmup + settle + measure
@@ -64,8 +64,10 @@ def stack(env_id: str, warmup: int, settle: int, measure: int, threads: int, see
     rclpy.init()
     node = rclpy.create_node('stack_bench')
     state = {'inserts': 0, 'updates': 0}
-    node.create_subscription(FlowControl, graph.FLOW,
-                             lambda m: state.__setitem__('inserts', m.inserts), graph.LATCHED_QOS)
+    # replay/stats (2 Hz), not the high-rate replay/flow: this observer must not take
+    # the CPU it is measuring.
+    node.create_subscription(ReplayStats, graph.REPLAY_STATS,
+                             lambda m: state.__setitem__('inserts', m.inserts), graph.STATS_QOS)
     node.create_subscription(TrainingStats, graph.LEARNER_STATS,
                              lambda m: state.__setitem__('updates', m.updates), graph.STATS_QOS)
     executor = SingleThreadedExecutor()
@@ -77,7 +79,7 @@ def stack(env_id: str, warmup: int, settle: int, measure: int, threads: int, see
             if proc.poll() is not None or time.monotonic() > deadline:
                 raise RuntimeError(f'stack did not reach {n} steps (at {state["inserts"]}); '
                                    f'see {out}/logs')
-            executor.spin_once(timeout_sec=0.01)
+            executor.spin_once(timeout_sec=0.1)
         return time.perf_counter(), state['inserts'], state['updates']
 
     try:

@@ -251,9 +251,11 @@ def test_bad_inputs_are_rejected_and_counted_while_training_continues(
     rclpy.spin_until_future_complete(node, good, executor=listener.executor, timeout_sec=30)
     assert good.result().status in (SampleBatch.Response.OK, SampleBatch.Response.RATE_LIMITED)
 
-    listener.spin_until(lambda: listener.latest[graph.REPLAY_STATS].rejected_transitions >= 3
-                        and listener.latest[graph.REPLAY_STATS].rejected_requests >= 2, 30,
-                        'the rejections to be counted')
+    def rejections_counted():
+        stats = listener.latest.get(graph.REPLAY_STATS)
+        return stats is not None and stats.rejected_transitions >= 3 \
+            and stats.rejected_requests >= 2
+    listener.spin_until(rejections_counted, 30, 'the rejections to be counted')
     stats = listener.latest[graph.REPLAY_STATS]
     assert stats.last_rejection  # a reason is reported
     listener.spin_until(lambda: listener.latest[graph.LEARNER_STATS].updates >

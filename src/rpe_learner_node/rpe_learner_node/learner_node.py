@@ -241,7 +241,13 @@ class LearnerNode(Node):
             # Let rclpy deliver responses (and flow/timer callbacks) without blocking
             # when a batch is already waiting.
             head_done = bool(self.inflight) and self.inflight[0].done()
-            executor.spin_once(timeout_sec=0 if head_done else 0.002)
+            if head_done:
+                timeout = 0.0
+            elif self.inflight and now >= self.backoff_until:
+                timeout = 0.05   # returns as soon as a response arrives: no polling
+            else:
+                timeout = 0.002  # backing off: come back to send the retry
+            executor.spin_once(timeout_sec=timeout)
             while self.inflight and self.inflight[0].done():
                 response = self.inflight.popleft().result()
                 if response is None:

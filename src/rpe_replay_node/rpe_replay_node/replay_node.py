@@ -34,6 +34,7 @@ from rpe_replay_node import graph
 
 Response = SampleBatch.Response
 _FIELDS = ('obs', 'action', 'reward', 'next_obs', 'terminated', 'truncated')
+FLOW_EVERY = 4   # batches between flow messages in steady state
 
 
 def env_dims(env_id: str) -> tuple[int, int]:
@@ -231,7 +232,7 @@ class ReplayNode(Node):
             self.publish_flow(force=True)
             return
         self.sim_inserts[msg.sim_id] += len(batch)
-        self.publish_flow()
+        self.publish_flow(after_insert=True)
 
     def _store_staged(self) -> None:
         """Move staged transitions into the buffer as far as the limiter allows.
@@ -274,6 +275,7 @@ class ReplayNode(Node):
                                f'{self.limiter.min_size_to_sample}')
         if not self.limiter.can_sample(inserts, self.batches_served):
             self.rate_limited_requests += 1
+            self.publish_flow()   # the learner waits for inserts: make sure sims know
             return self._error(response, Response.RATE_LIMITED,
                                f'sample-to-insert ratio would exceed '
                                f'{self.limiter.samples_per_insert} (+{self.limiter.error_buffer})')
@@ -287,7 +289,11 @@ class ReplayNode(Node):
         self.batches_served += 1
         self.sampled_rows += size
         self._store_staged()
-        self.publish_flow()
+        # Each served batch frees one insert; telling the sims every FLOW_EVERY batches
+        # (credit in small chunks, well inside error_buffer) costs a quarter of the DDS
+        # traffic of telling them every time, on the CPU the learner needs.
+        if self.batches_served % FLOW_EVERY == 0 or self.staged_count:
+            self.publish_flow()
         return response
 
     @staticmethod
@@ -315,12 +321,19 @@ class ReplayNode(Node):
         self.stale_updates += stale
 
     # ------------------------------------------------------------------ publishing
-    def publish_flow(self, force: bool = False) -> None:
+    def publish_flow(self, force: bool = False, after_insert: bool = False) -> None:
         stored = self.buffer.inserts if self.buffer else 0
         inserts = stored + self.staged_count   # received: what the sims must account for
         state = (inserts, self.batches_served)
         if state == self._last_flow and not force:
             return
+        if after_insert and not force:
+            # Every served batch publishes (it frees an insert). After an insert, the sims
+            # only need news when their allowance is nearly used up (or now and then, for
+            # their in-flight counts): this halves the flow traffic in steady state.
+            room = self.limiter.allowed_inserts(self.batches_served) - inserts
+            if room > 2 * FLOW_EVERY and inserts % 64:
+                return
         self._last_flow = state
         msg = FlowControl()
         msg.header.stamp = self.get_clock().now().to_msg()

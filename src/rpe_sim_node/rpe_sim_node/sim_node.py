@@ -250,7 +250,8 @@ class SimNode(Node):
             if not self.may_step():
                 self.flush()  # never hold back steps the limiter is waiting for
                 self.paused = True
-                executor.spin_once(timeout_sec=0.002)
+                # Returns as soon as the replay's next flow message arrives: no polling.
+                executor.spin_once(timeout_sec=0.05)
                 continue
             self.paused = False
             self.step()
