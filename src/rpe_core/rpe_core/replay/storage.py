@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import _kernels
 from .api import TransitionBatch
 
 
@@ -99,6 +100,13 @@ class TransitionStorage:
     # ------------------------------------------------------------------ reading
     def get(self, indices) -> TransitionBatch:
         """Gather rows once, then split them into contiguous per-field arrays (cache-hot)."""
+        if _kernels.NUMBA:     # the same copies in one pass (falls through on a bad index)
+            idx = np.ascontiguousarray(indices, dtype=np.int64)
+            if idx.ndim == 1:
+                ok, _, *fields = _kernels.gather_rows(self._rows, idx, self.obs_dim,
+                                                      self.act_dim)
+                if ok:
+                    return TransitionBatch(*fields)
         rows = np.take(self._rows, np.asarray(indices, dtype=np.int64), axis=0)
         c = self._columns
         return TransitionBatch(

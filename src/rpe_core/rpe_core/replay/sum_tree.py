@@ -10,13 +10,16 @@ leaves needs 20 levels x ~5 calls per descent; a 16-ary tree with a searched top
   fastest at 1M among 16/32/64-ary layouts.)
 * Sampling does one ``np.searchsorted`` on the cumulative sum of the top level, then, for
   each lower level, gathers the K children of every sampled node as a (B, K) block and
-  finds the child by counting how many inclusive prefix sums are <= the residual target.
-  Inclusive prefix sums come from a matmul with a triangular matrix (BLAS, much faster
-  than ``np.cumsum(axis=1)``).
+  finds the child by counting how many inclusive prefix sums (``np.cumsum`` order) are
+  <= the residual target.
 * Updating writes the leaves and recomputes only the affected parents, level by level,
-  from their children (a (B, K) gather and a matvec). Parents are recomputed, never
+  from their children (a (B, K) gather and a pairwise sum). Parents are recomputed, never
   adjusted by deltas, so the sums do not drift. Duplicate parents in one level are
   written with identical values, so no ``np.unique`` is needed above the leaves.
+* Every sum has a fixed order (sequential prefix sums, pairwise halving for a node's
+  children; no BLAS, whose order is unspecified), so the numba kernels in _kernels.py,
+  used when numba imports, reproduce the numpy path bit for bit: same tree, same samples
+  for the same generator state. ``RPE_NO_NUMBA=1`` forces the numpy path.
 
 The tree is float64 (the transition storage is float32): sums of a million priorities
 need the extra mantissa, and the tree is only ~9 MB at 1M capacity.
@@ -24,6 +27,8 @@ need the extra mantissa, and the tree is only ~9 MB at 1M capacity.
 from __future__ import annotations
 
 import numpy as np
+
+from . import _kernels
 
 
 def _next_pow2(n: int) -> int:
@@ -51,15 +56,17 @@ class SumTree:
         sizes = [n_leaves]
         while sizes[-1] > top_max and sizes[-1] % branching == 0:
             sizes.append(sizes[-1] // branching)
-        self._levels = [np.zeros(s, dtype=np.float64) for s in reversed(sizes)]
+        # All levels are views of one flat array (top first), which the kernels index
+        # through the level offsets.
+        sizes = sizes[::-1]
+        self._offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+        self._flat = np.zeros(int(self._offsets[-1]), dtype=np.float64)
+        self._levels = [self._flat[a:b] for a, b in zip(self._offsets[:-1], self._offsets[1:])]
         self._blocks = [lvl.reshape(-1, branching) for lvl in self._levels[1:]]
-        self._ones = np.ones(branching, dtype=np.float64)
+        self._shift = self.branching.bit_length() - 1
         # Counts inclusive prefix sums 1..K-1 of a (B, K+1) prefix row (see _descend).
         self._count_weights = np.ones(branching + 1, dtype=np.float64)
         self._count_weights[[0, -1]] = 0.0
-        # rows @ tri = (0, inclusive prefix sums) per row: tri[i, j + 1] = 1 for i <= j.
-        self._tri = np.zeros((branching, branching + 1), dtype=np.float64)
-        self._tri[:, 1:] = np.triu(np.ones((branching, branching)))
         self._top_cumsum = np.zeros(self._levels[0].size + 1, dtype=np.float64)
         self.max_value = 0.0
 
@@ -89,6 +96,15 @@ class SumTree:
             raise ValueError(f'{idx.size} indices but {val.size} values')
         if idx.size == 0:
             return
+        if _kernels.NUMBA:
+            status, vmax = _kernels.update(self._flat, self._offsets, self._shift,
+                                           self.branching, self.capacity, idx, val)
+            if status == 0:
+                self.max_value = max(self.max_value, float(vmax))
+                return
+            if status == 1:
+                raise ValueError(f'indices must be in [0, {self.capacity})')
+            # status 2: a bad value, which is fine if a later duplicate overwrites it
         idx, val = _last_write_wins(idx, val)
         if idx[0] < 0 or idx[-1] >= self.capacity:      # idx is sorted now
             raise ValueError(f'indices must be in [0, {self.capacity})')
@@ -102,15 +118,15 @@ class SumTree:
     def _propagate(self, leaf_idx: np.ndarray) -> None:
         """Recompute the parents of ``leaf_idx`` (sorted), bottom level first."""
         node = leaf_idx
-        shift = self.branching.bit_length() - 1
         for depth in range(len(self._levels) - 1, 0, -1):
-            node = node >> shift
-            self._levels[depth - 1][node] = np.take(self._blocks[depth - 1], node, axis=0) @ self._ones
+            node = node >> self._shift
+            self._levels[depth - 1][node] = _block_sums(
+                np.take(self._blocks[depth - 1], node, axis=0))
 
     def rebuild(self) -> None:
         """Recompute every internal node from the leaves (after loading leaves)."""
         for depth in range(len(self._levels) - 1, 0, -1):
-            np.matmul(self._blocks[depth - 1], self._ones, out=self._levels[depth - 1])
+            self._levels[depth - 1][:] = _block_sums(self._blocks[depth - 1])
 
     # ------------------------------------------------------------------ sampling
     def sample(self, batch_size: int, rng: np.random.Generator,
@@ -152,7 +168,14 @@ class SumTree:
         return idx, values, total
 
     def _descend(self, u: np.ndarray) -> np.ndarray:
-        """Leaf index for each target u in [0, total); needs ``_top_cumsum`` up to date.
+        """Leaf index for each target u in [0, total); needs ``_top_cumsum`` up to date."""
+        if _kernels.NUMBA:
+            return _kernels.descend(self._flat, self._offsets, self.branching, self._top_cumsum,
+                                    np.ascontiguousarray(u, dtype=np.float64))[0]
+        return self._descend_numpy(u)
+
+    def _descend_numpy(self, u: np.ndarray) -> np.ndarray:
+        """The numpy descent (the kernel does the same arithmetic, one target at a time).
 
         At every level the child is the number of inclusive prefix sums <= u, counted over
         all children but the last: that is the first child whose prefix exceeds u (never a
@@ -164,7 +187,8 @@ class SumTree:
         for depth, blocks in enumerate(self._blocks):
             u = u - np.take(cs, node) if depth == 0 else u - np.take(prefix, base + child)
             rows = np.take(blocks, node, axis=0)            # (B, K) children
-            prefix = rows @ self._tri                       # (B, K+1): 0, inclusive sums
+            prefix = np.zeros((u.size, k + 1))              # (B, K+1): 0, inclusive sums
+            np.cumsum(rows, axis=1, out=prefix[:, 1:])
             child = ((prefix <= u[:, None]) @ self._count_weights).astype(np.int64)
             node = node * k + child
             if depth == 0:
@@ -184,6 +208,18 @@ class SumTree:
         self._levels[-1][: self.capacity] = leaves
         self.max_value = float(state['max_value'])
         self.rebuild()
+
+
+def _block_sums(rows: np.ndarray) -> np.ndarray:
+    """Row sums of a (N, K) block by pairwise halving (K a power of two).
+
+    A fixed order, unlike BLAS: the numba update kernel adds in exactly this order.
+    """
+    k = rows.shape[1]
+    while k > 1:
+        k //= 2
+        rows = rows[:, :k] + rows[:, k:]
+    return rows[:, 0]
 
 
 def _last_write_wins(idx: np.ndarray, val: np.ndarray):
