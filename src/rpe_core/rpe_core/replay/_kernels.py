@@ -17,7 +17,7 @@ import os
 import numpy as np
 
 NUMBA = False
-descend = update = gather_rows = None
+descend = top_cumsum = update = gather_rows = None
 
 if os.environ.get('RPE_NO_NUMBA', '') in ('', '0'):
     try:
@@ -43,16 +43,27 @@ if os.environ.get('RPE_NO_NUMBA', '') in ('', '0'):
             n_top = offsets[1] - offsets[0]
             node = np.empty(n, dtype=np.int64)
             x = np.empty(n, dtype=np.float64)
+            # np.searchsorted(cs[1:-1], xi, side='right') = how many of a = cs[1:n_top]
+            # are <= xi (a is sorted): count the 64-blocks of a whose last element is
+            # <= xi, then the elements <= xi in the next block. Counting loops are
+            # branch-free and vectorise, unlike a binary search.
+            m = n_top - 1
+            block = 64
+            n_full = m // block
+            last = np.empty(n_full, dtype=np.float64)
+            for j in range(n_full):
+                last[j] = cs[(j + 1) * block]          # a[(j + 1) * block - 1]
             for i in range(n):
                 xi = u[i]
-                # np.searchsorted(cs[1:-1], xi, side='right')
-                lo, hi = 0, n_top - 1
-                while lo < hi:
-                    mid = (lo + hi) >> 1
-                    if cs[1 + mid] <= xi:
-                        lo = mid + 1
-                    else:
-                        hi = mid
+                nb = 0
+                for j in range(n_full):
+                    nb += last[j] <= xi
+                start = nb * block
+                stop = min(start + block, m)
+                cnt = 0
+                for t in range(start, stop):
+                    cnt += cs[1 + t] <= xi
+                lo = start + cnt
                 node[i] = lo
                 x[i] = xi - cs[lo]
             touch = 0.0
@@ -80,6 +91,15 @@ if os.environ.get('RPE_NO_NUMBA', '') in ('', '0'):
                     node[i] = node[i] * k + child
             # (returning ``touch`` keeps the compiler from dropping the touch loops)
             return node, touch
+
+        @_jit
+        def _top_cumsum(flat, n_top, cs):
+            """cs[1:] = np.cumsum(flat[:n_top]) (sequential, like numpy); returns the total."""
+            run = 0.0
+            for i in range(n_top):
+                run = run + flat[i]
+                cs[i + 1] = run
+            return run
 
         @_jit
         def _update(flat, offsets, shift, k, capacity, idx, val):
@@ -173,4 +193,4 @@ if os.environ.get('RPE_NO_NUMBA', '') in ('', '0'):
             return True, touch, obs, action, reward, next_obs, terminated, truncated
 
         NUMBA = True
-        descend, update, gather_rows = _descend, _update, _gather_rows
+        descend, top_cumsum, update, gather_rows = _descend, _top_cumsum, _update, _gather_rows

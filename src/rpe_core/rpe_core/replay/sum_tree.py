@@ -144,8 +144,11 @@ class SumTree:
         """``sample`` plus the sampled leaf values and the total they were drawn against
         (what IS weights need, without a second pass over the tree)."""
         cs = self._top_cumsum
-        np.cumsum(self._levels[0], out=cs[1:])
-        total = float(cs[-1])
+        if _kernels.NUMBA:
+            total = _kernels.top_cumsum(self._flat, self._levels[0].size, cs)
+        else:
+            np.cumsum(self._levels[0], out=cs[1:])
+            total = float(cs[-1])
         if not total > 0:
             raise ValueError('cannot sample from a sum tree whose total is 0')
         if stratified:
