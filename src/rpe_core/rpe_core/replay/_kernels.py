@@ -17,7 +17,7 @@ import os
 import numpy as np
 
 NUMBA = False
-descend = top_cumsum = update = gather_rows = None
+descend = top_cumsum = update = all_valid = gather_rows = None
 
 if os.environ.get('RPE_NO_NUMBA', '') in ('', '0'):
     try:
@@ -150,6 +150,14 @@ if os.environ.get('RPE_NO_NUMBA', '') in ('', '0'):
             return 0, vmax
 
         @_jit
+        def _all_valid(idx, pri, size):
+            """All idx in [0, size) and all pri finite and >= 0 (one pass, no temporaries)."""
+            for i in range(idx.size):
+                if idx[i] < 0 or idx[i] >= size or not (pri[i] >= 0.0 and pri[i] < np.inf):
+                    return False
+            return True
+
+        @_jit
         def _gather_rows(rows, idx, o, a):
             """(ok, touch, obs, action, reward, next_obs, terminated, truncated) of rows[idx].
 
@@ -193,4 +201,5 @@ if os.environ.get('RPE_NO_NUMBA', '') in ('', '0'):
             return True, touch, obs, action, reward, next_obs, terminated, truncated
 
         NUMBA = True
-        descend, top_cumsum, update, gather_rows = _descend, _top_cumsum, _update, _gather_rows
+        descend, top_cumsum, update = _descend, _top_cumsum, _update
+        all_valid, gather_rows = _all_valid, _gather_rows

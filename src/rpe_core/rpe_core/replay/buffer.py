@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import _kernels
 from .api import ReplayStrategy, SampledBatch
 from .storage import TransitionStorage
 from .strategies import make_strategy
@@ -80,11 +81,12 @@ class ReplayBuffer:
             raise ValueError(f'{idx.size} indices but {pri.size} priorities')
         if idx.size == 0:
             return 0, 0
-        # (pri >= 0) & (pri < inf) is False for nan too: one pass covers all bad values.
-        valid = (pri >= 0) & (pri < np.inf)
-        if not (valid.all() and idx.min() >= 0 and idx.max() < self.storage.size):
-            valid &= (idx >= 0) & (idx < self.storage.size)
-            idx, pri = idx[valid], pri[valid]
+        if not (_kernels.NUMBA and _kernels.all_valid(idx, pri, self.storage.size)):
+            # (pri >= 0) & (pri < inf) is False for nan too: one pass covers all bad values.
+            valid = (pri >= 0) & (pri < np.inf)
+            if not (valid.all() and idx.min() >= 0 and idx.max() < self.storage.size):
+                valid &= (idx >= 0) & (idx < self.storage.size)
+                idx, pri = idx[valid], pri[valid]
         n_stale = 0
         if self.storage.inserts > generation:     # nothing written since: nothing stale
             stale = self.storage.write_stamp[idx] > generation

@@ -19,7 +19,10 @@ leaves needs 20 levels x ~5 calls per descent; a 16-ary tree with a searched top
 * Every sum has a fixed order (sequential prefix sums, pairwise halving for a node's
   children; no BLAS, whose order is unspecified), so the numba kernels in _kernels.py,
   used when numba imports, reproduce the numpy path bit for bit: same tree, same samples
-  for the same generator state. ``RPE_NO_NUMBA=1`` forces the numpy path.
+  for the same generator state. ``RPE_NO_NUMBA=1`` forces the numpy path. (The fixed
+  order costs the numpy path some speed: ``np.cumsum(axis=1)`` is ~3x slower than the
+  triangular matmul it replaced; with numba, the path that counts, a 1M-slot sample +
+  update of 256 takes ~55 us instead of ~140 us.)
 
 The tree is float64 (the transition storage is float32): sums of a million priorities
 need the extra mantissa, and the tree is only ~9 MB at 1M capacity.
