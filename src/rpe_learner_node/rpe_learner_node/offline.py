@@ -33,13 +33,9 @@ def _config(config, env_id: str):
 def _env_dims(env_id: str):
     """(obs_dim, act_dim) of a Gymnasium env, or None when it cannot be made here."""
     try:
-        from rpe_core.envs import env_spec, make_env
-        env = make_env(env_id, seed=0)
-        try:
-            spec = env_spec(env)
-            return int(spec.obs_dim), int(spec.act_dim)
-        finally:
-            env.close()
+        from rpe_core.envs import get_env_spec
+        spec = get_env_spec(env_id)
+        return int(spec.obs_dim), int(spec.act_dim)
     except Exception:  # noqa: BLE001 - unknown env / no MuJoCo: trust the bag's dims
         return None
 

@@ -23,6 +23,7 @@ import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 from rpe_core import wire
+from rpe_core.envs import get_env_spec
 from rpe_core.replay.api import TransitionBatch
 from rpe_core.replay.buffer import ReplayBuffer
 from rpe_core.replay.rate_limiter import SampleToInsertRatio
@@ -35,17 +36,6 @@ from rpe_replay_node import graph
 Response = SampleBatch.Response
 _FIELDS = ('obs', 'action', 'reward', 'next_obs', 'terminated', 'truncated')
 FLOW_EVERY = 4   # batches between flow messages in steady state
-
-
-def env_dims(env_id: str) -> tuple[int, int]:
-    """Observation and action sizes of a Gymnasium continuous-control id."""
-    import gymnasium as gym
-
-    env = gym.make(env_id)
-    try:
-        return int(np.prod(env.observation_space.shape)), int(np.prod(env.action_space.shape))
-    finally:
-        env.close()
 
 
 class ReplayNode(Node):
@@ -69,7 +59,8 @@ class ReplayNode(Node):
         self.buffer: ReplayBuffer | None = None
         obs_dim, act_dim = p['obs_dim'], p['act_dim']
         if (obs_dim <= 0 or act_dim <= 0) and self.env_id:
-            obs_dim, act_dim = env_dims(self.env_id)
+            spec = get_env_spec(self.env_id)   # ValueError for unknown / discrete ids
+            obs_dim, act_dim = spec.obs_dim, spec.act_dim
         if obs_dim > 0 and act_dim > 0:
             self._create_buffer(obs_dim, act_dim)
 
