@@ -267,7 +267,7 @@ def run_stack(args, config, out: Path, resume: bool) -> int:
                 bar.set_postfix_str(' '.join(parts), refresh=False)
                 bar.refresh()
             if steps >= next_log and monitor.learner is not None:
-                log_train_row(run, monitor, steps, t0)
+                log_train_row(run, monitor, steps, t0, resume_steps or 0)
                 next_log = (steps // LOG_EVERY + 1) * LOG_EVERY
             dead = stack.failed_child()
             if dead:
@@ -289,7 +289,7 @@ def run_stack(args, config, out: Path, resume: bool) -> int:
         stack.stop()
         if monitor.learner is not None and monitor.inserts >= next_log - LOG_EVERY \
                 and monitor.inserts % LOG_EVERY:
-            log_train_row(run, monitor, monitor.inserts, t0)
+            log_train_row(run, monitor, monitor.inserts, t0, resume_steps or 0)
         summary = {'mode': 'ros2-stack', 'steps': monitor.inserts,
                    'updates': monitor.learner.updates if monitor.learner else 0,
                    'evaluations': len(monitor.evaluations),
@@ -306,7 +306,8 @@ def run_stack(args, config, out: Path, resume: bool) -> int:
     return status
 
 
-def log_train_row(run: RunDir, monitor: Monitor, steps: int, t0: float) -> None:
+def log_train_row(run: RunDir, monitor: Monitor, steps: int, t0: float,
+                  steps0: int = 0) -> None:
     s, r = monitor.learner, monitor.replay
     elapsed = max(time.monotonic() - t0, 1e-6)
     run.log_train({
@@ -317,7 +318,7 @@ def log_train_row(run: RunDir, monitor: Monitor, steps: int, t0: float) -> None:
         'priority_mean': r.priority_mean if r else None,
         'priority_max': r.priority_max if r else None,
         'buffer_size': r.size if r else None, 'updates_per_s': s.updates_per_s,
-        'steps_per_s': steps / elapsed})
+        'steps_per_s': (steps - steps0) / elapsed})   # this session's rate
 
 
 def main(argv=None) -> int:
