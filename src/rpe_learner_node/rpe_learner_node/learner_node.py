@@ -76,9 +76,7 @@ class LearnerNode(Node):
             'resume': False,            # load checkpoint_dir/learner.pt if present
             'torch_threads': 1,
         }
-        for name, value in defaults.items():
-            self.declare_parameter(name, value)
-        p = {name: self.get_parameter(name).value for name in defaults}
+        p = {q.name: q.value for q in self.declare_parameters('', list(defaults.items()))}
         self.p = p
         overrides = {'algo': p['algo'], 'buffer': p['strategy'], 'env': p['env_id'],
                      'seed': p['seed'] if p['seed'] >= 0 else None}

@@ -117,9 +117,7 @@ class ReplayNode(Node):
             'preload_bag': '',           # rosbag2 directory to load before serving
             'buffer_file': '',           # .npz: loaded at start if present, saved at shutdown
         }
-        for name, value in defaults.items():
-            self.declare_parameter(name, value)
-        return {name: self.get_parameter(name).value for name in defaults}
+        return {q.name: q.value for q in self.declare_parameters('', list(defaults.items()))}
 
     def _create_buffer(self, obs_dim: int, act_dim: int) -> None:
         self.buffer = ReplayBuffer(self.capacity, obs_dim, act_dim, self.strategy_name,

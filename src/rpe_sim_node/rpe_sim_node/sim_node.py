@@ -49,9 +49,7 @@ class SimNode(Node):
             'stats_period': 1.0,
             'policy_wait_timeout': 30.0,  # s to wait for a first policy before an evaluation
         }
-        for name, value in defaults.items():
-            self.declare_parameter(name, value)
-        p = {name: self.get_parameter(name).value for name in defaults}
+        p = {q.name: q.value for q in self.declare_parameters('', list(defaults.items()))}
         self.p = p
         self.env_id = p['env_id']
         self.sim_id = self.get_fully_qualified_name()
