@@ -50,7 +50,7 @@ def stack(env_id: str, warmup: int, settle: int, measure: int, threads: int, see
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rpe_interfaces.msg import ReplayStats, TrainingStats
-    from rpe_replay_node import graph
+    from rpe_graph import graph
 
     total = warmup + settle + measure
     out = Path(tempfile.mkdtemp(prefix='rpe_stack_bench_')) / 'run'
@@ -103,7 +103,7 @@ def service(env_id: str, batches: int, in_flight: int, batch_size: int = 256) ->
     from rpe_core.envs import get_env_spec
     from rpe_interfaces.msg import Transitions
     from rpe_interfaces.srv import SampleBatch
-    from rpe_replay_node import graph
+    from rpe_graph import graph
 
     spec = get_env_spec(env_id)
     replay = subprocess.Popen(

@@ -11,6 +11,7 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rpe_interfaces</exec_depend>
   <exec_depend>rpe_core</exec_depend>
+  <exec_depend>rpe_graph</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <test_depend>python3-pytest</test_depend>
   <export>

@@ -13,7 +13,7 @@ def listener(ros_context):
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
-    from rpe_replay_node import graph
+    from rpe_graph import graph
 
     class Listener:
         def __init__(self):

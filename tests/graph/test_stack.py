@@ -64,7 +64,7 @@ def test_train_command_end_to_end(spawn, tmp_path, listener):
     `ros2 topic echo` shows statistics while it runs; the recorder's bag holds exactly what
     the replay buffer received, read back by two independent readers."""
     from rpe_interfaces.msg import TrainingStats
-    from rpe_replay_node import graph
+    from rpe_graph import graph
 
     out, bag = tmp_path / 'run', tmp_path / 'bag'
     proc = spawn(['ros2', 'run', 'rpe_learner_node', 'train', '--algo', 'td3', '--buffer', 'rpe',
@@ -132,7 +132,7 @@ def test_two_sims_feed_one_replay_and_ratio_holds(spawn, small_config, listener)
     """Two sims (own names and seeds) feed one replay; the sample-to-insert ratio stays
     within the limiter's stated tolerance."""
     from rpe_interfaces.msg import ReplayStats, SimStats, TrainingStats
-    from rpe_replay_node import graph
+    from rpe_graph import graph
 
     error_buffer, in_flight = 10.0, 4
     spawn(replay_cmd(error_buffer=error_buffer), name='replay')
@@ -164,7 +164,7 @@ def test_learner_restart_resumes_with_buffer_intact(spawn, small_config, listene
     """Kill the learner mid-run (SIGKILL), restart it with resume:=true: it continues from
     its checkpoint and the replay buffer keeps everything it had."""
     from rpe_interfaces.msg import ReplayStats, TrainingStats
-    from rpe_replay_node import graph
+    from rpe_graph import graph
 
     ckpt = tmp_path / 'ckpt'
     spawn(replay_cmd(), name='replay')
@@ -206,7 +206,7 @@ def test_bad_inputs_are_rejected_and_counted_while_training_continues(
     import rclpy
     from rpe_interfaces.msg import ReplayStats, TrainingStats, Transitions
     from rpe_interfaces.srv import SampleBatch
-    from rpe_replay_node import graph
+    from rpe_graph import graph
 
     spawn(replay_cmd(max_batch_size=1024), name='replay')
     spawn(sim_cmd(), name='sim')
@@ -268,7 +268,7 @@ def test_parameters_file_configures_the_nodes(spawn, listener, tmp_path):
 
     from ament_index_python.packages import get_package_share_directory
     from rpe_interfaces.msg import ReplayStats
-    from rpe_replay_node import graph
+    from rpe_graph import graph
 
     share = get_package_share_directory('rpe_learner_node')
     py_compile.compile(f'{share}/launch/train.launch.py', doraise=True)
@@ -291,7 +291,7 @@ def test_ctrl_c_stops_the_stack_cleanly_and_resume_continues(spawn, tmp_path, li
     import os
 
     from rpe_interfaces.msg import TrainingStats
-    from rpe_replay_node import graph
+    from rpe_graph import graph
 
     out = tmp_path / 'run'
     small = ['--set', 'agent.batch_size=64', '--set', 'agent.hidden=[64,64]']

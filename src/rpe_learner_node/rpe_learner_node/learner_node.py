@@ -39,7 +39,7 @@ from rpe_core.envs import get_env_spec
 from rpe_core.replay.strategies import make_strategy
 from rpe_interfaces.msg import PolicyParameters, PriorityUpdate, TrainingStats
 from rpe_interfaces.srv import SampleBatch
-from rpe_replay_node import graph
+from rpe_graph import graph
 
 CHECKPOINT_FILE = 'learner.pt'
 

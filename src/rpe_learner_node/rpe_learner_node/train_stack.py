@@ -30,7 +30,7 @@ from rpe_core.envs import EVAL_SEED_OFFSET, get_env_spec
 from rpe_core.run_dir import RunDir
 from rpe_core.trainer import build_parser, config_from_args
 from rpe_interfaces.msg import EvaluationResult, ReplayStats, TrainingStats
-from rpe_replay_node import graph
+from rpe_graph import graph
 
 LOG_EVERY = 1000   # env steps between train.csv rows (as rpe-train)
 REPLAY_FILE = 'replay.npz'

@@ -31,7 +31,7 @@ from rpe_core.replay.strategies import STRATEGY_NAMES
 from rpe_interfaces.msg import FlowControl, PriorityUpdate, ReplayStats, Transitions
 from rpe_interfaces.srv import SampleBatch
 
-from rpe_replay_node import graph
+from rpe_graph import graph
 
 Response = SampleBatch.Response
 _FIELDS = ('obs', 'action', 'reward', 'next_obs', 'terminated', 'truncated')

@@ -27,7 +27,7 @@ from rpe_core.policy import NumpyPolicy
 from rpe_core.replay.api import TransitionBatch
 from rpe_interfaces.msg import (EpisodeStats, EvaluationResult, FlowControl, PolicyParameters,
                                 SimStats, Transitions)
-from rpe_replay_node import graph
+from rpe_graph import graph
 
 
 class SimNode(Node):
