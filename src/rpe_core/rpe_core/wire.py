@@ -53,6 +53,11 @@ def _u8(field) -> np.ndarray:
     return np.asarray(field, dtype=np.uint8)
 
 
+# Largest magnitude accepted in transition values: generous for any MuJoCo task, but a
+# bit-flipped float (1e30) is rejected rather than stored.
+MAX_ABS_VALUE = 1e6
+
+
 def _expect_len(name: str, array: np.ndarray, n: int) -> None:
     if array.size != n:
         raise WireError('bad_length', f'{name} has {array.size} values, expected {n}')
@@ -60,9 +65,16 @@ def _expect_len(name: str, array: np.ndarray, n: int) -> None:
 
 # ------------------------------------------------------------------------ transitions
 def fill_transitions(msg, batch: TransitionBatch, *, env_id: str, sim_id: str,
-                     policy_version: int, episode_id, step_index):
+                     policy_version: int, episode_id, step_index, run_id: str = '',
+                     seq: int = 0, sim_epoch: int = 0, declared_lost: int = 0,
+                     log_prob=None):
     """Fill a ``Transitions`` message with the K steps of ``batch``."""
     k, obs_dim = batch.obs.shape
+    msg.run_id = run_id
+    msg.seq = int(seq)
+    msg.sim_epoch = int(sim_epoch)
+    msg.declared_lost = int(declared_lost)
+    msg.log_prob = _a_f32(np.zeros(0) if log_prob is None else np.asarray(log_prob).reshape(k))
     msg.env_id = env_id
     msg.sim_id = sim_id
     msg.obs_dim = int(obs_dim)
@@ -81,8 +93,13 @@ def fill_transitions(msg, batch: TransitionBatch, *, env_id: str, sim_id: str,
 
 
 def read_transitions(msg, *, obs_dim: int | None = None, act_dim: int | None = None,
-                     env_id: str | None = None) -> TransitionBatch:
-    """Validate a ``Transitions`` message and return its steps (copies, float32)."""
+                     env_id: str | None = None,
+                     max_abs_value: float = MAX_ABS_VALUE) -> TransitionBatch:
+    """Validate a ``Transitions`` message and return its steps (copies, float32).
+
+    Every field is checked before any is used: a message that fails here must not be
+    trusted for anything (its count, sim id or sequence number included).
+    """
     if env_id and msg.env_id != env_id:
         raise WireError('wrong_env', f'env_id {msg.env_id!r}, this node serves {env_id!r}')
     if obs_dim is not None and msg.obs_dim != obs_dim:
@@ -101,10 +118,15 @@ def read_transitions(msg, *, obs_dim: int | None = None, act_dim: int | None = N
     _expect_len('next_obs', next_obs, k * od)
     _expect_len('terminated', terminated, k)
     _expect_len('truncated', truncated, k)
+    log_prob = _f32(getattr(msg, 'log_prob', ()))
+    if log_prob.size not in (0, k):
+        raise WireError('bad_length', f'log_prob has {log_prob.size} values, expected 0 or {k}')
     for name, values in (('obs', obs), ('action', action), ('reward', reward),
-                         ('next_obs', next_obs)):
+                         ('next_obs', next_obs), ('log_prob', log_prob)):
         if not np.isfinite(values).all():
             raise WireError('non_finite', f'{name} contains NaN or inf')
+        if values.size and np.abs(values).max() > max_abs_value:
+            raise WireError('out_of_bounds', f'{name} has |x| > {max_abs_value:g}')
     if np.abs(action).max() > 1.0 + 1e-5:
         raise WireError('action_range', 'actions must be normalised to [-1, 1]')
     return TransitionBatch(
@@ -112,6 +134,12 @@ def read_transitions(msg, *, obs_dim: int | None = None, act_dim: int | None = N
         reward=reward.copy(), next_obs=next_obs.reshape(k, od).copy(),
         terminated=(terminated != 0).astype(np.float32),
         truncated=(truncated != 0).astype(np.float32))
+
+
+def read_log_prob(msg) -> np.ndarray | None:
+    """The per-step log-probabilities of a message ``read_transitions`` accepted."""
+    log_prob = _f32(getattr(msg, 'log_prob', ()))
+    return log_prob.copy() if log_prob.size else None
 
 
 # ------------------------------------------------------------------------ sample batch
@@ -162,7 +190,9 @@ def read_sample_response(response) -> SampledBatch:
 
 
 # ------------------------------------------------------------------------ priorities
-def fill_priority_update(msg, *, strategy: str, generation: int, indices, priorities):
+def fill_priority_update(msg, *, strategy: str, generation: int, indices, priorities,
+                         run_id: str = ''):
+    msg.run_id = run_id
     msg.strategy = strategy
     msg.generation = int(generation)
     msg.indices = _array('q', np.int64, np.asarray(indices).ravel())
@@ -183,7 +213,9 @@ def read_priority_update(msg, *, strategy: str) -> tuple[np.ndarray, np.ndarray,
 
 
 # ------------------------------------------------------------------------ policy
-def fill_policy(msg, params: PolicyParameters, *, env_id: str, updates: int):
+def fill_policy(msg, params: PolicyParameters, *, env_id: str, updates: int,
+                run_id: str = ''):
+    msg.run_id = run_id
     msg.version = int(params.version)
     msg.algorithm = params.algorithm
     msg.env_id = env_id

@@ -10,6 +10,7 @@ POLICY = 'policy'                      # rpe_interfaces/msg/PolicyParameters lea
 PRIORITY_UPDATES = 'priority_updates'  # rpe_interfaces/msg/PriorityUpdate   learner -> replay
 SAMPLE_BATCH = 'sample_batch'          # rpe_interfaces/srv/SampleBatch      replay service
 FLOW = 'replay/flow'                   # rpe_interfaces/msg/FlowControl      replay -> sims, learner
+RECORDER_FLOW = 'recorder/flow'        # rpe_interfaces/msg/FlowControl      recorder -> sims
 REPLAY_STATS = 'replay/stats'          # rpe_interfaces/msg/ReplayStats
 LEARNER_STATS = 'learner/stats'        # rpe_interfaces/msg/TrainingStats
 SIM_STATS = 'sim/stats'                # rpe_interfaces/msg/SimStats
@@ -17,8 +18,13 @@ EPISODES = 'episodes'                  # rpe_interfaces/msg/EpisodeStats
 EVALUATION = 'evaluation'              # rpe_interfaces/msg/EvaluationResult
 DIAGNOSTICS = '/diagnostics'           # diagnostic_msgs/msg/DiagnosticArray
 
-# Experience must not be dropped: reliable, deep queue.
-TRANSITIONS_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+# Experience must not be dropped: reliable, deep queue. KEEP_LAST overwrites the oldest
+# sample once ``depth`` are unacknowledged, so a sim never has more than
+# MAX_IN_FLIGHT_MESSAGES messages unreceived by any consumer (its credit window, counted
+# from the consumers' receipts): the history can always hold everything in flight.
+TRANSITIONS_DEPTH = 1000
+MAX_IN_FLIGHT_MESSAGES = TRANSITIONS_DEPTH // 2
+TRANSITIONS_QOS = QoSProfile(depth=TRANSITIONS_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.VOLATILE,
                              history=HistoryPolicy.KEEP_LAST)
 PRIORITY_QOS = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE,

@@ -12,3 +12,10 @@ float32 samples_per_insert # target: batches per inserted transition (1 = paper)
 # flight: sim_inserts[i] transitions received so far from sim_ids[i].
 string[] sim_ids
 uint64[] sim_inserts
+# Delivery: every consumer of transitions (replay, recorder) publishes its receipts; a sim
+# keeps at most a window of steps unreceived by any of them, and retains every step not
+# yet durable at all of them, to resend from sim_inserts[i] after a gap or a restart.
+string run_id
+string source              # replay | recorder
+uint64 epoch               # changes each time the publishing process starts
+uint64[] sim_durable       # steps of sim_ids[i] that survive a crash of this consumer

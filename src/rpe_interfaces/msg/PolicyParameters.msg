@@ -14,3 +14,4 @@ uint32[] shape_dims
 float32[] data
 float32 log_std_min        # SAC: the actor's log-std clamp (ignored by td3)
 float32 log_std_max
+string run_id              # the run this belongs to; other runs' are rejected

@@ -6,3 +6,4 @@ string strategy            # uniform | per | lap | la3p | maper | rpe
 uint64 generation
 int64[] indices
 float32[] priorities
+string run_id              # the run this belongs to; other runs' are rejected

@@ -20,3 +20,10 @@ uint64 rejected_requests
 uint64 stale_priority_updates
 uint64 rejected_priority_updates
 string last_rejection      # reason for the most recent rejection
+string waiting_for         # what this node waits for right now ('' = nothing)
+uint64 duplicate_transitions   # received again (resent after a gap or restart), not stored twice
+uint64 out_of_order_messages   # arrived after a gap; discarded, the sim resends from the gap
+uint64 lost_transitions        # declared lost by their sim (never sendable); logged as ERROR
+uint64 foreign_messages        # belonged to another run
+uint64 staged                  # received, held back by the rate limiter, not yet sampleable
+string run_id

@@ -10,3 +10,8 @@ bool warming_up            # still acting randomly
 bool paused                # held back by the replay node's rate limiter
 uint64 rejected_policies
 string last_rejection
+string waiting_for         # what this node waits for right now ('' = nothing)
+uint64 in_flight           # steps sent, not yet received by every consumer
+uint64 retained            # steps kept for resending (not yet durable everywhere)
+uint64 resent              # steps sent again after a gap or a consumer restart
+uint64 lost                # steps that could not be delivered (ERROR)

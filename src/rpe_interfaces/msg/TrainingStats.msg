@@ -19,3 +19,4 @@ float32 entropy_alpha      # SAC temperature (NaN for TD3)
 float32 updates_per_s
 uint32 requests_in_flight
 uint64 failed_requests     # service answers that were errors (not ready, rate limited...)
+string waiting_for         # what this node waits for right now ('' = nothing)

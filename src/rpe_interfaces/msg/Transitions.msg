@@ -16,3 +16,9 @@ float32[] reward           # (K)
 float32[] next_obs         # (K * obs_dim)
 uint8[] terminated         # (K) 1 = true terminal state: no bootstrap
 uint8[] truncated          # (K) 1 = time limit: the target still bootstraps
+# Delivery (appended, so the layout above stays readable by older decoders):
+string run_id              # the run these steps belong to; consumers reject other runs'
+uint64 seq                 # index of this message's first step in the sim's stream (0, 1, ...)
+uint64 sim_epoch           # changes each time the sim process starts
+uint64 declared_lost       # steps before seq the sim could not send (counted lost, ERROR)
+float32[] log_prob         # (K or 0) log-probability of each action under the acting policy

@@ -75,6 +75,8 @@ class LearnerNode(Node):
             'checkpoint_every': 5_000,  # updates between checkpoints (0 = only on shutdown)
             'resume': False,            # load checkpoint_dir/learner.pt if present
             'torch_threads': 1,
+            'run_id': '',               # stamped on policies and priority updates
+            'request_timeout': 10.0,    # s before an unanswered sample request is dropped
         }
         p = {q.name: q.value for q in self.declare_parameters('', list(defaults.items()))}
         self.p = p
@@ -103,6 +105,9 @@ class LearnerNode(Node):
         self.window: dict[str, list] = collections.defaultdict(list)
         self._rate_mark = (time.monotonic(), 0)
         self.last_generation = 0
+        self.run_id = p['run_id']
+        self.waiting_for = ''
+        self._waiting_since: float | None = None
         self.checkpoint_dir = Path(p['checkpoint_dir']) if p['checkpoint_dir'] else None
         if p['resume'] and self.checkpoint_dir is not None:
             self.load_checkpoint()
@@ -152,14 +157,15 @@ class LearnerNode(Node):
         msg = PolicyParameters()
         msg.header.stamp = self.get_clock().now().to_msg()
         wire.fill_policy(msg, self.agent.policy_parameters(self.policy_version),
-                         env_id=self.config.env, updates=self.agent.updates)
+                         env_id=self.config.env, updates=self.agent.updates,
+                         run_id=self.run_id)
         self.policy_pub.publish(msg)
 
     def request(self) -> None:
         req = SampleBatch.Request()
         req.batch_size = self.batch_size
         req.actor_batch_size = self.batch_size
-        self.inflight.append(self.client.call_async(req))
+        self.inflight.append((self.client.call_async(req), time.monotonic()))
 
     def train_on(self, response) -> None:
         try:
@@ -175,7 +181,7 @@ class LearnerNode(Node):
             msg.header.stamp = self.get_clock().now().to_msg()
             wire.fill_priority_update(msg, strategy=self.config.buffer,
                                       generation=result.generation, indices=result.indices,
-                                      priorities=result.priorities)
+                                      priorities=result.priorities, run_id=self.run_id)
             self.priority_pub.publish(msg)
         for key, value in result.stats.items():
             self.window[key].append(float(value))
@@ -209,13 +215,15 @@ class LearnerNode(Node):
         msg.updates_per_s = (self.agent.updates - u0) / max(now - t0, 1e-6)
         msg.requests_in_flight = len(self.inflight)
         msg.failed_requests = sum(self.failed.values())
+        msg.waiting_for = self.waiting_for
         self.window.clear()
         self.stats_pub.publish(msg)
 
         status = DiagnosticStatus(name=f'{self.get_name()}: learner',
                                   hardware_id=self.get_fully_qualified_name())
         status.level = DiagnosticStatus.OK
-        status.message = 'training' if msg.updates_per_s > 0 else 'waiting for batches'
+        status.message = ('training' if msg.updates_per_s > 0 else
+                          f'waiting for {self.waiting_for or "batches"}')
         values = {'updates': msg.updates, 'updates_per_s': f'{msg.updates_per_s:.1f}',
                   'policy_version': msg.policy_version, 'critic_loss': msg.critic_loss}
         values.update({f'failed[{k}]': v for k, v in sorted(self.failed.items())})
@@ -223,14 +231,29 @@ class LearnerNode(Node):
         self.diag_pub.publish(DiagnosticArray(header=msg.header, status=[status]))
 
     # ------------------------------------------------------------------ main loop
+    def _wait(self, what: str) -> None:
+        """Record what the learner waits for ('' = nothing); say so when it lasts."""
+        now = time.monotonic()
+        if not what:
+            self.waiting_for, self._waiting_since = '', None
+            return
+        if self._waiting_since is None:
+            self._waiting_since = now
+        self.waiting_for = what
+        if now - self._waiting_since > 10.0:
+            self.get_logger().warning(f'waiting for {what} ({now - self._waiting_since:.0f} s)',
+                                      throttle_duration_sec=10.0)
+
     def run(self, executor) -> None:
         max_updates = int(self.p['max_updates'])
         depth = max(1, int(self.p['requests_in_flight']))
+        timeout_s = float(self.p['request_timeout'])
         while rclpy.ok():
             if max_updates and self.agent.updates >= max_updates:
                 break
             now = time.monotonic()
             if not self.client.service_is_ready():
+                self._wait(f'the {graph.SAMPLE_BATCH} service (no replay node answers)')
                 executor.spin_once(timeout_sec=0.05)
                 continue
             if now >= self.backoff_until:
@@ -238,7 +261,7 @@ class LearnerNode(Node):
                     self.request()
             # Let rclpy deliver responses (and flow/timer callbacks) without blocking
             # when a batch is already waiting.
-            head_done = bool(self.inflight) and self.inflight[0].done()
+            head_done = bool(self.inflight) and self.inflight[0][0].done()
             if head_done:
                 timeout = 0.0
             elif self.inflight and now >= self.backoff_until:
@@ -246,11 +269,22 @@ class LearnerNode(Node):
             else:
                 timeout = 0.002  # backing off: come back to send the retry
             executor.spin_once(timeout_sec=timeout)
-            while self.inflight and self.inflight[0].done():
-                response = self.inflight.popleft().result()
+            if self.inflight and not self.inflight[0][0].done() and \
+                    time.monotonic() - self.inflight[0][1] > timeout_s:
+                # A replay that died never answers: drop the request (a restarted one
+                # gets a new request); a stopped one that answers later is ignored.
+                future, _ = self.inflight.popleft()
+                self.client.remove_pending_request(future)
+                self.failed['timeout'] += 1
+                self._wait(f'answers from the replay ({graph.SAMPLE_BATCH} unanswered for '
+                           f'{timeout_s:.0f} s)')
+                continue
+            while self.inflight and self.inflight[0][0].done():
+                response = self.inflight.popleft()[0].result()
                 if response is None:
                     continue
                 if response.status == SampleBatch.Response.OK:
+                    self._wait('')
                     self.train_on(response)
                     break  # one update, then refill the pipeline
                 self.failed[_STATUS.get(response.status, 'error')] += 1
@@ -258,6 +292,10 @@ class LearnerNode(Node):
                                        SampleBatch.Response.NOT_READY):
                     # The limiter frees a batch per insert: retry soon. (No flow
                     # subscription here: its callbacks would cost the update loop more.)
+                    self._wait(f'the replay: {response.message}'
+                               if response.status == SampleBatch.Response.NOT_READY else
+                               'sim steps (the replay holds sampling back to keep the '
+                               'sample-to-insert ratio)')
                     self.backoff_until = time.monotonic() + 0.002
                 else:
                     self.get_logger().warning(f'sample request failed: {response.message}',

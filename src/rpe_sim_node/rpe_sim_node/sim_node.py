@@ -9,6 +9,13 @@
   episodes on a separately seeded env.
 - Honours the replay node's back-pressure (``replay/flow``): it steps only while the
   sample-to-insert limiter allows more inserts.
+- Delivers every step exactly once (``rpe_core.delivery.Outbox``): each message has a
+  ``seq``; at most ``max_in_flight_messages`` are unreceived by the replay (and the
+  recorder, with ``require_recorder``), so the QoS history never drops one; everything
+  not yet durable at those consumers is retained and resent after a gap or a consumer
+  restart. A step that can never be delivered is declared lost, with an ERROR.
+- Continues a stream where the replay's receipts say it stopped, so a restarted sim
+  (or a resumed run) neither repeats nor skips steps.
 
 Several sims can feed one replay node: give each its own node name and seed
 (``--ros-args -r __node:=sim_1 -p seed:=1``).
@@ -22,6 +29,7 @@ import numpy as np
 import rclpy
 from rclpy.node import Node
 from rpe_core import wire
+from rpe_core.delivery import Outbox
 from rpe_core.envs import EVAL_SEED_OFFSET, env_spec, evaluate, make_env
 from rpe_core.policy import NumpyPolicy
 from rpe_core.replay.api import TransitionBatch
@@ -48,6 +56,12 @@ class SimNode(Node):
                                           # a recorder: the bag then holds every transition)
             'stats_period': 1.0,
             'policy_wait_timeout': 30.0,  # s to wait for a first policy before an evaluation
+            'run_id': '',                 # '' = accept every run's policy and flow
+            'require_recorder': False,    # also pace by, and retain for, the recorder
+            'max_in_flight_messages': graph.MAX_IN_FLIGHT_MESSAGES,
+            'retain_limit': 100_000,      # steps kept for resending, at most
+            'resend_after': 5.0,          # s a live consumer's receipts may stall
+            'max_abs_value': wire.MAX_ABS_VALUE,
         }
         p = {q.name: q.value for q in self.declare_parameters('', list(defaults.items()))}
         self.p = p
@@ -55,6 +69,21 @@ class SimNode(Node):
         self.sim_id = self.get_fully_qualified_name()
         self.seed = int(p['seed'])
         self.k = max(1, int(p['transitions_per_message']))
+        if not 0 < p['max_in_flight_messages'] <= graph.MAX_IN_FLIGHT_MESSAGES:
+            raise ValueError(f'max_in_flight_messages must be in 1..'
+                             f'{graph.MAX_IN_FLIGHT_MESSAGES} (the transitions QoS depth '
+                             f'{graph.TRANSITIONS_DEPTH} must hold them all), got '
+                             f'{p["max_in_flight_messages"]}')
+        self.run_id = p['run_id']
+        self.epoch = time.time_ns() & (2**63 - 1)
+        self.outbox = Outbox(('replay', 'recorder') if p['require_recorder'] else ('replay',),
+                             max_in_flight=p['max_in_flight_messages'],
+                             retain_limit=p['retain_limit'], resend_after=p['resend_after'],
+                             start_seq=int(p['initial_steps']))
+        self.started = False      # the stream's start is known (first replay receipts)
+        self.waiting_for = ''
+        self._waiting_since = None
+        self.foreign = 0
 
         self.env = make_env(self.env_id, seed=self.seed)
         self.spec = env_spec(self.env)
@@ -70,6 +99,8 @@ class SimNode(Node):
         self.flow: FlowControl | None = None
         self.sent = 0            # transitions this sim has published
         self.acknowledged = 0    # of those, received by the replay (from replay/flow)
+        self._start_seq = int(p['initial_steps'])
+        self._lost_reported = 0
         self.steps = int(p['initial_steps'])
         self.episodes = 0
         self.ep_return, self.ep_len = 0.0, 0
@@ -87,13 +118,26 @@ class SimNode(Node):
         self.create_subscription(PolicyParameters, graph.POLICY, self.on_policy,
                                  graph.LATCHED_QOS)
         self.create_subscription(FlowControl, graph.FLOW, self.on_flow, graph.LATCHED_QOS)
+        self.create_subscription(FlowControl, graph.RECORDER_FLOW, self.on_flow,
+                                 graph.LATCHED_QOS)
         self.create_timer(p['stats_period'], self.publish_stats)
         self.get_logger().info(
             f'{self.env_id}: obs_dim={self.spec.obs_dim} act_dim={self.spec.act_dim} '
             f'seed={self.seed} warm-up={p["start_steps"]} K={self.k}')
 
     # ------------------------------------------------------------------ inputs
+    def _foreign(self, run_id: str, what: str) -> bool:
+        if not self.run_id or run_id == self.run_id:
+            return False
+        self.foreign += 1
+        self.get_logger().warning(f'{what} of another run ignored (run_id {run_id[:64]!r}, '
+                                  f'this run is {self.run_id!r})', throttle_duration_sec=5.0)
+        return True
+
     def on_policy(self, msg: PolicyParameters) -> None:
+        if self._foreign(msg.run_id, 'policy'):
+            self.rejected_policies += 1
+            return
         try:
             params = wire.read_policy(msg)
             if self.policy is not None and params.version <= self.policy.version:
@@ -113,25 +157,86 @@ class SimNode(Node):
             self.get_logger().warning(f'policy ignored: {exc}', throttle_duration_sec=2.0)
 
     def on_flow(self, msg: FlowControl) -> None:
-        self.flow = msg
-        try:
-            self.acknowledged = int(msg.sim_inserts[list(msg.sim_ids).index(self.sim_id)])
-        except ValueError:
-            self.acknowledged = 0
+        if self._foreign(msg.run_id, 'flow'):
+            return
+        source = msg.source or 'replay'
+        ids = list(msg.sim_ids)
+        start = self.outbox.next_seq if not self.started else None
+        if self.sim_id in ids:
+            i = ids.index(self.sim_id)
+            receipt = int(msg.sim_inserts[i])
+            durable = int(msg.sim_durable[i]) if i < len(msg.sim_durable) else receipt
+        else:   # nothing from this sim yet: its stream starts where this process starts
+            receipt = durable = self.outbox.next_seq if not self.started else self._start_seq
+        if source == 'replay':
+            self.flow = msg
+            self.acknowledged = receipt
+            if not self.started:
+                # Continue the stream where the replay's receipts end (a restart or resume).
+                start = max(receipt, start)
+                self.outbox.next_seq = self.outbox.cursor = start
+                self._start_seq = start
+                self.steps = start
+                self.started = True
+                if start:
+                    self.get_logger().info(f'continuing at step {start} (replay receipts)')
+        resend = self.outbox.on_receipts(source, int(msg.epoch), receipt, durable,
+                                         time.monotonic())
+        if resend is not None:
+            self._report_resend(source, resend, 'restarted')
+
+    def _report_resend(self, source: str, seq: int, why: str) -> None:
+        lost_before = self._lost_reported
+        self._lost_reported = self.outbox.lost
+        if self.outbox.lost > lost_before:
+            self.get_logger().error(
+                f'{self.outbox.lost - lost_before} steps lost: {source} {why} and needs '
+                f'steps from {seq}, which are no longer retained (retain_limit '
+                f'{self.p["retain_limit"]})')
+        self.get_logger().warning(f'{source} {why}: resending from step {seq} '
+                                  f'(sent up to {self.outbox.next_seq})')
 
     def may_step(self) -> bool:
-        """Back-pressure: step only while the replay's limiter allows more inserts."""
-        if self.p['wait_for_replay'] and (
-                self.flow is None or self.transitions_pub.get_subscription_count()
-                < self.p['min_subscribers']):
-            return False
+        """Back-pressure: step only while every consumer can take it without loss and the
+        replay's limiter allows more inserts."""
+        subs = self.transitions_pub.get_subscription_count()
+        if self.p['wait_for_replay'] and not self.outbox.ready():
+            return self._wait(f'{", ".join(self.outbox.missing())} receipts (no flow message '
+                              f'on {"/".join(self.outbox.missing())}/flow yet)')
+        if self.p['wait_for_replay'] and subs < self.p['min_subscribers']:
+            return self._wait(f'{self.p["min_subscribers"]} subscribers on transitions '
+                              f'(have {subs})')
+        if not self.outbox.window_open():
+            slow = min(self.outbox.required,
+                       key=lambda c: self.outbox.consumers[c].receipt
+                       if c in self.outbox.consumers else -1)
+            return self._wait(f'receipts from {slow}: {self.outbox.in_flight_messages()} '
+                              f'messages in flight, window {self.outbox.max_in_flight}')
         if self.flow is None:
-            return True
+            return self._wait('')
         # Other sims' transitions in flight are invisible here: assume each of the n sims
         # has as many in flight as this one, so that together they stay within the limit.
         n_sims = max(1, len(self.flow.sim_ids))
-        in_flight = self.sent - self.acknowledged + len(self._pending)
-        return self.flow.inserts + n_sims * (in_flight + 1) <= self.flow.allowed_inserts
+        in_flight = self.outbox.in_flight_steps('replay') + len(self._pending)
+        if self.flow.inserts + n_sims * (in_flight + 1) <= self.flow.allowed_inserts:
+            return self._wait('')
+        return self._wait(f'replay credit: the learner has not consumed the last steps '
+                          f'(received {self.flow.inserts}, allowed {self.flow.allowed_inserts})',
+                          quiet=True)
+
+    def _wait(self, what: str, quiet: bool = False) -> bool:
+        """Record what this sim waits for ('' = nothing); say so when it lasts."""
+        now = time.monotonic()
+        if not what:
+            self.waiting_for, self._waiting_since = '', None
+            return True
+        if what.split(':')[0] != self.waiting_for.split(':')[0] or self._waiting_since is None:
+            self._waiting_since = now
+        self.waiting_for = what
+        if not quiet and now - self._waiting_since > 5.0:
+            self.get_logger().warning(f'waiting for {what} ({now - self._waiting_since:.0f} s)',
+                                      throttle_duration_sec=10.0)
+        return False
 
     # ------------------------------------------------------------------ acting
     def act(self) -> np.ndarray:
@@ -175,10 +280,24 @@ class SimNode(Node):
         msg.header.stamp = self.get_clock().now().to_msg()
         wire.fill_transitions(msg, batch, env_id=self.env_id, sim_id=self.sim_id,
                               policy_version=self.policy.version if self.policy else 0,
-                              episode_id=ep, step_index=idx)
-        self.transitions_pub.publish(msg)
-        self.sent += len(self._pending)
+                              episode_id=ep, step_index=idx, run_id=self.run_id,
+                              sim_epoch=self.epoch)
+        count = len(self._pending)
         self._pending.clear()
+        try:   # the replay would reject it: never send what cannot be stored
+            wire.read_transitions(msg, max_abs_value=self.p['max_abs_value'])
+        except ValueError as exc:
+            self.outbox.pending_lost += count
+            self.outbox.next_seq += count
+            self.outbox.cursor = self.outbox.next_seq
+            self.outbox.lost += count
+            self._lost_reported = self.outbox.lost
+            self.get_logger().error(f'{count} steps lost: the env produced an invalid '
+                                    f'transition ({exc})')
+            return
+        self.outbox.add(msg, count)
+        self.transitions_pub.publish(msg)
+        self.sent += count
 
     # ------------------------------------------------------------------ outputs
     def publish_episode(self, terminated: bool) -> None:
@@ -236,7 +355,28 @@ class SimNode(Node):
         msg.paused = self.paused
         msg.rejected_policies = self.rejected_policies
         msg.last_rejection = self.last_rejection
+        msg.waiting_for = self.waiting_for
+        msg.in_flight = self.outbox.in_flight_steps('replay')
+        msg.retained = self.outbox.retained_steps
+        msg.resent = self.outbox.resent
+        msg.lost = self.outbox.lost
         self.stats_pub.publish(msg)
+
+    def _resend(self) -> bool:
+        """Send retained messages from the cursor while the window allows; True while a
+        resend is under way (no new steps until it has caught up)."""
+        outbox = self.outbox
+        stalled = outbox.check_stalled(time.monotonic())
+        if stalled is not None:
+            self._report_resend('a consumer', stalled, 'stopped receiving (a gap)')
+        if outbox.cursor >= outbox.next_seq:
+            return False
+        while outbox.cursor < outbox.next_seq and outbox.window_open():
+            msg = outbox.next_resend()
+            if msg is None:
+                break
+            self.transitions_pub.publish(msg)
+        return outbox.cursor < outbox.next_seq
 
     # ------------------------------------------------------------------ main loop
     def run(self, executor) -> None:
@@ -245,6 +385,9 @@ class SimNode(Node):
             if max_steps and self.steps >= max_steps:
                 break
             executor.spin_once(timeout_sec=0)
+            if self._resend():   # the window is full: wait for receipts
+                executor.spin_once(timeout_sec=0.05)
+                continue
             if not self.may_step():
                 self.flush()  # never hold back steps the limiter is waiting for
                 self.paused = True
@@ -262,9 +405,11 @@ class SimNode(Node):
             self.evaluate(executor)
         self.get_logger().info(f'done: {self.steps} steps, {self.episodes} episodes')
         self.publish_stats()
-        # Stay on the graph (latched evaluations stay available) until shut down.
+        # Stay on the graph (latched evaluations stay available, and a consumer that
+        # restarts still gets what it lacks) until shut down.
         while rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
+            self._resend()
 
 
 def main(args=None) -> int:

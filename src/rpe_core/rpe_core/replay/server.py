@@ -1,0 +1,294 @@
+"""The replay server: a ROS-free table of transitions, like a Reverb table.
+
+It owns everything the replay node does that is not message conversion:
+
+- the buffer and its strategy (created on the first transitions when no dims are given);
+- **delivery**: one ``Ledger`` per sim (``rpe_core.delivery``), so a resent, duplicated
+  or out-of-order message never stores a transition twice or leaves a silent hole;
+- the **rate limiter** (``SampleToInsertRatio``) and the *staging* of transitions that
+  arrive beyond its allowance (received, counted, not yet sampleable, never dropped);
+- sampling and priority updates, with the generation and stale checks of the buffer;
+- the **flow state** the sims pace themselves by (``flow``), and what the server waits
+  for (``waiting_for``);
+- **snapshots**: atomic, periodic, restoring buffer, staging, counters and the ledgers,
+  so a restarted replay knows exactly which steps of each sim it holds.
+
+The replay node converts messages and calls this; the in-process trainer can use the
+same object with no graph at all.
+"""
+from __future__ import annotations
+
+import collections
+import dataclasses
+import os
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..delivery import Ledger, Ledgers
+from .api import TransitionBatch
+from .buffer import ReplayBuffer
+from .rate_limiter import SampleToInsertRatio
+
+# Sample status codes (the same values as rpe_interfaces/srv/SampleBatch).
+OK, NOT_READY, BAD_SIZE, RATE_LIMITED, INTERNAL_ERROR = 0, 1, 2, 3, 4
+_FIELDS = ('obs', 'action', 'reward', 'next_obs', 'terminated', 'truncated')
+
+
+@dataclass
+class InsertOutcome:
+    stored: int = 0           # new steps taken (stored or staged)
+    duplicates: int = 0       # steps already received (a resend), skipped
+    lost: int = 0             # steps the sim declared lost (never sendable)
+    orphaned: int = 0         # steps of a restarted sim's previous process (see delivery)
+    out_of_order: bool = False  # a gap before this message: discarded, the sim resends
+
+
+@dataclass
+class SampleResult:
+    status: int
+    message: str = ''
+    batch: object = None      # SampledBatch when status == OK
+
+
+@dataclass
+class FlowState:
+    inserts: int              # received (stored + staged): what the sims account for
+    allowed_inserts: int
+    batches_served: int
+    sampling_allowed: bool
+    samples_per_insert: float
+    sim_ids: list = field(default_factory=list)
+    receipts: list = field(default_factory=list)   # ledger next_seq per sim
+    durable: list = field(default_factory=list)    # ledger durable per sim
+
+
+@dataclass
+class Counters:
+    batches_served: int = 0
+    sampled_rows: int = 0
+    rate_limited_requests: int = 0
+    stale_updates: int = 0
+    duplicate_transitions: int = 0
+    out_of_order_messages: int = 0
+    lost_transitions: int = 0
+
+
+class ReplayServer:
+    def __init__(self, capacity: int, strategy: str, strategy_options: dict | None = None, *,
+                 seed: int = 0, min_size_to_sample: int = 1, samples_per_insert: float = 1.0,
+                 error_buffer: float = 10.0, max_batch_size: int = 8192, obs_dim: int = 0,
+                 act_dim: int = 0, epoch: int | None = None):
+        self.capacity = int(capacity)
+        self.strategy_name = strategy
+        self.strategy_options = dict(strategy_options or {})
+        self.max_batch_size = int(max_batch_size)
+        self.rng = np.random.default_rng(seed)
+        self.limiter = SampleToInsertRatio(samples_per_insert, min_size_to_sample, error_buffer)
+        # Ever-changing per process start: a sim that sees a new epoch knows this server
+        # restarted and resends what the restored ledger lacks.
+        self.epoch = int(epoch if epoch is not None else time.time_ns() & (2**63 - 1))
+        self.buffer: ReplayBuffer | None = None
+        self.ledgers = Ledgers()
+        self.counters = Counters()
+        self.staged: collections.deque = collections.deque()   # (TransitionBatch, log_prob)
+        self.staged_count = 0
+        if obs_dim > 0 and act_dim > 0:
+            self.ensure_buffer(obs_dim, act_dim)
+        # Validate the strategy name and options now, not on the first message.
+        ReplayBuffer(16, 1, 1, strategy, **self.strategy_options)
+
+    # ------------------------------------------------------------------ sizes
+    def ensure_buffer(self, obs_dim: int, act_dim: int) -> ReplayBuffer:
+        if self.buffer is None:
+            self.buffer = ReplayBuffer(self.capacity, obs_dim, act_dim, self.strategy_name,
+                                       **self.strategy_options)
+        return self.buffer
+
+    @property
+    def stored(self) -> int:
+        return self.buffer.inserts if self.buffer is not None else 0
+
+    @property
+    def received(self) -> int:
+        return self.stored + self.staged_count
+
+    @property
+    def dims(self) -> tuple[int, int] | None:
+        if self.buffer is None:
+            return None
+        return self.buffer.storage.obs_dim, self.buffer.storage.act_dim
+
+    # ------------------------------------------------------------------ inserting
+    def insert(self, source: str, seq: int, batch: TransitionBatch, *, epoch: int = 0,
+               declared_lost: int = 0, log_prob=None) -> InsertOutcome:
+        """Take the steps [seq, seq + len(batch)) of ``source``'s stream, each exactly once.
+
+        - ``seq == next_seq``: stored (or staged, beyond the limiter's allowance).
+        - overlaps what was received (a resend): only the new tail is taken.
+        - ``seq > next_seq``: a gap. Unless the sim declares the missing steps lost
+          (``declared_lost`` covers the gap), the message is discarded and the ledger
+          stays put, so the sim sees its receipts stall and resends from the gap.
+        Only call this with a batch that passed validation (``wire.read_transitions``).
+        """
+        n = len(batch)
+        admission = self.ledgers.admit(source, int(seq), n, int(epoch), int(declared_lost))
+        outcome = InsertOutcome(duplicates=admission.skip, lost=admission.lost,
+                                orphaned=admission.orphaned,
+                                out_of_order=admission.out_of_order)
+        self.counters.lost_transitions += admission.lost + admission.orphaned
+        if admission.out_of_order:
+            self.counters.out_of_order_messages += 1
+            return outcome
+        self.counters.duplicate_transitions += admission.skip
+        if admission.take == 0:
+            return outcome
+        skip = admission.skip
+        if skip:
+            batch = TransitionBatch(*(getattr(batch, f)[skip:] for f in _FIELDS))
+            log_prob = None if log_prob is None else log_prob[skip:]
+        self.ensure_buffer(batch.obs.shape[1], batch.action.shape[1])
+        self.staged.append((batch, log_prob))
+        self.staged_count += len(batch)
+        outcome.stored = len(batch)
+        self.store_staged()
+        return outcome
+
+    def store_staged(self) -> None:
+        """Move staged steps into the buffer as far as the limiter allows.
+
+        Steps that arrive beyond the allowance (sims overshoot by what they have in
+        flight) wait here, so the ratio of batches to *stored* steps holds exactly.
+        """
+        allowed = self.limiter.allowed_inserts(self.counters.batches_served)
+        while self.staged:
+            room = allowed - self.buffer.inserts
+            if room <= 0:
+                return
+            batch, log_prob = self.staged[0]
+            if len(batch) > room:   # store the part that fits, keep the rest staged
+                head = TransitionBatch(*(getattr(batch, f)[:room] for f in _FIELDS))
+                tail = TransitionBatch(*(getattr(batch, f)[room:] for f in _FIELDS))
+                self.staged[0] = (tail, None if log_prob is None else log_prob[room:])
+                batch, log_prob = head, None if log_prob is None else log_prob[:room]
+            else:
+                self.staged.popleft()
+            self._add(batch, log_prob)
+            self.staged_count -= len(batch)
+
+    def _add(self, batch: TransitionBatch, log_prob) -> np.ndarray:
+        args = [getattr(batch, f) for f in _FIELDS]
+        if log_prob is not None:
+            return self.buffer.add(*args, log_prob=log_prob)
+        return self.buffer.add(*args)
+
+    # ------------------------------------------------------------------ sampling
+    def sample(self, batch_size: int, actor_batch_size: int = 0) -> SampleResult:
+        actor_size = actor_batch_size or batch_size
+        if not (0 < batch_size <= self.max_batch_size and 0 < actor_size <= self.max_batch_size):
+            return SampleResult(BAD_SIZE, f'batch_size must be in 1..{self.max_batch_size}, '
+                                f'got {batch_size}' + (f' (actor_batch_size {actor_size})'
+                                                       if actor_size != batch_size else ''))
+        stored = self.stored
+        if stored < self.limiter.min_size_to_sample:
+            return SampleResult(NOT_READY, f'{stored} transitions stored, sampling starts at '
+                                f'{self.limiter.min_size_to_sample}')
+        if not self.limiter.can_sample(stored, self.counters.batches_served):
+            self.counters.rate_limited_requests += 1
+            return SampleResult(RATE_LIMITED, 'sample-to-insert ratio would exceed '
+                                f'{self.limiter.samples_per_insert} '
+                                f'(+{self.limiter.error_buffer})')
+        try:
+            batch = self.buffer.sample(batch_size, self.rng, actor_batch_size=actor_size)
+        except Exception as exc:   # a request must never kill the server
+            return SampleResult(INTERNAL_ERROR, f'sampling failed: {exc!r}')
+        self.counters.batches_served += 1
+        self.counters.sampled_rows += batch_size
+        self.store_staged()
+        return SampleResult(OK, batch=batch)
+
+    def update_priorities(self, indices: np.ndarray, priorities: np.ndarray,
+                          generation: int) -> int:
+        """Apply valid entries; returns how many entries were invalid (out of range,
+        negative or not finite). Stale entries are counted in ``counters``."""
+        if self.buffer is None:
+            return int(indices.size)
+        valid = ((indices >= 0) & (indices < self.buffer.size) & np.isfinite(priorities)
+                 & (priorities >= 0))
+        _, stale = self.buffer.update_priorities(indices[valid], priorities[valid], generation)
+        self.counters.stale_updates += stale
+        return int((~valid).sum())
+
+    # ------------------------------------------------------------------ state
+    def flow(self) -> FlowState:
+        served = self.counters.batches_served
+        sim_ids, receipts, durable = self.ledgers.receipts()
+        return FlowState(
+            inserts=self.received, allowed_inserts=self.limiter.allowed_inserts(served),
+            batches_served=served,
+            sampling_allowed=self.limiter.can_sample(self.stored, served),
+            samples_per_insert=self.limiter.samples_per_insert,
+            sim_ids=sim_ids, receipts=receipts, durable=durable)
+
+    def waiting_for(self) -> str:
+        stored = self.stored
+        if stored < self.limiter.min_size_to_sample:
+            return (f'transitions from sims: {stored} stored, sampling starts at '
+                    f'{self.limiter.min_size_to_sample}')
+        if not self.limiter.can_sample(stored, self.counters.batches_served):
+            return 'transitions from sims: the sample-to-insert ratio holds sampling back'
+        return ''
+
+    def snapshot(self, path: str) -> int:
+        """Write everything needed to continue to ``path``, atomically; returns the steps
+        received that the snapshot covers. A kill mid-write keeps the previous file."""
+        if self.buffer is None:
+            return 0
+        state = self.buffer.state_dict()
+        obs_dim, act_dim = self.dims
+        state.update(obs_dim=np.array(obs_dim), act_dim=np.array(act_dim),
+                     batches_served=np.array(self.counters.batches_served),
+                     sampled_rows=np.array(self.counters.sampled_rows),
+                     ledger_ids=np.array(list(self.ledgers), dtype=str),
+                     ledger_next=np.array([g.next_seq for g in self.ledgers.values()],
+                                          dtype=np.int64),
+                     ledger_epoch=np.array([g.epoch for g in self.ledgers.values()],
+                                           dtype=np.uint64))
+        if self.staged:
+            for f in _FIELDS:
+                state[f'staged/{f}'] = np.concatenate([getattr(b, f) for b, _ in self.staged])
+        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+        tmp = path + '.tmp'
+        with open(tmp, 'wb') as f:
+            np.savez(f, **state)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+        self.ledgers.mark_durable()
+        return self.received
+
+    def restore(self, path: str) -> None:
+        """Continue from a snapshot (or a buffer file of older versions, without ledgers)."""
+        with np.load(path, allow_pickle=False) as f:
+            state = {k: f[k] for k in f.files}
+        self.buffer = None
+        self.ensure_buffer(int(state['obs_dim']), int(state['act_dim']))
+        self.buffer.load_state_dict(state)
+        self.counters = Counters(batches_served=int(state.get('batches_served', 0)),
+                                 sampled_rows=int(state.get('sampled_rows', 0)))
+        self.ledgers = Ledgers()
+        if 'ledger_ids' in state:
+            for sim, nxt, ep in zip(state['ledger_ids'].tolist(), state['ledger_next'].tolist(),
+                                    state['ledger_epoch'].tolist()):
+                self.ledgers[str(sim)] = Ledger(next_seq=int(nxt), epoch=int(ep),
+                                                durable=int(nxt))
+        self.staged.clear()
+        self.staged_count = 0
+        if 'staged/reward' in state:
+            batch = TransitionBatch(*(state[f'staged/{f}'] for f in _FIELDS))
+            self.staged.append((batch, None))
+            self.staged_count = len(batch)
+
+    def counters_dict(self) -> dict:
+        return dataclasses.asdict(self.counters)
