@@ -59,6 +59,9 @@ def small_config(tmp_path):
     return path
 
 
+NS = '/rpe_test'
+
+
 def test_train_command_end_to_end(spawn, tmp_path, listener):
     """`ros2 run rpe_learner_node train` runs the stack and writes rpe-train's run files;
     `ros2 topic echo` shows statistics while it runs; the recorder's bag holds exactly what
@@ -70,14 +73,15 @@ def test_train_command_end_to_end(spawn, tmp_path, listener):
     proc = spawn(['ros2', 'run', 'rpe_learner_node', 'train', '--algo', 'td3', '--buffer', 'rpe',
                   '--env', 'Hopper-v5', '--steps', '2000', '--start-steps', '500',
                   '--eval-every', '1000', '--eval-episodes', '2', '--seed', '3',
-                  '--out', str(out), '--bag', str(bag), '--no-progress',
+                  '--out', str(out), '--bag', str(bag), '--no-progress', '--namespace', NS,
                   '--set', 'agent.batch_size=64', '--set', 'agent.hidden=[64,64]'],
                  name='train')
-    listener.watch(TrainingStats, graph.LEARNER_STATS)
-    listener.spin_until(lambda: graph.LEARNER_STATS in listener.latest and
-                        listener.latest[graph.LEARNER_STATS].updates > 0, 240,
+    topic = f'{NS}/{graph.LEARNER_STATS}'
+    listener.watch(TrainingStats, topic)
+    listener.spin_until(lambda: topic in listener.latest and
+                        listener.latest[topic].updates > 0, 240,
                         'learner statistics with updates > 0')
-    echo = subprocess.run(['ros2', 'topic', 'echo', '/learner/stats', '--once'],
+    echo = subprocess.run(['ros2', 'topic', 'echo', topic, '--once'],
                           capture_output=True, text=True, timeout=60)
     assert echo.returncode == 0, echo.stderr
     assert 'critic_loss:' in echo.stdout and 'strategy: rpe' in echo.stdout, echo.stdout
@@ -117,15 +121,21 @@ def test_train_command_end_to_end(spawn, tmp_path, listener):
             assert reader.get_header().profile == 'ros2'
             for schema, channel, message, decoded in reader.iter_decoded_messages():
                 counts[channel.topic] = counts.get(channel.topic, 0) + (
-                    decoded.count if channel.topic == '/transitions' else 1)
-                if channel.topic == '/evaluation' and first_eval is None:
+                    decoded.count if channel.topic == f'{NS}/transitions' else 1)
+                if channel.topic == f'{NS}/evaluation' and first_eval is None:
                     first_eval = decoded
-    assert counts['/transitions'] == 2000
-    assert counts['/evaluation'] == 2 and first_eval.env_steps == 1000
+    assert counts[f'{NS}/transitions'] == 2000
+    assert counts[f'{NS}/evaluation'] == 2 and first_eval.env_steps == 1000
     # The policy topic is throttled to one message per 10 s, plus the final one.
-    assert 2 <= counts['/policy'] <= summary['wall_time'] / 10 + 2
-    assert counts['/priority_updates'] > 100
-    assert {'/learner/stats', '/replay/stats', '/episodes', '/diagnostics'} <= set(counts)
+    assert 2 <= counts[f'{NS}/policy'] <= summary['wall_time'] / 10 + 2
+    assert counts[f'{NS}/priority_updates'] > 100
+    assert {f'{NS}/{t}' for t in ('learner/stats', 'replay/stats', 'episodes')} <= set(counts)
+    # Only this run's namespace is recorded.
+    assert all(t.startswith(NS + '/') for t in counts), sorted(counts)
+    # Nothing lost; a step received twice (a resend) is never stored twice: the buffer
+    # equals the bag above, step for step.
+    assert summary['lost_transitions'] == 0 and not any(summary['sim_lost'].values())
+    assert config['meta']['namespace'] == NS and config['meta']['run_id']
 
 
 def test_two_sims_feed_one_replay_and_ratio_holds(spawn, small_config, listener):
@@ -299,9 +309,10 @@ def test_ctrl_c_stops_the_stack_cleanly_and_resume_continues(spawn, tmp_path, li
                   'la3p', '--env', 'Hopper-v5', '--steps', '100000', '--start-steps', '300',
                   '--eval-every', '500', '--eval-episodes', '1', '--out', str(out),
                   '--no-record', '--no-progress'] + small, name='train')
-    listener.watch(TrainingStats, graph.LEARNER_STATS)
-    listener.spin_until(lambda: graph.LEARNER_STATS in listener.latest and
-                        listener.latest[graph.LEARNER_STATS].updates > 300, 240, 'training')
+    topic = f'/rpe/run/{graph.LEARNER_STATS}'   # the default namespace: /rpe/<run name>
+    listener.watch(TrainingStats, topic)
+    listener.spin_until(lambda: topic in listener.latest and
+                        listener.latest[topic].updates > 300, 240, 'training')
     os.kill(proc.popen.pid, signal.SIGINT)
     assert proc.popen.wait(60) == 130, proc.log()[-2000:]
     leftovers = subprocess.run(['pgrep', '-f', str(out)], capture_output=True, text=True)

@@ -14,7 +14,9 @@ sim: steps ``[0, next_seq)`` are received. ``Ledgers.admit`` decides what to tak
   resumes from the replay's receipts, and this consumer had received more). The steps
   ``[seq, next_seq)`` it had are *orphaned*: kept here but never stored in the replay,
   so counted as lost; the new stream is taken from ``seq``.
-- the first message from a sim this consumer has never heard of starts its ledger.
+- the first message from a sim this consumer has never heard of starts its ledger;
+- ``sim_epoch == 0`` marks an unsequenced publisher (a hand-written ``ros2 topic pub``,
+  an older tool): its messages are taken as they come, with no ledger.
 
 Receipts (``next_seq``) go back to the sims on the consumer's flow topic; ``durable``
 is the part that survives a crash of the consumer (a snapshot, a flushed chunk).
@@ -54,6 +56,8 @@ class Ledgers(dict):
 
     def admit(self, sim: str, seq: int, count: int, epoch: int = 0,
               declared_lost: int = 0) -> Admission:
+        if epoch == 0:
+            return Admission(take=count)
         ledger = self.get(sim)
         if ledger is None:
             ledger = self[sim] = Ledger(next_seq=seq, epoch=epoch, durable=0)
@@ -103,6 +107,7 @@ class ConsumerView:
     durable: int = 0          # ... of which survive a crash of the consumer
     heard_at: float = -1e18   # last flow message (a heartbeat)
     progress_at: float = -1e18  # last time ``receipt`` moved (or a resend)
+    beats: int = 0            # flow messages since then
 
 
 class Outbox:
@@ -157,24 +162,29 @@ class Outbox:
         if view is None:
             view = self.consumers[source] = ConsumerView(epoch=epoch, progress_at=now)
         if receipt != view.receipt:
-            view.progress_at = now
+            view.progress_at, view.beats = now, 0
+        view.beats += 1
         view.epoch, view.receipt, view.durable, view.heard_at = epoch, receipt, durable, now
         self._release()
         if restarted and receipt < self.cursor:
             return self.rewind(receipt, now)
         return None
 
-    def check_stalled(self, now: float) -> int | None:
+    def check_stalled(self, now: float) -> tuple[str, int] | None:
         """A consumer that is alive (heartbeats) but whose receipt has stopped short of
-        what was sent for ``resend_after`` s has a gap: resend from its receipt."""
+        what was sent for ``resend_after`` s has a gap: resend from its receipt.
+        Returns (consumer, seq) when a resend starts."""
         if now - self.last_resend < self.resend_after:
             return None
         for name in self.required:
             v = self.consumers.get(name)
             if v is None or v.receipt >= self.cursor:
                 continue
-            if now - v.heard_at < self.resend_after and now - v.progress_at >= self.resend_after:
-                return self.rewind(v.receipt, now)
+            # Several heartbeats since the last progress: one of them may have waited in
+            # the (depth 1) queue while this process was busy, the later ones did not.
+            if now - v.heard_at < self.resend_after and v.beats >= 3 and \
+                    now - v.progress_at >= self.resend_after:
+                return name, self.rewind(v.receipt, now)
         return None
 
     def rewind(self, seq: int, now: float) -> int:
@@ -182,7 +192,7 @@ class Outbox:
         seq = max(0, min(seq, self.cursor))
         self.last_resend = now
         for v in self.consumers.values():
-            v.progress_at = now
+            v.progress_at, v.beats = now, 0
         first = self.retained[0][0] if self.retained else self.next_seq
         if seq < first:
             lost = first - seq

@@ -249,3 +249,69 @@ def read_policy(msg) -> PolicyParameters:
         shapes=shapes, data=_f32(msg.data).copy(), obs_dim=int(msg.obs_dim),
         act_dim=int(msg.act_dim), log_std_min=float(msg.log_std_min),
         log_std_max=float(msg.log_std_max))
+
+
+# ------------------------------------------------------------------------ raw CDR
+class _Cursor:
+    """Reads XCDR1 little/big-endian fields of a serialized message (alignment is
+    relative to the end of the 4-byte encapsulation header)."""
+
+    def __init__(self, raw: bytes):
+        import struct
+
+        if len(raw) < 4 or raw[1] not in (0, 1):
+            raise WireError('bad_cdr', 'not a CDR payload')
+        self.raw, self.pos = raw, 4
+        self.end = '<' if raw[1] == 1 else '>'
+        self._struct = struct
+
+    def align(self, n: int) -> None:
+        self.pos += (-(self.pos - 4)) % n
+
+    def scalar(self, fmt: str, size: int):
+        self.align(size)
+        if self.pos + size > len(self.raw):
+            raise WireError('bad_cdr', 'truncated')
+        value = self._struct.unpack_from(self.end + fmt, self.raw, self.pos)[0]
+        self.pos += size
+        return value
+
+    def string(self) -> str:
+        n = self.scalar('I', 4)
+        if n == 0 or self.pos + n > len(self.raw):
+            raise WireError('bad_cdr', 'bad string length')
+        text = self.raw[self.pos:self.pos + n - 1]
+        self.pos += n
+        return text.decode('utf-8', errors='replace')
+
+    def skip_sequence(self, item: int) -> int:
+        n = self.scalar('I', 4)
+        if n:
+            self.align(item)
+        if self.pos + n * item > len(self.raw):
+            raise WireError('bad_cdr', 'bad sequence length')
+        self.pos += n * item
+        return n
+
+
+def peek_transitions_delivery(raw: bytes) -> tuple[str, str, int, int, int, int]:
+    """(run_id, sim_id, seq, count, sim_epoch, declared_lost) of a serialized
+    ``Transitions`` message, without decoding its arrays; WireError if malformed.
+
+    Only the layout is checked here: whoever stores the steps validates them in full.
+    """
+    c = _Cursor(raw)
+    c.scalar('i', 4), c.scalar('I', 4)       # header.stamp
+    c.string()                               # header.frame_id
+    c.string()                               # env_id
+    sim_id = c.string()
+    c.scalar('I', 4), c.scalar('I', 4)       # obs_dim, act_dim
+    count = c.scalar('I', 4)
+    c.scalar('Q', 8)                         # policy_version
+    for item in (8, 4, 4, 4, 4, 4, 1, 1):    # episode_id .. truncated
+        c.skip_sequence(item)
+    run_id = c.string()
+    seq, epoch, lost = c.scalar('Q', 8), c.scalar('Q', 8), c.scalar('Q', 8)
+    if count == 0:
+        raise WireError('empty', 'count=0')
+    return run_id, sim_id, seq, count, epoch, lost

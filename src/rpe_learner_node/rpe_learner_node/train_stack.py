@@ -1,9 +1,21 @@
 """``ros2 run rpe_learner_node train``: the whole stack with one command.
 
 Takes ``rpe-train``'s flags, starts replay, learner, sim(s) and the bag recorder as
-child processes on the current ROS domain, shows one progress bar, writes the same run
-directory as ``rpe-train`` (config.yaml, eval.csv, train.csv, checkpoints/) so
+child processes on the current ROS domain, in the run's own namespace (``/rpe/<run>``
+unless ``--namespace``), stamped with the run's id, shows one progress bar, writes the
+same run directory as ``rpe-train`` (config.yaml, eval.csv, train.csv, checkpoints/) so
 ``rpe-report`` reads both, and stops everything cleanly at the end or on Ctrl-C.
+
+It supervises the run:
+
+- a child that crashes is restarted with backoff (1, 2, 4, ... s), like launch's
+  ``respawn``: the replay restores its last snapshot and the sims resend what it lacks,
+  the learner continues from its checkpoint, sims continue from the replay's receipts,
+  the recorder starts a new bag part; after ``--max-restarts`` crashes of one child the
+  run stops with exit 1 and says why;
+- a **watchdog**: when env steps, inserts and updates all stop moving for
+  ``--stall-timeout`` seconds, it prints (ERROR) which node waits for what, and after
+  ``--stall-exit`` seconds it stops the run with exit 3 and that message.
 
     ros2 run rpe_learner_node train --algo td3 --buffer rpe --env Hopper-v5 \\
         --steps 100000 --seed 0 --out runs/hopper-td3-rpe
@@ -15,10 +27,12 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
 import time
+import uuid
 from pathlib import Path
 
 import rclpy
@@ -29,11 +43,12 @@ from rclpy.node import Node
 from rpe_core.envs import EVAL_SEED_OFFSET, get_env_spec
 from rpe_core.run_dir import RunDir
 from rpe_core.trainer import build_parser, config_from_args
-from rpe_interfaces.msg import EvaluationResult, ReplayStats, TrainingStats
+from rpe_interfaces.msg import EvaluationResult, ReplayStats, SimStats, TrainingStats
 from rpe_graph import graph
 
 LOG_EVERY = 1000   # env steps between train.csv rows (as rpe-train)
 REPLAY_FILE = 'replay.npz'
+LEDGER_FILE = 'recorder_ledger.json'
 
 
 def saved_inserts(out: Path) -> int | None:
@@ -100,7 +115,16 @@ def build_stack_parser():
                    help='rate limiter tolerance, in batches (10): how far the sims may run '
                         'ahead of the learner, so also the policy lag at evaluations')
     g.add_argument('--no-record', action='store_true', help='do not record a bag')
-    g.add_argument('--bag', help='bag directory (default bags/<run name>)')
+    g.add_argument('--bag', help='bag directory (default OUT/bag); must not exist yet')
+    g.add_argument('--namespace', help='ROS namespace of the run (default /rpe/<run name>)')
+    g.add_argument('--max-restarts', type=int, default=3,
+                   help='crashes of one child before the run gives up (3)')
+    g.add_argument('--stall-timeout', type=float, default=60.0,
+                   help='s without progress before the watchdog reports who waits (60)')
+    g.add_argument('--stall-exit', type=float, default=600.0,
+                   help='s without progress before the run stops with exit 3 (600)')
+    g.add_argument('--snapshot-period', type=float, default=30.0,
+                   help='s between replay snapshots (30)')
     g.add_argument('--offline-bag', metavar='BAG',
                    help='train from a recorded bag with no simulator')
     return ap
@@ -109,20 +133,56 @@ def build_stack_parser():
 class Monitor(Node):
     """Collects evaluations and statistics from the graph for the run directory."""
 
-    def __init__(self, run: RunDir, sims: int):
-        super().__init__('train_monitor')
+    def __init__(self, run: RunDir, sims: int, namespace: str):
+        super().__init__('train_monitor', namespace=namespace)
         self.run = run
         self.sims = sims
         self.replay: ReplayStats | None = None
         self.learner: TrainingStats | None = None
+        self.sim_stats: dict[str, SimStats] = {}
+        self.heard: dict[str, float] = {}
         self.evaluations: list[EvaluationResult] = []
         self.last_eval = None
         self.create_subscription(EvaluationResult, graph.EVALUATION, self.on_eval,
                                  graph.EVALUATION_QOS)
-        self.create_subscription(ReplayStats, graph.REPLAY_STATS,
-                                 lambda m: setattr(self, 'replay', m), graph.STATS_QOS)
-        self.create_subscription(TrainingStats, graph.LEARNER_STATS,
-                                 lambda m: setattr(self, 'learner', m), graph.STATS_QOS)
+        self.create_subscription(ReplayStats, graph.REPLAY_STATS, self.on_replay,
+                                 graph.STATS_QOS)
+        self.create_subscription(TrainingStats, graph.LEARNER_STATS, self.on_learner,
+                                 graph.STATS_QOS)
+        self.create_subscription(SimStats, graph.SIM_STATS, self.on_sim, graph.STATS_QOS)
+
+    def on_replay(self, msg: ReplayStats) -> None:
+        self.replay = msg
+        self.heard['replay'] = time.monotonic()
+
+    def on_learner(self, msg: TrainingStats) -> None:
+        self.learner = msg
+        self.heard['learner'] = time.monotonic()
+
+    def on_sim(self, msg: SimStats) -> None:
+        name = msg.sim_id.rsplit('/', 1)[-1]
+        self.sim_stats[name] = msg
+        self.heard[name] = time.monotonic()
+
+    def progress(self) -> tuple:
+        return (sum(int(m.env_steps) for m in self.sim_stats.values()), self.inserts,
+                int(self.learner.updates) if self.learner else 0)
+
+    def diagnosis(self, names) -> str:
+        """Which node waits for what, from their last stats (and how stale they are)."""
+        now = time.monotonic()
+        latest = {'replay': self.replay, 'learner': self.learner, **self.sim_stats}
+        lines = []
+        for name in names:
+            msg, heard = latest.get(name), self.heard.get(name)
+            if msg is None or heard is None:
+                lines.append(f'{name}: no statistics received (not started, or hung)')
+                continue
+            age = now - heard
+            waits = msg.waiting_for or 'nothing (working)'
+            stale = f' [no statistics for {age:.0f} s: stopped or hung?]' if age > 5 else ''
+            lines.append(f'{name}: waits for {waits}{stale}')
+        return '; '.join(lines)
 
     @property
     def inserts(self) -> int:
@@ -142,68 +202,124 @@ class Monitor(Node):
 
 
 class Stack:
-    def __init__(self, args, config, out: Path):
+    """The child processes of a run, started, restarted and stopped as one."""
+
+    def __init__(self, args, config, out: Path, namespace: str, run_id: str, bag: Path | None):
         self.args, self.config, self.out = args, config, out
+        self.namespace, self.run_id, self.bag = namespace, run_id, bag
         self.logs = out / 'logs'
         self.logs.mkdir(parents=True, exist_ok=True)
-        self.children: list[tuple[str, subprocess.Popen]] = []
+        self.children: dict[str, subprocess.Popen] = {}
+        self.commands: dict[str, callable] = {}
+        self.restarts: dict[str, int] = {}
+        self.restart_at: dict[str, float] = {}
+        self.bag_parts: list[Path] = []
 
-    def start(self, name: str, cmd: list[str]) -> None:
+    def start(self, name: str) -> None:
         log = open(self.logs / f'{name}.log', 'ab')
         # Own session: Ctrl-C reaches the launcher only, which then stops children in order.
-        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                start_new_session=True, preexec_fn=_die_with_parent,
+        proc = subprocess.Popen(self.commands[name](), stdout=log, stderr=subprocess.STDOUT,
+                                stdin=subprocess.DEVNULL, start_new_session=True,
+                                preexec_fn=_die_with_parent,
                                 env={**os.environ, 'PYTHONUNBUFFERED': '1'})
-        self.children.append((name, proc))
+        self.children[name] = proc
+
+    def _node(self, package: str, exe: str, name: str, params: dict):
+        args = ros_args(name, params) + ['-r', f'__ns:={self.namespace}']
+        return [executable(package, exe)] + args
 
     def launch(self, resume_steps: int | None) -> None:
         resume = resume_steps is not None
         c, a = self.config, self.args
         replay_options = yaml.safe_dump(dict(c.replay), default_flow_style=True).strip()
-        self.start('replay', [executable('rpe_replay_node', 'replay')] + ros_args('replay', {
+        self.commands['replay'] = lambda: self._node('rpe_replay_node', 'replay', 'replay', {
             'env_id': c.env, 'strategy': c.buffer, 'strategy_options': replay_options,
-            'capacity': c.buffer_size, 'seed': c.seed,
+            'capacity': c.buffer_size, 'seed': c.seed, 'run_id': self.run_id,
             'min_size_to_sample': max(c.start_steps, c.agent.batch_size), 'stats_period': 0.5,
             'samples_per_insert': float(c.updates_per_step),
             'error_buffer': float(max(a.error_buffer, c.updates_per_step)),
-            'buffer_file': str(self.out / 'checkpoints' / REPLAY_FILE)}))
-        if not a.no_record:
-            bag = Path(a.bag) if a.bag else Path('bags') / self.out.name
-            self.bag = bag
-            self.start('recorder', [executable('rpe_replay_node', 'recorder')] + ros_args(
-                'recorder', {'output': str(bag)}))
-        self.start('learner', [executable('rpe_learner_node', 'learner')] + ros_args('learner', {
+            'snapshot_period': float(a.snapshot_period),
+            'buffer_file': str(self.out / 'checkpoints' / REPLAY_FILE)})
+        if self.bag is not None:
+            self.commands['recorder'] = self._recorder_command
+        self.commands['learner'] = lambda: self._node('rpe_learner_node', 'learner', 'learner', {
             'config_file': str(self.out / RunDir.CONFIG),
             'checkpoint_dir': str(self.out / 'checkpoints' / 'learner'),
-            'checkpoint_every': 5000, 'resume': resume,
+            'checkpoint_every': int(c.checkpoint_every),
+            # A restarted learner continues from its checkpoint.
+            'resume': resume or self.restarts.get('learner', 0) > 0,
             'requests_in_flight': a.requests_in_flight, 'policy_period': a.policy_period,
-            'torch_threads': a.threads}))
+            'torch_threads': a.threads, 'run_id': self.run_id})
+
         def split(n):
             return [n // a.sims + (1 if i < n % a.sims else 0) for i in range(a.sims)]
         per_sim, done_per_sim = split(c.steps), split(resume_steps or 0)
         for i in range(a.sims):
             name = 'sim' if a.sims == 1 else f'sim_{i}'
-            self.start(name, [executable('rpe_sim_node', 'sim')] + ros_args(name, {
-                'env_id': c.env, 'seed': c.seed + 1000 * i,
-                'exploration_noise': c.agent.exploration_noise,
-                'start_steps': math.ceil(c.start_steps / a.sims),
-                'transitions_per_message': a.transitions_per_message,
-                # Sim 0 evaluates (the paper's protocol on its own eval env).
-                'eval_every': math.ceil(c.eval_every / a.sims) if i == 0 else 0,
-                'eval_episodes': c.eval_episodes, 'max_steps': per_sim[i],
-                'min_subscribers': 1 if a.no_record else 2,
-                'initial_steps': done_per_sim[i]}))
+            self.commands[name] = (lambda name=name, i=i: self._node(
+                'rpe_sim_node', 'sim', name, {
+                    'env_id': c.env, 'seed': c.seed + 1000 * i + 7919 * self.restarts.get(name, 0),
+                    'exploration_noise': c.agent.exploration_noise,
+                    'start_steps': math.ceil(c.start_steps / a.sims),
+                    'transitions_per_message': a.transitions_per_message,
+                    # Sim 0 evaluates (the paper's protocol on its own eval env).
+                    'eval_every': math.ceil(c.eval_every / a.sims) if i == 0 else 0,
+                    'eval_episodes': c.eval_episodes, 'max_steps': per_sim[i],
+                    'min_subscribers': 1 if self.bag is None else 2,
+                    'require_recorder': self.bag is not None, 'run_id': self.run_id,
+                    'initial_steps': done_per_sim[i]}))
+        for name in self.commands:
+            self.start(name)
 
-    def failed_child(self) -> str | None:
-        for name, proc in self.children:
-            if proc.poll() is not None:
-                return name
+    def bag_part(self, k: int) -> Path:
+        return self.bag if k == 0 else self.bag.with_name(f'{self.bag.name}-{k}')
+
+    def _recorder_command(self):
+        # Every recorder process writes its own bag part (OUT/bag, OUT/bag-1, ...); the
+        # parts together are the run's bag. A restarted one continues the last part's
+        # ledger, so the sims resend exactly what is not yet on disk.
+        k = 0
+        while self.bag_part(k).exists():
+            k += 1
+        ledgers = [self.bag_part(j) / LEDGER_FILE for j in range(k)]
+        ledgers = [p for p in ledgers if p.exists()]
+        params = {'output': str(self.bag_part(k)), 'run_id': self.run_id}
+        if ledgers:
+            params['ledger_file'] = str(ledgers[-1])
+        return self._node('rpe_replay_node', 'recorder', 'recorder', params)
+
+    def supervise(self) -> str | None:
+        """Restart crashed children (with backoff); returns a reason to give up, if any."""
+        now = time.monotonic()
+        for name, proc in self.children.items():
+            if name in self.restart_at:
+                if now >= self.restart_at[name]:
+                    del self.restart_at[name]
+                    self.start(name)
+                    print(f'train: restarted {name!r} (restart {self.restarts[name]} of '
+                          f'{self.args.max_restarts})', file=sys.stderr)
+                continue
+            code = proc.poll()
+            if code is None:
+                continue
+            log = self.logs / f'{name}.log'
+            if code == 2:
+                return f'{name!r} exited 2 (a bad parameter); see {log}'
+            count = self.restarts.get(name, 0) + 1
+            if count > self.args.max_restarts:
+                return (f'{name!r} crashed {count} times (exit code {code}); giving up after '
+                        f'{self.args.max_restarts} restarts; see {log}')
+            self.restarts[name] = count
+            delay = min(2.0 ** (count - 1), 30.0)
+            self.restart_at[name] = now + delay
+            print(f'train: ERROR: child {name!r} exited with code {code}; restarting in '
+                  f'{delay:.0f} s (see {log})', file=sys.stderr)
         return None
 
     def stop(self) -> None:
         # Producers first, recorder last so it records everything that was sent.
         for group in ('sim', 'learner', 'replay', 'recorder'):
-            procs = [p for n, p in self.children if n.startswith(group)]
+            procs = [p for n, p in self.children.items() if n.startswith(group)]
             for proc in procs:
                 if proc.poll() is None:
                     os.killpg(proc.pid, signal.SIGINT)
@@ -216,13 +332,38 @@ class Stack:
                     proc.wait()
 
 
+def default_namespace(out: Path) -> str:
+    """/rpe/<run name>, with the name made a valid ROS name token."""
+    token = re.sub(r'[^A-Za-z0-9_]', '_', out.resolve().name) or 'run'
+    if token[0].isdigit():
+        token = 'run_' + token
+    return f'/rpe/{token}'
+
+
+def _check_namespace(ns: str) -> str:
+    if not re.fullmatch(r'(/[A-Za-z_][A-Za-z0-9_]*)+', ns):
+        raise ValueError(f'--namespace {ns!r} is not a valid ROS namespace (e.g. /rpe/run_1)')
+    return ns
+
+
 def run_stack(args, config, out: Path, resume: bool) -> int:
     spec = get_env_spec(config.env)   # fails early and clearly on a bad env id
     resume_steps = None
+    previous = {}
     if resume:
         resume_steps = saved_inserts(out)
         if resume_steps is None:
             raise ValueError(f'{out}: no {REPLAY_FILE} checkpoint to resume from')
+        with open(out / RunDir.CONFIG) as fh:
+            previous = (yaml.safe_load(fh) or {}).get('meta', {})
+    namespace = _check_namespace(args.namespace or previous.get('namespace')
+                                 or default_namespace(out))
+    run_id = previous.get('run_id') or uuid.uuid4().hex[:16]
+    bag = None
+    if not args.no_record:
+        bag = Path(args.bag) if args.bag else out / 'bag'
+        if bag.exists() and not resume:
+            raise ValueError(f'bag {bag} exists already; choose another --bag or --out')
     run = RunDir(out, resume_step=resume_steps)
     resolved = config.to_dict()
     resolved['meta'] = {'mode': 'ros2-stack', 'env_spec': spec.to_dict(),
@@ -230,15 +371,20 @@ def run_stack(args, config, out: Path, resume: bool) -> int:
                         'stack': {k: getattr(args, k) for k in (
                             'sims', 'requests_in_flight', 'policy_period',
                             'transitions_per_message', 'error_buffer')},
+                        'namespace': namespace, 'run_id': run_id,
+                        'bag': str(bag) if bag else None,
                         'ros_domain_id': os.environ.get('ROS_DOMAIN_ID', '0')}
     run.write_config(resolved)
-    stack = Stack(args, config, out)
+    stack = Stack(args, config, out, namespace, run_id, bag)
+    print(f'train: run {run_id} in namespace {namespace} (ROS_DOMAIN_ID='
+          f'{os.environ.get("ROS_DOMAIN_ID", "0")})' + (f', bag {bag}' if bag else ''),
+          file=sys.stderr)
     # Ctrl-C and SIGTERM stop the stack cleanly. Installed explicitly: a process started
     # in the background by a shell inherits an *ignored* SIGINT.
     signal.signal(signal.SIGINT, _interrupt)
     signal.signal(signal.SIGTERM, _interrupt)
     rclpy.init(signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-    monitor = Monitor(run, args.sims)
+    monitor = Monitor(run, args.sims, namespace)
     executor = SingleThreadedExecutor()
     executor.add_node(monitor)
     bar = None
@@ -249,6 +395,8 @@ def run_stack(args, config, out: Path, resume: bool) -> int:
     status, t0 = 0, time.monotonic()
     next_log = LOG_EVERY
     final_eval_step = config.steps if args.sims == 1 else None
+    last_progress, progress_at, stall_reported = None, time.monotonic(), 0.0
+    reason = None
     try:
         stack.launch(resume_steps)
         while True:
@@ -269,15 +417,30 @@ def run_stack(args, config, out: Path, resume: bool) -> int:
             if steps >= next_log and monitor.learner is not None:
                 log_train_row(run, monitor, steps, t0, resume_steps or 0)
                 next_log = (steps // LOG_EVERY + 1) * LOG_EVERY
-            dead = stack.failed_child()
-            if dead:
-                print(f'\ntrain: child {dead!r} exited; see {stack.logs / (dead + ".log")}',
-                      file=sys.stderr)
+            reason = stack.supervise()
+            if reason:
+                print(f'\ntrain: ERROR: {reason}', file=sys.stderr)
                 status = 1
                 break
             done_steps = steps >= config.steps
             if done_steps and (final_eval_step is None or (
                     monitor.evaluations and monitor.evaluations[-1].env_steps >= final_eval_step)):
+                break
+            # The watchdog: progress is any of env steps, inserts, updates moving.
+            now, progress = time.monotonic(), monitor.progress()
+            if progress != last_progress:
+                last_progress, progress_at, stall_reported = progress, now, 0.0
+            stalled = now - progress_at
+            if stalled >= args.stall_timeout and stalled - stall_reported >= args.stall_timeout:
+                stall_reported = stalled
+                print(f'\ntrain: ERROR: no progress for {stalled:.0f} s (steps, inserts, '
+                      f'updates = {progress}): {monitor.diagnosis(stack.children)}',
+                      file=sys.stderr)
+            if stalled >= args.stall_exit:
+                reason = (f'no progress for {stalled:.0f} s; stopping: '
+                          f'{monitor.diagnosis(stack.children)}')
+                print(f'\ntrain: ERROR: {reason}', file=sys.stderr)
+                status = 3
                 break
     except KeyboardInterrupt:
         print('\ntrain: interrupted; stopping the stack (the learner checkpoints)',
@@ -290,15 +453,25 @@ def run_stack(args, config, out: Path, resume: bool) -> int:
         if monitor.learner is not None and monitor.inserts >= next_log - LOG_EVERY \
                 and monitor.inserts % LOG_EVERY:
             log_train_row(run, monitor, monitor.inserts, t0, resume_steps or 0)
+        r = monitor.replay
         summary = {'mode': 'ros2-stack', 'steps': monitor.inserts,
                    'updates': monitor.learner.updates if monitor.learner else 0,
                    'evaluations': len(monitor.evaluations),
                    'final_return_mean': monitor.last_eval[1] if monitor.last_eval else None,
-                   'wall_time': time.monotonic() - t0, 'interrupted': status != 0}
+                   'wall_time': time.monotonic() - t0, 'interrupted': status != 0,
+                   'namespace': namespace, 'run_id': run_id,
+                   'restarts': dict(stack.restarts), 'error': reason,
+                   'lost_transitions': int(r.lost_transitions) if r else None,
+                   'duplicate_transitions': int(r.duplicate_transitions) if r else None,
+                   'sim_lost': {n: int(m.lost) for n, m in monitor.sim_stats.items()}}
         run.write_summary(summary)
         run.close()
         monitor.destroy_node()
         rclpy.try_shutdown()
+    lost = (summary['lost_transitions'] or 0) + sum(summary['sim_lost'].values())
+    if lost:
+        print(f'train: ERROR: {lost} transitions were lost (see logs/replay.log and '
+              'logs/sim*.log)', file=sys.stderr)
     if status == 0:
         print(f'train: {config.algo}/{config.buffer} on {config.env}: {summary["steps"]} steps, '
               f'{summary["updates"]} updates, {summary["evaluations"]} evaluations, final '

@@ -18,6 +18,17 @@ Parameters
                     loses at most this much (default 1.0)
   discovery_period  s (default 0.25)
 
+  run_id            record only this run's transitions ('' = any run)
+  flow_period       s between receipts on ``recorder/flow`` (default 0.25)
+
+Transitions are recorded exactly once per step (``rpe_core.delivery``): a resent or
+duplicated message is not written twice, a message after a gap is left for the sim to
+resend in order. The recorder publishes its receipts (and what is flushed, i.e.
+durable) on ``recorder/flow``, so sims never run further ahead of the bag than the QoS
+history holds, and keep what is not yet on disk. Its ledger is saved beside the bag
+(``recorder_ledger.json``) at every flush. In a namespace it records only that
+namespace's topics, so two runs on one domain never record each other.
+
 Finalises the bag (summary, metadata.yaml) on SIGINT/SIGTERM. After a kill -9 the bag is
 readable up to its last flushed chunk; ``bag_tool recover BAG`` writes a complete copy.
 Status (diagnostic_msgs/DiagnosticArray) on ``/recorder/status`` once per second.
@@ -31,11 +42,17 @@ import sys
 import time
 
 import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rpe_graph import graph
+
+from rpe_core import wire
+from rpe_core.delivery import Ledgers
 
 from . import bags
+
+LEDGER_FILE = 'recorder_ledger.json'
+TRANSITIONS_TYPE = 'rpe_interfaces/msg/Transitions'
 
 DEFAULT_TYPES_PREFIX = 'rpe_interfaces/msg/'
 DIAGNOSTICS_TYPE = 'diagnostic_msgs/msg/DiagnosticArray'
@@ -84,7 +101,13 @@ class Recorder(Node):
         # and is published every few updates: unthrottled, a 1M-step run would record
         # ~30 GB of policies. '' entries or SECONDS <= 0 record everything.
         self.declare_parameter('throttle', ['policy:10.0'])
+        self.declare_parameter('run_id', '')
+        self.declare_parameter('flow_period', 0.25)
+        # The ledger of a previous recorder process of this run (its bag part), so this
+        # one expects exactly the steps that part lacks.
+        self.declare_parameter('ledger_file', '')
         gp = self.get_parameter
+        self.run_id = str(gp('run_id').value)
         out = gp('output').value or str(default_output())
         self.explicit = [t for t in (gp('topics').value or []) if t]
         self.writer = bags.BagWriter(out, max_bag_size=int(gp('max_bag_size').value),
@@ -112,19 +135,46 @@ class Recorder(Node):
             except ValueError:
                 raise ValueError(f'throttle entries are NAME:SECONDS, got {item!r}')
         self.held = {}           # topic -> (conn, latest skipped message) of throttled topics
+        import json
+
+        self.json = json
+        self.epoch = time.time_ns() & (2**63 - 1)
+        self.ledgers = Ledgers()
+        ledger_file = str(gp('ledger_file').value)
+        if ledger_file:
+            try:
+                with open(ledger_file) as fh:
+                    self.ledgers = Ledgers.from_dict(json.load(fh)['ledgers'])
+            except (OSError, ValueError, KeyError, TypeError) as exc:
+                raise ValueError(f'ledger_file {ledger_file!r} not readable: {exc}')
+        self.delivery = {'duplicates': 0, 'out_of_order': 0, 'foreign': 0, 'malformed': 0,
+                         'lost': 0, 'orphaned': 0}
+        self._since_flow = 0
+        self._msgtypes = {}
+        from rpe_interfaces.msg import FlowControl
+        self._flow_cls = FlowControl
+        self.flow_pub = self.create_publisher(FlowControl, graph.RECORDER_FLOW,
+                                              graph.LATCHED_QOS)
+        self.flow_topic = self.resolve_topic_name(graph.RECORDER_FLOW)
         from diagnostic_msgs.msg import DiagnosticArray
         self._diag_cls = DiagnosticArray
         self.status_pub = self.create_publisher(DiagnosticArray, '/recorder/status', 10)
         self.create_timer(float(gp('discovery_period').value), self.discover)
         self.create_timer(min(self.flush_period, 1.0) / 2, self.maintain)
         self.create_timer(1.0, self.publish_status)
+        self.create_timer(float(gp('flow_period').value), self.publish_flow)
         self.get_logger().info(f'recording to {self.output}')
         self.discover()
 
     # ----------------------------------------------------------------- discovery
     def _wanted(self, topic: str, types) -> str | None:
+        if topic == self.flow_topic:
+            return None
         if self.explicit:
             return types[0] if topic in self.explicit else None
+        ns = self.get_namespace()
+        if ns != '/' and not topic.startswith(ns.rstrip('/') + '/'):
+            return None   # another stack's topics (or /diagnostics, which all share)
         for t in types:
             if t.startswith(DEFAULT_TYPES_PREFIX):
                 return t
@@ -164,6 +214,7 @@ class Recorder(Node):
                 else DurabilityPolicy.VOLATILE)
             conn = self.writer.add_topic(topic, msgtype, [qos_to_dict(q) for q in offered])
             self.counts[topic] = 0
+            self._msgtypes[topic] = msgtype
             holder = []
             sub = self.create_subscription(cls, topic, self._callback(topic, conn, holder),
                                            qos, raw=True)
@@ -193,6 +244,8 @@ class Recorder(Node):
                     self.held[topic] = (conn, stamp, data)
         else:
             write = self.writer.write
+        if self._is_transitions(topic):
+            write = self._delivering(write)
 
         def cb(data):
             # The executor's per-callback cost dominates at high rates: after the message
@@ -219,10 +272,67 @@ class Recorder(Node):
                     self.get_logger().error(self.last_error)
         return cb
 
+    def _is_transitions(self, topic: str) -> bool:
+        return self._msgtypes.get(topic) == TRANSITIONS_TYPE
+
+    def _delivering(self, write):
+        """Write each step of each sim once, in order (see ``rpe_core.delivery``)."""
+        counters, ledgers, log = self.delivery, self.ledgers, self.get_logger()
+
+        def deliver(conn, stamp, data):
+            try:
+                run_id, sim, seq, count, epoch, lost = wire.peek_transitions_delivery(data)
+            except ValueError:
+                counters['malformed'] += 1   # recorded: the bag keeps what was on the wire
+                write(conn, stamp, data)
+                return
+            if self.run_id and run_id != self.run_id:
+                counters['foreign'] += 1
+                return
+            admission = ledgers.admit(sim, seq, count, epoch, lost)
+            if admission.out_of_order:
+                counters['out_of_order'] += 1
+                return
+            if admission.lost or admission.orphaned:
+                counters['lost'] += admission.lost
+                counters['orphaned'] += admission.orphaned
+                log.error(f'{sim}: {admission.lost} steps declared lost by the sim, '
+                          f'{admission.orphaned} steps of its previous process are in the '
+                          'bag but not in the replay')
+            if admission.take == 0:
+                counters['duplicates'] += count
+                return
+            write(conn, stamp, data)
+            self._since_flow += 1
+            if self._since_flow >= 32:   # well inside the sims' credit window
+                self.publish_flow()
+        return deliver
+
     # ----------------------------------------------------------------- upkeep
     def maintain(self):
         if not self.closed and self.writer.chunk_age() >= self.flush_period:
             self.writer.flush()
+            self._mark_durable()
+
+    def _mark_durable(self) -> None:
+        """What is flushed survives a kill -9: tell the sims, and keep the ledger."""
+        self.ledgers.mark_durable()
+        path = pathlib.Path(self.output) / LEDGER_FILE
+        tmp = path.with_suffix('.tmp')
+        tmp.write_text(self.json.dumps({'ledgers': self.ledgers.to_dict(),
+                                        'delivery': self.delivery}))
+        os.replace(tmp, path)
+        self.publish_flow()
+
+    def publish_flow(self):
+        if self.closed:
+            return
+        msg = self._flow_cls()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.run_id, msg.source, msg.epoch = self.run_id, 'recorder', self.epoch
+        msg.sim_ids, msg.sim_inserts, msg.sim_durable = self.ledgers.receipts()
+        self._since_flow = 0
+        self.flow_pub.publish(msg)
 
     def publish_status(self):
         if self.closed:
@@ -237,6 +347,7 @@ class Recorder(Node):
                   'files': len(self.writer.files), 'topics': len(self.subs),
                   'errors': self.errors}
         values.update({f'count{t}': c for t, c in self.counts.items()})
+        values.update({f'delivery[{k}]': v for k, v in self.delivery.items()})
         st.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
         arr.status = [st]
         self.status_pub.publish(arr)
@@ -248,29 +359,16 @@ class Recorder(Node):
         for conn, stamp, data in self.held.values():   # the latest policy, always
             self.writer.write(conn, stamp, data)
         self.writer.close()
+        self._mark_durable()
         total = self.writer.message_count
         summary = ', '.join(f'{t}: {c}' for t, c in sorted(self.counts.items()))
         print(f'[recorder] bag {self.output} finalised: {total} messages ({summary}); '
               f'{self.errors} errors', file=sys.stderr, flush=True)
 
 
-def main(args=None):
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = Recorder()
-        # (rclpy.experimental.EventsExecutor ignores SIGINT/SIGTERM in Jazzy's wheels)
-        executor = rclpy.executors.SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+def main(args=None) -> int:
+    # (rclpy.experimental.EventsExecutor ignores SIGINT/SIGTERM in Jazzy's wheels)
+    return graph.run_node('recorder', Recorder, on_exit=Recorder.close, args=args)
 
 
 if __name__ == '__main__':

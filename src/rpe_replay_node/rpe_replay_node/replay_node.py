@@ -174,7 +174,9 @@ class ReplayNode(Node):
         covered = self.server.snapshot(self.buffer_file)
         self.get_logger().info(f'snapshot: {covered} transitions to {self.buffer_file} '
                                f'({time.monotonic() - t0:.2f} s)')
-        self.publish_flow(force=True)   # sims may now forget what the snapshot covers
+        import rclpy
+        if rclpy.ok():
+            self.publish_flow(force=True)   # sims may now forget what the snapshot covers
 
     # ------------------------------------------------------------------ counting
     def _reject(self, reason: str, detail: str, what: str) -> None:

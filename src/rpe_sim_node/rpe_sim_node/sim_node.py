@@ -368,7 +368,7 @@ class SimNode(Node):
         outbox = self.outbox
         stalled = outbox.check_stalled(time.monotonic())
         if stalled is not None:
-            self._report_resend('a consumer', stalled, 'stopped receiving (a gap)')
+            self._report_resend(stalled[0], stalled[1], 'stopped receiving (a gap)')
         if outbox.cursor >= outbox.next_seq:
             return False
         while outbox.cursor < outbox.next_seq and outbox.window_open():
