@@ -33,7 +33,7 @@ REPO = pathlib.Path(__file__).resolve().parents[1]
 ENV = str(REPO / 'scripts' / 'with-env')
 sys.path.insert(0, str(REPO / 'tests' / 'bags'))
 
-from rpe_replay_node import bags  # noqa: E402
+from rpe_core import bags  # noqa: E402
 
 STACK_RATE = 300          # transitions/s of the running stack (upper end of ~200-300)
 

@@ -10,11 +10,14 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
     ],
-    install_requires=['setuptools', 'numpy', 'torch', 'pyyaml'],
+    install_requires=['setuptools', 'numpy', 'torch', 'pyyaml', 'mcap', 'rosbags', 'zstandard',
+                      'ruamel.yaml', 'h5py'],
+    extras_require={'minari': ['minari']},
     zip_safe=True,
     maintainer='rpe-ros maintainers',
     maintainer_email='maintainers@rpe-ros.dev',
-    description='ROS-free learning core of rpe-ros (RPE-PER, baselines, EMCN, TD3, SAC).',
+    description=('ROS-free learning core of rpe-ros (RPE-PER, baselines, EMCN, TD3, SAC, '
+                 'bag I/O).'),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

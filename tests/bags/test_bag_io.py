@@ -15,7 +15,7 @@ REPO = pathlib.Path(__file__).resolve().parents[2]
 SAMPLE = REPO / 'bags' / 'sample_hopper'
 sys.path.insert(0, str(pathlib.Path(__file__).parent))
 
-from rpe_replay_node import bags  # noqa: E402
+from rpe_core import bags  # noqa: E402
 from pub_transitions import make_arrays, make_msg  # noqa: E402
 
 T = bags.TRANSITIONS

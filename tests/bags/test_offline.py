@@ -17,7 +17,7 @@ sys.path.insert(0, str(HERE))
 
 from rpe_core.run_dir import read_csv  # noqa: E402
 from rpe_learner_node.offline import train_offline  # noqa: E402
-from rpe_replay_node import bags  # noqa: E402
+from rpe_core import bags  # noqa: E402
 from test_bag_io import _serialize, _write_bag  # noqa: E402
 
 

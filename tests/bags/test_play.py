@@ -21,7 +21,7 @@ pytestmark = pytest.mark.graph
 NS = f'/play{os.getpid()}'
 REMAP = ['--remap', f'/transitions:={NS}/transitions']
 
-from rpe_replay_node import bags  # noqa: E402
+from rpe_core import bags  # noqa: E402
 
 
 def _play(*args, timeout=120):

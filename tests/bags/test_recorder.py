@@ -19,7 +19,7 @@ REPO = HERE.parents[1]
 sys.path.insert(0, str(HERE))
 
 from pub_transitions import make_arrays  # noqa: E402
-from rpe_replay_node import bags  # noqa: E402
+from rpe_core import bags  # noqa: E402
 from test_bag_io import _mcap_messages, _rosbags_messages  # noqa: E402
 
 ENV = str(REPO / 'scripts' / 'with-env')

@@ -100,7 +100,7 @@ def test_train_command_end_to_end(spawn, tmp_path, listener):
     # the same message counts through the official mcap + mcap-ros2 reader.
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
-    from rpe_replay_node.bags import load_transitions
+    from rpe_core.bags import load_transitions
 
     arrays, _, report = load_transitions(bag, obs_dim=HOPPER_OBS, act_dim=HOPPER_ACT)
     assert report.skipped == 0

@@ -39,6 +39,13 @@ class EnvSpec:
                 'max_episode_steps': self.max_episode_steps}
 
 
+def action_to_env(action, low, high) -> np.ndarray:
+    """A normalised action in [-1, 1] (clipped) -> the env's own units (float64)."""
+    a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+    low, high = np.asarray(low, dtype=np.float64), np.asarray(high, dtype=np.float64)
+    return low + (a + 1.0) * 0.5 * (high - low)
+
+
 def _gym():
     import gymnasium
     return gymnasium
@@ -59,8 +66,7 @@ def _make_normalized_wrapper_class():
             self.action_space = gym.spaces.Box(-1.0, 1.0, shape=space.shape, dtype=np.float32)
 
         def action(self, action):
-            a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
-            out = self._low + (a + 1.0) * 0.5 * (self._high - self._low)
+            out = action_to_env(action, self._low, self._high)
             return out.astype(self._env_dtype, copy=False)
 
         def reverse_action(self, action):

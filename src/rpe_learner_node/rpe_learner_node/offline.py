@@ -5,7 +5,7 @@
 
 The bag's Transitions fill an rpe_core ReplayBuffer (capacity: the config's buffer_size,
 at least the bag's transitions); when the bag also holds PriorityUpdate messages, the
-last recorded priority of each transition is restored (see bags._restore_priorities) so a
+last recorded priority of each transition is restored (see rpe_core.bags.restore_priorities) so a
 prioritised strategy resumes from the recorded priorities, not from max-priority. Then
 ``steps`` agent updates (sample -> update -> new priorities) run exactly as in the online
 trainer. The run directory (rpe_core.run_dir) gets config.yaml (with the bag and its load
@@ -53,7 +53,7 @@ def train_offline(bag_path, steps: int, out_dir, config=None, log_every: int = 1
 
     from rpe_core.run_dir import RunDir
     from rpe_core.trainer import _Window, make_components, setup_determinism
-    from rpe_replay_node.bags import load_transitions
+    from rpe_core.bags import load_transitions
 
     t0 = time.perf_counter()
     steps = int(steps)
@@ -156,9 +156,9 @@ def main(argv=None) -> int:
         if getattr(args, k):
             cfg[k] = getattr(args, k)
     try:
-        from rpe_replay_node.bags import load_transitions  # noqa: F401
+        from rpe_core.bags import load_transitions  # noqa: F401
         if 'env' not in cfg:
-            from rpe_replay_node.bags import BagError
+            from rpe_core.bags import BagError
             try:
                 _, _, rep = load_transitions(args.offline_bag)
             except BagError as exc:

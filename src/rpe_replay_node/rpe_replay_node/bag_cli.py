@@ -20,7 +20,7 @@ import json
 import sys
 import time
 
-from . import bags
+from rpe_core import bags
 
 
 def play(bag, rate: float = 1.0, topics=None, loop: bool = False,

@@ -35,7 +35,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from . import bags
+from rpe_core import bags
 
 DEFAULT_TYPES_PREFIX = 'rpe_interfaces/msg/'
 DIAGNOSTICS_TYPE = 'diagnostic_msgs/msg/DiagnosticArray'

@@ -126,7 +126,7 @@ class ReplayNode(Node):
                                f'({self.buffer.nbytes / 2**20:.0f} MiB preallocated)')
 
     def _preload(self, bag: str) -> None:
-        from rpe_replay_node.bags import load_transitions
+        from rpe_core.bags import load_transitions
 
         try:
             arrays, priorities, report = load_transitions(

@@ -8,7 +8,7 @@ Same meaning as rosbag2's verbs, for rosbag2 MCAP bags:
     ros2 bag record [-o OUT] [-a | TOPIC ...] [--max-bag-size BYTES]
                     [--compression-format zstd]   (rpe_replay_node's recorder)
 
-Implemented by rpe_replay_node (bags.py, bag_cli.py, recorder.py).
+Implemented by rpe_core.bags (bag I/O) and rpe_replay_node (bag_cli.py, recorder.py).
 """
 from __future__ import annotations
 
@@ -29,10 +29,11 @@ def main(argv: list[str]) -> int:
         return 0 if argv else 2
     verb, rest = argv[0], argv[1:]
     try:
-        from rpe_replay_node import bag_cli, bags
+        from rpe_core import bags
+        from rpe_replay_node import bag_cli
     except ImportError as exc:
-        print(f'ros2 bag: rpe_replay_node is not available ({exc}); source the workspace '
-              '(scripts/with-env)', file=sys.stderr)
+        print(f'ros2 bag: rpe_core/rpe_replay_node is not available ({exc}); source the '
+              'workspace (scripts/with-env)', file=sys.stderr)
         return 1
     if verb == 'info':
         ap = argparse.ArgumentParser(prog='ros2 bag info')

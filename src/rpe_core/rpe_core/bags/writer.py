@@ -1,0 +1,287 @@
+"""Write rosbag2 bags (metadata.yaml + MCAP files) with the ``mcap`` library's Writer.
+
+Each ``.mcap`` uses the ``ros2`` profile as rosbag2 Jazzy writes it: ``ros2msg`` schemas
+with our own types' full definitions, ``cdr`` channels whose metadata carries
+``offered_qos_profiles`` and ``topic_type_hash`` (RIHS01), zstd-compressed chunks with
+their CRCs, the data-section and summary CRCs, and a ``rosbag2`` metadata record with
+``serialized_metadata`` and ``ROS_DISTRO``. On top of the mcap Writer:
+
+* **size split**: ``BagWriter`` rolls to a new file ``<name>_<i>.mcap`` when the current
+  one passes ``max_bag_size`` and lists all files in ``metadata.yaml``
+  (``relative_file_paths`` + ``files``), like rosbag2's split. Every file repeats the
+  schemas and channels, so each one is a valid MCAP on its own.
+* **crash safety**: the chunk size and a maximum chunk age are configurable and every
+  closed chunk is flushed to the OS, so after ``kill -9`` the file holds every chunk closed
+  before the kill (no summary/footer). ``metadata.yaml`` is rewritten at open, at every
+  split and at close. ``recover()`` (``bag_tool recover``) turns such a bag into a
+  complete one.
+"""
+from __future__ import annotations
+
+import pathlib
+import time
+from collections import Counter
+from dataclasses import dataclass
+from io import StringIO
+
+from .errors import BagError
+from .typestore import BAG_VERSION, ROS_DISTRO, dump_qos, message_definition, type_hash
+
+_MESSAGE_RECORD_OVERHEAD = 31    # opcode 1 + length 8 + channel 2 + sequence 4 + 2 times 8
+
+
+@dataclass
+class Topic:
+    """One recorded topic (a connection): what every file's schema and channel say."""
+
+    id: int                  # 1-based, the same channel id in every file of the bag
+    topic: str
+    msgtype: str
+    msgdef: str              # the schema text
+    schema_encoding: str     # ros2msg | ros2idl
+    digest: str              # RIHS01 type hash ('' when unknown)
+    qos_text: str            # offered_qos_profiles, rosbag2 v8 YAML
+
+
+class _McapFile:
+    """One .mcap file of a bag: mcap's Writer plus chunk-age and pending-size tracking."""
+
+    def __init__(self, path: pathlib.Path, compress: bool, chunk_size: int):
+        from importlib.metadata import version
+
+        from mcap.writer import CompressionType, Writer
+        self.path = path
+        self.stream = path.open('xb')
+        self.writer = Writer(self.stream, chunk_size=chunk_size,
+                             compression=CompressionType.ZSTD if compress
+                             else CompressionType.NONE,
+                             enable_crcs=True, enable_data_crcs=True)
+        self.writer.start(profile='ros2', library=f'mcap-python-{version("mcap")}/rpe-ros')
+        self.schema_ids = {}     # msgtype -> schema id
+        self.channel_ids = {}    # Topic.id -> channel id
+        self.sequence = Counter()
+        self.on_disk = self.stream.tell()
+        self.pending = 0         # message bytes in the open chunk
+        self.chunk_opened = time.monotonic()
+
+    def register(self, t: Topic) -> None:
+        if t.msgtype not in self.schema_ids:
+            self.schema_ids[t.msgtype] = self.writer.register_schema(
+                t.msgtype, t.schema_encoding, t.msgdef.encode())
+        self.channel_ids[t.id] = self.writer.register_channel(
+            t.topic, 'cdr', self.schema_ids[t.msgtype],
+            {'offered_qos_profiles': t.qos_text, 'topic_type_hash': t.digest})
+
+    def write(self, t: Topic, timestamp: int, data) -> None:
+        self.sequence[t.id] += 1
+        self.writer.add_message(self.channel_ids[t.id], timestamp, bytes(data), timestamp,
+                                self.sequence[t.id] & 0xFFFFFFFF)
+        self.pending += _MESSAGE_RECORD_OVERHEAD + len(data)
+        if self.stream.tell() != self.on_disk:      # mcap closed a full chunk
+            self._chunk_closed()
+
+    def _chunk_closed(self) -> None:
+        self.stream.flush()
+        self.on_disk = self.stream.tell()
+        self.pending = 0
+        self.chunk_opened = time.monotonic()
+
+    def close_chunk(self) -> None:
+        """Close the open chunk (when it holds messages) and flush it to the OS."""
+        if self.pending:
+            self.writer.flush()
+        self._chunk_closed()
+
+    def size(self) -> int:
+        """Bytes written plus the open chunk's (uncompressed) message bytes."""
+        return self.on_disk + self.pending
+
+    def close(self, serialized_metadata: str) -> None:
+        self.writer.flush()
+        self.writer.add_metadata('rosbag2', {'serialized_metadata': serialized_metadata,
+                                             'ROS_DISTRO': ROS_DISTRO})
+        self.writer.finish()
+        self.stream.close()
+
+
+class BagWriter:
+    """Write a rosbag2 bag directory (metadata.yaml + one or more .mcap files).
+
+    ``max_bag_size`` (bytes, 0 = no split) rolls to a new file; ``compression`` is
+    'zstd' (chunk compression, rosbag2's ``compression_mode: ''`` storage-level MCAP
+    compression) or 'none'. ``chunk_size`` is the uncompressed chunk size; ``flush()``
+    closes the pending chunk (the recorder calls it periodically so that a kill loses at
+    most that much).
+    """
+
+    def __init__(self, path, max_bag_size: int = 0, compression: str = 'zstd',
+                 chunk_size: int = 1 << 20, custom_data: dict | None = None):
+        self.path = pathlib.Path(path)
+        if self.path.exists() and (not self.path.is_dir() or any(self.path.iterdir())):
+            raise BagError(f'{self.path} exists already, not overwriting')
+        if compression not in ('zstd', 'none', ''):
+            raise ValueError(f"compression must be 'zstd' or 'none', got {compression!r}")
+        self.compress = compression == 'zstd'
+        self.max_bag_size = int(max_bag_size or 0)
+        self.chunk_size = int(chunk_size)
+        self.custom_data = {str(k): str(v) for k, v in (custom_data or {}).items()}
+        self.connections: list[Topic] = []
+        self.files = []              # dicts: path, start, end, count
+        self.counts = Counter()      # Topic.id -> messages (all files)
+        self.min_ts = 2**63 - 1
+        self.max_ts = 0
+        self._file = None
+        self._file_counts = 0
+        self._file_min = 2**63 - 1
+        self._file_max = 0
+        self._closed = False
+
+    # -------------------------------------------------------------- lifecycle
+    def open(self):
+        self.path.mkdir(parents=True, exist_ok=True)
+        self._open_file()
+        self._write_metadata()
+        return self
+
+    def __enter__(self):
+        return self.open()
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+    def _open_file(self):
+        name = f'{self.path.name}_{len(self.files)}.mcap'
+        self._file = _McapFile(self.path / name, self.compress, self.chunk_size)
+        self.files.append({'path': name, 'start': 2**63 - 1, 'end': 0, 'count': 0})
+        for conn in self.connections:
+            self._file.register(conn)
+
+    def add_topic(self, topic: str, msgtype: str, qos=(), msgdef: str | None = None,
+                  digest: str | None = None) -> Topic:
+        """Add a connection; ``qos``: rosbags Qos objects, dicts, or a v8 YAML string.
+        ``msgdef``/``digest`` default to this version's definition and RIHS01 hash."""
+        for conn in self.connections:
+            if conn.topic == topic and conn.msgtype == msgtype:
+                return conn
+        if msgdef is None:
+            msgdef = message_definition(msgtype)
+        if digest is None:
+            digest = type_hash(msgtype)
+        encoding = 'ros2idl' if msgdef.startswith('=' * 80 + '\nIDL: ') else 'ros2msg'
+        conn = Topic(len(self.connections) + 1, topic, msgtype, msgdef, encoding, digest,
+                     dump_qos(qos))
+        self.connections.append(conn)
+        self._file.register(conn)
+        return conn
+
+    def write(self, conn: Topic, timestamp_ns: int, data) -> None:
+        """Write serialized CDR bytes as they are (no re-serialisation)."""
+        if self._closed:
+            raise BagError('bag writer is closed')
+        self._file.write(conn, timestamp_ns, data)
+        self.counts[conn.id] += 1
+        self._file_counts += 1
+        if timestamp_ns < self._file_min:
+            self._file_min = timestamp_ns
+        if timestamp_ns > self._file_max:
+            self._file_max = timestamp_ns
+        if self.max_bag_size and self.file_bytes() >= self.max_bag_size:
+            self.split()
+
+    def file_bytes(self) -> int:
+        """Bytes of the current file (written + pending uncompressed chunk)."""
+        return self._file.size()
+
+    def bytes_written(self) -> int:
+        done = sum((self.path / f['path']).stat().st_size for f in self.files[:-1]
+                   if (self.path / f['path']).exists())
+        return done + (self.file_bytes() if self._file else 0)
+
+    def flush(self) -> None:
+        """Close the pending chunk: it is then on disk."""
+        if self._file is not None:
+            self._file.close_chunk()
+
+    def chunk_age(self) -> float:
+        return time.monotonic() - self._file.chunk_opened if self._file else 0.0
+
+    def _finish_file(self):
+        f = self.files[-1]
+        f.update(start=self._file_min, end=self._file_max, count=self._file_counts)
+        self.min_ts = min(self.min_ts, self._file_min)
+        self.max_ts = max(self.max_ts, self._file_max)
+        self._file.close(self._metadata_text(inner=True))
+        self._file = None
+        self._file_counts = 0
+        self._file_min, self._file_max = 2**63 - 1, 0
+
+    def split(self) -> None:
+        self._finish_file()
+        self._open_file()
+        self._write_metadata()
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._finish_file()
+        self._closed = True
+        self._write_metadata()
+
+    @property
+    def message_count(self) -> int:
+        return sum(self.counts.values())
+
+    # -------------------------------------------------------------- metadata
+    def _metadata(self) -> dict:
+        files = []
+        for f in self.files:
+            cur = f is self.files[-1] and self._file is not None
+            start = self._file_min if cur else f['start']
+            end = self._file_max if cur else f['end']
+            count = self._file_counts if cur else f['count']
+            if count == 0:
+                start, end = 0, 0
+            files.append({'path': f['path'], 'starting_time': {'nanoseconds_since_epoch': start},
+                          'duration': {'nanoseconds': max(0, end - start)},
+                          'message_count': count})
+        starts = [f['starting_time']['nanoseconds_since_epoch'] for f in files
+                  if f['message_count']]
+        ends = [f['starting_time']['nanoseconds_since_epoch'] + f['duration']['nanoseconds']
+                for f in files if f['message_count']]
+        start = min(starts) if starts else 0
+        end = max(ends) if ends else 0
+        return {'rosbag2_bagfile_information': {
+            'version': BAG_VERSION,
+            'storage_identifier': 'mcap',
+            'relative_file_paths': [f['path'] for f in self.files],
+            'duration': {'nanoseconds': max(0, end - start)},
+            'starting_time': {'nanoseconds_since_epoch': start},
+            'message_count': self.message_count,
+            'topics_with_message_count': [
+                {'topic_metadata': {'name': c.topic, 'type': c.msgtype,
+                                    'serialization_format': 'cdr',
+                                    'offered_qos_profiles': c.qos_text,
+                                    'type_description_hash': c.digest},
+                 'message_count': self.counts[c.id]}
+                for c in self.connections],
+            'compression_format': '',
+            'compression_mode': '',
+            'files': files,
+            'custom_data': self.custom_data or None,
+            'ros_distro': ROS_DISTRO,
+        }}
+
+    def _metadata_text(self, inner: bool = False) -> str:
+        from ruamel.yaml import YAML
+        meta = self._metadata()
+        yaml = YAML(typ='safe')
+        yaml.default_flow_style = False
+        out = StringIO()
+        yaml.dump(meta['rosbag2_bagfile_information'] if inner else meta, out)
+        return out.getvalue().strip() if inner else out.getvalue()
+
+    def _write_metadata(self) -> None:
+        tmp = self.path / 'metadata.yaml.tmp'
+        tmp.write_text(self._metadata_text(), 'utf8')
+        tmp.replace(self.path / 'metadata.yaml')
