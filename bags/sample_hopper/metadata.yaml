@@ -4,23 +4,23 @@ rosbag2_bagfile_information:
   custom_data:
     recorder: rpe_replay_node/recorder
   duration:
-    nanoseconds: 7521655938
+    nanoseconds: 3144815904
   files:
   - duration:
-      nanoseconds: 7521655938
-    message_count: 1364
+      nanoseconds: 3144815904
+    message_count: 777
     path: sample_hopper_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797085056007272456
-  message_count: 1364
+      nanoseconds_since_epoch: 1797295039364452599
+  message_count: 777
   relative_file_paths:
   - sample_hopper_0.mcap
   ros_distro: jazzy
   starting_time:
-    nanoseconds_since_epoch: 1797085056007272456
+    nanoseconds_since_epoch: 1797295039364452599
   storage_identifier: mcap
   topics_with_message_count:
-  - message_count: 8
+  - message_count: 4
     topic_metadata:
       name: /diagnostics
       offered_qos_profiles: "- avoid_ros_namespace_conventions: false\n  deadline:
@@ -31,28 +31,6 @@ rosbag2_bagfile_information:
       type: diagnostic_msgs/msg/DiagnosticArray
       type_description_hash: 
         RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
-  - message_count: 583
-    topic_metadata:
-      name: /replay/flow
-      offered_qos_profiles: "- avoid_ros_namespace_conventions: false\n  deadline:
-        {nsec: 4294967295, sec: 2147483647}\n  depth: 0\n  durability: 1\n  history:
-        3\n  lifespan: {nsec: 4294967295, sec: 2147483647}\n  liveliness: 1\n  liveliness_lease_duration:
-        {nsec: 4294967295, sec: 2147483647}\n  reliability: 1"
-      serialization_format: cdr
-      type: rpe_interfaces/msg/FlowControl
-      type_description_hash: 
-        RIHS01_9ea86a002550199204803b65b2ba75f4b30d95930cc35f44f7d604b3b57b9cfd
-  - message_count: 8
-    topic_metadata:
-      name: /replay/stats
-      offered_qos_profiles: "- avoid_ros_namespace_conventions: false\n  deadline:
-        {nsec: 4294967295, sec: 2147483647}\n  depth: 0\n  durability: 2\n  history:
-        3\n  lifespan: {nsec: 4294967295, sec: 2147483647}\n  liveliness: 1\n  liveliness_lease_duration:
-        {nsec: 4294967295, sec: 2147483647}\n  reliability: 1"
-      serialization_format: cdr
-      type: rpe_interfaces/msg/ReplayStats
-      type_description_hash: 
-        RIHS01_b3aec4921727c8864e56afe732a97a8bb65b3deebce09461ca8ce1baf630c98b
   - message_count: 177
     topic_metadata:
       name: /episodes
@@ -74,8 +52,30 @@ rosbag2_bagfile_information:
       serialization_format: cdr
       type: rpe_interfaces/msg/EvaluationResult
       type_description_hash: 
-        RIHS01_cee3049b7102fe5215a0119c0c1c7fc6093d46bcdcfeeb42651c89a4184c06f7
+        RIHS01_7b8e6c6eba7a1f6407d0d084cdbef22b23efab2b5c7dbdea3a80197834d1f070
   - message_count: 6
+    topic_metadata:
+      name: /replay/flow
+      offered_qos_profiles: "- avoid_ros_namespace_conventions: false\n  deadline:
+        {nsec: 4294967295, sec: 2147483647}\n  depth: 0\n  durability: 1\n  history:
+        3\n  lifespan: {nsec: 4294967295, sec: 2147483647}\n  liveliness: 1\n  liveliness_lease_duration:
+        {nsec: 4294967295, sec: 2147483647}\n  reliability: 1"
+      serialization_format: cdr
+      type: rpe_interfaces/msg/FlowControl
+      type_description_hash: 
+        RIHS01_9ea86a002550199204803b65b2ba75f4b30d95930cc35f44f7d604b3b57b9cfd
+  - message_count: 4
+    topic_metadata:
+      name: /replay/stats
+      offered_qos_profiles: "- avoid_ros_namespace_conventions: false\n  deadline:
+        {nsec: 4294967295, sec: 2147483647}\n  depth: 0\n  durability: 2\n  history:
+        3\n  lifespan: {nsec: 4294967295, sec: 2147483647}\n  liveliness: 1\n  liveliness_lease_duration:
+        {nsec: 4294967295, sec: 2147483647}\n  reliability: 1"
+      serialization_format: cdr
+      type: rpe_interfaces/msg/ReplayStats
+      type_description_hash: 
+        RIHS01_b3aec4921727c8864e56afe732a97a8bb65b3deebce09461ca8ce1baf630c98b
+  - message_count: 4
     topic_metadata:
       name: /sim/stats
       offered_qos_profiles: "- avoid_ros_namespace_conventions: false\n  deadline:

@@ -229,6 +229,7 @@ def test_corrupt_chunk_skipped_rest_loaded(tmp_path):
     f.write_bytes(bytes(raw))
     data, _, rep = bags.load_transitions(src)
     assert any('skipped' in p for p in rep.problems), rep.problems
+    assert rep.chunks_skipped == 1
     assert 0 < rep.messages < 400
     assert rep.loaded == 2 * rep.messages
     assert np.isfinite(data.obs).all()

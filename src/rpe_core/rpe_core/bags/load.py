@@ -30,6 +30,7 @@ class LoadReport:
     messages: int = 0                             # Transitions messages read
     ignored: dict = field(default_factory=dict)   # msgtype -> messages not used
     problems: list = field(default_factory=list)  # file-level: truncation, corrupt chunks
+    chunks_skipped: int = 0                       # corrupt chunks skipped (see problems)
     files: int = 0
     env_id: str = ''
     obs_dim: int = 0

@@ -229,9 +229,10 @@ def scan_mcap(path) -> McapScan:
             if isinstance(rec, Chunk):
                 state.chunk(rec, pos)
             elif isinstance(rec, DataEnd):
-                if rec.data_section_crc and zlib.crc32(raw[:pos]) != rec.data_section_crc:
-                    scan.problems.append('data section CRC mismatch (a record outside the '
-                                         'chunks is damaged)')
+                if (rec.data_section_crc and not scan.chunks_skipped
+                        and zlib.crc32(raw[:pos]) != rec.data_section_crc):
+                    scan.problems.append('data section CRC mismatch: a record outside the '
+                                         'chunks (schema, channel, index) is damaged')
                 scan.complete = True
                 break
             elif rec is not None:
@@ -329,6 +330,7 @@ def iter_scans(bag, report=None):
                 report.problems.append(str(exc))
             continue
         if report is not None:
+            report.chunks_skipped += scan.chunks_skipped
             report.problems.extend(f'{f.name}: {p}' for p in scan.problems
                                    if 'not finalised' not in p or scan.chunks == 0)
             if not scan.complete and not any('truncated' in p for p in scan.problems):

@@ -57,6 +57,7 @@ class _McapFile:
                              else CompressionType.NONE,
                              enable_crcs=True, enable_data_crcs=True)
         self.writer.start(profile='ros2', library=f'mcap-python-{version("mcap")}/rpe-ros')
+        self.stream.flush()      # the header is on disk: the file is an MCAP from the start
         self.schema_ids = {}     # msgtype -> schema id
         self.channel_ids = {}    # Topic.id -> channel id
         self.sequence = Counter()
