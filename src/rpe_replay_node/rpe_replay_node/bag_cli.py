@@ -5,6 +5,11 @@
                                                      D4RL keys: observations, actions,
                                                      rewards, next_observations, terminals,
                                                      timeouts
+    bag_tool export BAG --format minari --dataset-id NAME
+                                                     a Minari dataset in
+                                                     $MINARI_DATASETS_PATH (minari.load_dataset)
+      export writes actions in the env's own units (the bag holds them normalised to
+      [-1, 1]; the bounds are the env's action space); --actions normalised keeps [-1, 1]
     bag_tool recover BAG [--out DIR | --in-place]    complete copy of a killed/truncated bag
     bag_tool play BAG [--rate R] [--topics T ...] [--loop]
                                                      republish the recorded CDR bytes
@@ -124,6 +129,35 @@ def _add_load_args(ap):
     ap.add_argument('--act-dim', type=int)
 
 
+def _export(ap, args) -> int:
+    if args.format == 'minari':
+        if not args.dataset_id or args.out:
+            ap.error('export --format minari takes --dataset-id NAME and no OUT file')
+        try:
+            rep, info = bags.export_minari(args.bag, args.dataset_id, args.obs_dim,
+                                           args.act_dim, args.env_id, actions=args.actions)
+        except ValueError as exc:       # BagError, or minari refusing the id
+            print(f'error: {exc}', file=sys.stderr)
+            return 1
+        print(f"{info['dataset_id']} ({info['path']}): {info['episodes']} episodes "
+              f"({info['unfinished']} unfinished, ended truncated), actions in "
+              f"{args.actions} units; {rep.summary()}")
+        return 0
+    if not args.out or args.dataset_id:
+        ap.error('export --format d4rl takes an OUT file (.hdf5, .h5 or .npz)')
+    try:
+        rep = bags.export_d4rl(args.bag, args.out, args.obs_dim, args.act_dim, args.env_id,
+                               actions=args.actions)
+    except ValueError as exc:
+        print(f'error: {exc}', file=sys.stderr)
+        return 1
+    print(f'{args.out}: actions in {args.actions} units; {rep.summary()}')
+    if rep.loaded == 0:
+        print('error: no transitions exported', file=sys.stderr)
+        return 1
+    return 0
+
+
 def main(argv=None) -> int:
     if argv is None:
         try:
@@ -136,9 +170,16 @@ def main(argv=None) -> int:
     p = sub.add_parser('info', help='summary of a bag')
     p.add_argument('bag')
     p.add_argument('--json', action='store_true')
-    p = sub.add_parser('export', help='transitions -> D4RL-style .hdf5 / .npz')
+    p = sub.add_parser('export', help='transitions -> D4RL-style .hdf5 / .npz, or Minari')
     p.add_argument('bag')
-    p.add_argument('out')
+    p.add_argument('out', nargs='?', help='.hdf5, .h5 or .npz file (format d4rl)')
+    p.add_argument('--format', choices=('d4rl', 'minari'), default='d4rl')
+    p.add_argument('--dataset-id', help='Minari dataset id, e.g. rpe/hopper-random-v0 '
+                   '(format minari; written under $MINARI_DATASETS_PATH)')
+    p.add_argument('--actions', choices=bags.ACTION_UNITS, default='env',
+                   help="env: the env's own units (default; the bag holds actions "
+                   'normalised to [-1, 1], scaled with the bounds of the env\'s action space); '
+                   'normalised: the recorded [-1, 1] actions')
     _add_load_args(p)
     p = sub.add_parser('recover', help='complete copy of a killed/truncated bag')
     p.add_argument('bag')
@@ -162,11 +203,7 @@ def main(argv=None) -> int:
             info = bags.bag_info(args.bag)
             print(json.dumps(info, indent=1) if args.json else bags.format_info(info))
         elif args.cmd == 'export':
-            rep = bags.export_d4rl(args.bag, args.out, args.obs_dim, args.act_dim, args.env_id)
-            print(f'{args.out}: {rep.summary()}')
-            if rep.loaded == 0:
-                print('error: no transitions exported', file=sys.stderr)
-                return 1
+            return _export(ap, args)
         elif args.cmd == 'recover':
             res = bags.recover(args.bag, out=args.out, in_place=args.in_place)
             for prob in res['problems']:

@@ -9,6 +9,7 @@ recorded. Each file says which it holds.
 from __future__ import annotations
 
 import pathlib
+import warnings
 
 import numpy as np
 
@@ -132,11 +133,15 @@ def export_minari(bag, dataset_id: str, obs_dim=None, act_dim=None, env_id=None,
     if actions == 'normalised':
         extra['action_space'] = gym.spaces.Box(-1.0, 1.0, shape=(action.shape[1],),
                                                dtype=np.float32)
-    dataset = minari.create_dataset_from_buffers(
-        dataset_id, buffers, env=report.env_id, algorithm_name='rpe-ros bag export',
-        description=description or (f'Transitions of the rpe-ros bag {bag}; actions in '
-                                     f'{"the env units" if actions == "env" else "[-1, 1]"}.'),
-        **extra)
+    with warnings.catch_warnings():     # minari asks for an author e-mail; a bag has none
+        warnings.filterwarnings('ignore', message='`author_email` is set to None')
+        dataset = minari.create_dataset_from_buffers(
+            dataset_id, buffers, env=report.env_id, eval_env=report.env_id,
+            algorithm_name='rpe-ros bag export',
+            description=description or (
+                f'Transitions of the rpe-ros bag {bag}; actions in '
+                f'{"the env units" if actions == "env" else "[-1, 1] (normalised)"}.'),
+            **extra)
     return report, {'dataset_id': dataset_id, 'path': str(dataset.storage.data_path),
                     'episodes': len(episodes), 'unfinished': unfinished,
                     'action_units': actions}
