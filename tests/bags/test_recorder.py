@@ -7,7 +7,6 @@ import os
 import pathlib
 import signal
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -54,6 +53,15 @@ def _recording(rec):
     return 'recording to' in rec.log()
 
 
+def _on_disk(out) -> int:
+    """Messages the recorder has put on disk so far, read leniently from the open bag
+    (it closes and flushes a chunk at least every flush_period, 1 s by default)."""
+    try:
+        return sum(int(bags.scan_mcap(f).channel.size) for f in bags.bag_files(out)[0])
+    except bags.BagError:
+        return 0
+
+
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
 def test_record_publish_finalise_two_readers(spawn, tmp_path, sig):
     out = tmp_path / 'bag'
@@ -64,7 +72,8 @@ def test_record_publish_finalise_two_readers(spawn, tmp_path, sig):
                      '--priorities')
     wait_for(lambda: pub.popen.poll() is not None, 60, what='publisher done')
     assert 'published 150' in pub.log(), pub.log()
-    time.sleep(0.5)
+    wait_for(lambda: _on_disk(out) >= 300, 30,
+             what='the recorder to write all 300 messages (150 transitions, 150 priorities)')
     assert rec.stop(sig, timeout=20) == 0, rec.log()
     assert 'finalised: 300 messages' in rec.log(), rec.log()
     info = bags.bag_info(out)
@@ -101,9 +110,8 @@ def test_kill9_keeps_flushed_chunks_then_recover(spawn, tmp_path):
     wait_for(lambda: _recording(rec), 30, what='recorder start')
     pub = _publisher(spawn, '--count', '3000', '--k', '2', '--seed', '5', '--rate', '400')
     mcap = out / 'bag_0.mcap'
-    wait_for(lambda: mcap.exists() and mcap.stat().st_size > 60_000, 60,
-             what='some chunks on disk')
-    time.sleep(0.3)
+    wait_for(lambda: mcap.exists() and mcap.stat().st_size > 60_000 and _on_disk(out) > 50,
+             60, what='more than 50 messages in flushed chunks')
     rec.stop(signal.SIGKILL)
     assert 'finalised' not in rec.log()
     data, _, rep = bags.load_transitions(out)
@@ -130,7 +138,7 @@ def test_recorder_splits_by_size(spawn, tmp_path):
     wait_for(lambda: _recording(rec), 30, what='recorder start')
     pub = _publisher(spawn, '--count', '400', '--k', '4', '--seed', '1')
     wait_for(lambda: pub.popen.poll() is not None, 60, what='publisher done')
-    time.sleep(0.5)
+    wait_for(lambda: _on_disk(out) >= 400, 30, what='the recorder to write all 400 messages')
     assert rec.stop(signal.SIGINT, timeout=20) == 0
     files = bags.bag_files(out)[0]
     assert len(files) >= 3
