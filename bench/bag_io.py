@@ -9,6 +9,10 @@
    K=1, the hardest case) that must lose nothing.
 2. load_transitions of 1M transitions from a bag (K=32 and K=1 messages), against the
    30 s target; rosbags' Reader + deserialize_cdr on the K=32 bag for reference.
+3. The CDR decoder, side by side at K=1 and K=32 on the same scanned messages: the
+   project's numpy decoder (rpe_core.bags.decode) against rosbags' deserialize_cdr, both
+   filling the same six arrays (checked equal). The numpy decoder stays only if it is
+   faster at both K (``keep_numpy_decoder``).
 
 Last line: one JSON object. value = recorder max transitions/s at K=1; baseline = 3000
 (10 x the stack's ~300 transitions/s); ratio = value / baseline (>= 1: keeps up).
@@ -34,6 +38,7 @@ ENV = str(REPO / 'scripts' / 'with-env')
 sys.path.insert(0, str(REPO / 'tests' / 'bags'))
 
 from rpe_core import bags  # noqa: E402
+from rpe_core.bags.decode import decode_transitions, gather_elems  # noqa: E402
 
 STACK_RATE = 300          # transitions/s of the running stack (upper end of ~200-300)
 
@@ -92,13 +97,63 @@ def make_bag(path: pathlib.Path, transitions: int, k: int, distinct: int = 4096)
     return time.perf_counter() - t0
 
 
+FIELDS = ('obs', 'action', 'reward', 'next_obs', 'terminated', 'truncated')
+
+
+def decode_numpy(scans, od: int, ad: int) -> dict:
+    """Every Transitions message of ``scans`` (all with the same count) with the numpy
+    decoder: field positions for all messages at once, then one gather per field."""
+    parts = {name: [] for name in FIELDS}
+    for s in scans:
+        d = decode_transitions(s.buf, s.offset, s.length)
+        g = np.nonzero(d['ok'])[0]
+        k = int(d['count'][g[0]])
+        base, f = d['data'][g], d['fields']
+        for name, n, dtype in (('obs', k * od, np.float32), ('action', k * ad, np.float32),
+                               ('reward', k, np.float32), ('next_obs', k * od, np.float32),
+                               ('terminated', k, np.uint8), ('truncated', k, np.uint8)):
+            parts[name].append(gather_elems(s.buf, base + f[name][0][g], n, dtype).reshape(-1))
+    return {name: np.concatenate(v) for name, v in parts.items()}
+
+
+def decode_rosbags(scans) -> dict:
+    """The same with rosbags' deserializer, message by message (no copy of the bytes)."""
+    store = bags.typestore()
+    parts = {name: [] for name in FIELDS}
+    for s in scans:
+        view = memoryview(s.buf)
+        for o, n in zip(s.offset.tolist(), s.length.tolist()):
+            m = store.deserialize_cdr(view[o:o + n], bags.TRANSITIONS)
+            for name in FIELDS:
+                parts[name].append(getattr(m, name))
+    return {name: np.concatenate(v) for name, v in parts.items()}
+
+
+def compare_decoders(path: pathlib.Path, k: int, repeats: int = 3) -> dict:
+    """Best-of-``repeats`` seconds of both decoders, interleaved, on the same scans."""
+    scans = [bags.scan_mcap(f) for f in bags.bag_files(path)[0]]
+    best = {'numpy': float('inf'), 'rosbags': float('inf')}
+    out = {}
+    for _ in range(repeats):
+        for name, fn in (('numpy', lambda: decode_numpy(scans, 11, 3)),
+                         ('rosbags', lambda: decode_rosbags(scans))):
+            t0 = time.perf_counter()
+            out[name] = fn()
+            best[name] = min(best[name], time.perf_counter() - t0)
+    for name in FIELDS:
+        assert np.array_equal(out['numpy'][name], out['rosbags'][name]), name
+    n = int(out['numpy']['reward'].size)
+    return {'k': k, 'transitions': n, 'numpy_s': round(best['numpy'], 3),
+            'rosbags_s': round(best['rosbags'], 3),
+            'speedup': round(best['rosbags'] / best['numpy'], 1)}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument('--quick', action='store_true', help='smaller counts (smoke run)')
     args = ap.parse_args(argv)
     scale = 0.1 if args.quick else 1.0
     tmp = pathlib.Path(tempfile.mkdtemp(prefix='bag_io_'))
-    res = {}
     try:
         r1 = record(tmp, int(20000 * scale), 1)
         r32 = record(tmp, int(2000 * scale), 32)
@@ -107,7 +162,7 @@ def main(argv=None) -> int:
         for name, r in (('k1', r1), ('k32', r32), ('sustained_3000_k1', sustained)):
             print(f'recorder {name}: {r}', flush=True)
         n_load = int(1_000_000 * scale)
-        loads = {}
+        loads, decoders = {}, {}
         for k in (32, 1):
             p = tmp / f'load_k{k}'
             wt = make_bag(p, n_load, k)
@@ -119,6 +174,7 @@ def main(argv=None) -> int:
             loads[k] = {'seconds': round(dt, 2), 'transitions': rep.loaded,
                         'bag_mb': round(size / 2**20, 1), 'write_s': round(wt, 2)}
             print(f'load K={k}: {loads[k]}', flush=True)
+            decoders[k] = compare_decoders(p, k, repeats=1 if k == 1 else 3)
         # rosbags' own reader + deserializer, K=32 bag, for reference
         from rosbags.rosbag2 import Reader
         store = bags.typestore()
@@ -130,6 +186,12 @@ def main(argv=None) -> int:
         np.concatenate(obs)
         rosbags_s = time.perf_counter() - t0
         print(f'rosbags reader+deserialize K=32: {rosbags_s:.2f}s', flush=True)
+        print('\nCDR decode of the same messages (best of runs, seconds; lower is better)')
+        print(f'{"K":>3} {"transitions":>12} {"numpy":>9} {"rosbags":>9} {"speedup":>8}')
+        for k in (1, 32):
+            d = decoders[k]
+            print(f'{k:>3} {d["transitions"]:>12} {d["numpy_s"]:>9.3f} {d["rosbags_s"]:>9.3f} '
+                  f'{d["speedup"]:>7.1f}x', flush=True)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     value = r1['transitions_per_s']
@@ -148,6 +210,13 @@ def main(argv=None) -> int:
            'load_target_s': 30.0,
            'load_ok': bool(max(loads[32]['seconds'], loads[1]['seconds']) <= 30),
            'rosbags_load_1M_k32_s': round(rosbags_s, 2),
+           'decode_numpy_k1_s': decoders[1]['numpy_s'],
+           'decode_rosbags_k1_s': decoders[1]['rosbags_s'],
+           'decode_numpy_k32_s': decoders[32]['numpy_s'],
+           'decode_rosbags_k32_s': decoders[32]['rosbags_s'],
+           'decode_speedup_k1': decoders[1]['speedup'],
+           'decode_speedup_k32': decoders[32]['speedup'],
+           'keep_numpy_decoder': bool(decoders[1]['speedup'] > 1 and decoders[32]['speedup'] > 1),
            'quick': bool(args.quick)}
     print(json.dumps(out))
     return 0

@@ -43,6 +43,28 @@ class Topic:
     qos_text: str            # offered_qos_profiles, rosbag2 v8 YAML
 
 
+class _CountingFile:
+    """A binary file that counts the bytes written: mcap's Writer asks for tell(), and a
+    BufferedWriter's tell() costs more than writing a message."""
+
+    def __init__(self, path: pathlib.Path):
+        self.file = path.open('xb')
+        self.position = 0
+
+    def write(self, data) -> int:
+        self.position += len(data)
+        return self.file.write(data)
+
+    def tell(self) -> int:
+        return self.position
+
+    def flush(self) -> None:
+        self.file.flush()
+
+    def close(self) -> None:
+        self.file.close()
+
+
 class _McapFile:
     """One .mcap file of a bag: mcap's Writer plus chunk-age and pending-size tracking."""
 
@@ -51,7 +73,7 @@ class _McapFile:
 
         from mcap.writer import CompressionType, Writer
         self.path = path
-        self.stream = path.open('xb')
+        self.stream = _CountingFile(path)
         self.writer = Writer(self.stream, chunk_size=chunk_size,
                              compression=CompressionType.ZSTD if compress
                              else CompressionType.NONE,
@@ -61,7 +83,7 @@ class _McapFile:
         self.schema_ids = {}     # msgtype -> schema id
         self.channel_ids = {}    # Topic.id -> channel id
         self.sequence = Counter()
-        self.on_disk = self.stream.tell()
+        self.on_disk = self.stream.position
         self.pending = 0         # message bytes in the open chunk
         self.chunk_opened = time.monotonic()
 
@@ -78,12 +100,12 @@ class _McapFile:
         self.writer.add_message(self.channel_ids[t.id], timestamp, bytes(data), timestamp,
                                 self.sequence[t.id] & 0xFFFFFFFF)
         self.pending += _MESSAGE_RECORD_OVERHEAD + len(data)
-        if self.stream.tell() != self.on_disk:      # mcap closed a full chunk
+        if self.stream.position != self.on_disk:    # mcap closed a full chunk
             self._chunk_closed()
 
     def _chunk_closed(self) -> None:
         self.stream.flush()
-        self.on_disk = self.stream.tell()
+        self.on_disk = self.stream.position
         self.pending = 0
         self.chunk_opened = time.monotonic()
 
