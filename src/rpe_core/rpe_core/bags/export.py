@@ -133,8 +133,9 @@ def export_minari(bag, dataset_id: str, obs_dim=None, act_dim=None, env_id=None,
     if actions == 'normalised':
         extra['action_space'] = gym.spaces.Box(-1.0, 1.0, shape=(action.shape[1],),
                                                dtype=np.float32)
-    with warnings.catch_warnings():     # minari asks for an author e-mail; a bag has none
-        warnings.filterwarnings('ignore', message='`author_email` is set to None')
+    with warnings.catch_warnings():     # minari asks for author, e-mail, code link: a bag has none
+        warnings.filterwarnings('ignore', message='`(author|author_email|code_permalink)` is '
+                                'set to None')
         dataset = minari.create_dataset_from_buffers(
             dataset_id, buffers, env=report.env_id, eval_env=report.env_id,
             algorithm_name='rpe-ros bag export',
