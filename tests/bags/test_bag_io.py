@@ -15,7 +15,7 @@ REPO = pathlib.Path(__file__).resolve().parents[2]
 SAMPLE = REPO / 'bags' / 'sample_hopper'
 sys.path.insert(0, str(pathlib.Path(__file__).parent))
 
-from rpe_replay_node import bags  # noqa: E402
+from rpe_core import bags  # noqa: E402
 from pub_transitions import make_arrays, make_msg  # noqa: E402
 
 T = bags.TRANSITIONS
@@ -229,6 +229,7 @@ def test_corrupt_chunk_skipped_rest_loaded(tmp_path):
     f.write_bytes(bytes(raw))
     data, _, rep = bags.load_transitions(src)
     assert any('skipped' in p for p in rep.problems), rep.problems
+    assert rep.chunks_skipped == 1
     assert 0 < rep.messages < 400
     assert rep.loaded == 2 * rep.messages
     assert np.isfinite(data.obs).all()

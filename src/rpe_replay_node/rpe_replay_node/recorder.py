@@ -49,7 +49,7 @@ from rpe_graph import graph
 from rpe_core import wire
 from rpe_core.delivery import Ledgers
 
-from . import bags
+from rpe_core import bags
 
 LEDGER_FILE = 'recorder_ledger.json'
 TRANSITIONS_TYPE = 'rpe_interfaces/msg/Transitions'

@@ -133,7 +133,7 @@ class ReplayNode(Node):
         return {q.name: q.value for q in self.declare_parameters('', list(defaults.items()))}
 
     def _preload(self, bag: str) -> None:
-        from rpe_replay_node.bags import load_transitions
+        from rpe_core.bags import load_transitions
 
         dims = self.server.dims
         try:
