@@ -206,13 +206,21 @@ def test_help_lists_verbs(ros2):
         assert re.search(rf'^  {verb}\s', r.stdout, re.M), verb
 
 
-def test_bag_dispatch(ros2):
-    r = ros2('bag', 'info', 'nothing')
-    bag_module = REPO / 'tools' / 'ros2_lite' / 'ros2_lite' / 'bag.py'
-    if not bag_module.exists():
-        assert r.returncode == 1 and 'rosbag2' in r.stderr
-    else:
-        assert 'is not available' not in r.stderr
+def test_bag_verb_reports_a_missing_bag_without_a_traceback(ros2, tmp_path):
+    missing = tmp_path / 'nothing'
+    r = ros2('bag', 'info', missing)
+    assert r.returncode == 1, (r.stdout, r.stderr)
+    assert 'Traceback' not in r.stderr + r.stdout, r.stderr
+    assert r.stderr.strip() == (f'[ERROR] [ros2bag]: {missing}: no such bag '
+                                '(file or directory not found)')
+
+
+def test_bag_verb_reads_the_sample_bag(ros2):
+    r = ros2('bag', 'info', REPO / 'bags' / 'sample_hopper')
+    assert r.returncode == 0, (r.stdout, r.stderr)
+    assert 'Traceback' not in r.stderr + r.stdout, r.stderr
+    assert re.search(r'^Storage id:\s+mcap$', r.stdout, re.M), r.stdout
+    assert re.search(r'^Messages:\s+[1-9][0-9]*$', r.stdout, re.M), r.stdout
 
 
 def test_topic_pub_once_reaches_echo(ros_domain):

@@ -1,7 +1,8 @@
 """The numba kernels (replay/_kernels.py) against the numpy path: bit-identical results.
 
-Runs only where numba imports (it is in requirements.txt, so in CI it does). Each case
-runs the same operations twice, once with the kernels and once with the numpy code
+numba is in requirements.txt, so a missing or broken numba FAILS these tests (each one
+names numba's import error); only the explicit opt-out ``RPE_NO_NUMBA=1`` skips them. Each
+case runs the same operations twice, once with the kernels and once with the numpy code
 (``_kernels.NUMBA`` switched off), with generators in the same state.
 """
 import numpy as np
@@ -12,8 +13,22 @@ from rpe_core.replay.buffer import ReplayBuffer
 from rpe_core.replay.storage import TransitionStorage
 from rpe_core.replay.sum_tree import SumTree
 
-pytestmark = pytest.mark.skipif(not _kernels.NUMBA, reason='numba not importable '
-                                '(or RPE_NO_NUMBA set)')
+pytestmark = pytest.mark.skipif(_kernels.OPTED_OUT, reason='RPE_NO_NUMBA is set: the numpy '
+                                'path was asked for')
+
+
+@pytest.fixture(autouse=True)
+def fast_path_present():
+    """Without the kernels every comparison below would compare numpy with numpy."""
+    if not _kernels.NUMBA:
+        pytest.fail(f'the numba fast path is missing ({_kernels.NUMBA_ERROR}); fix numba, or '
+                    'set RPE_NO_NUMBA=1 to run on the numpy path on purpose', pytrace=False)
+
+
+def test_fast_path_is_active():
+    assert _kernels.NUMBA and _kernels.NUMBA_ERROR is None
+    for kernel in ('descend', 'top_cumsum', 'update', 'all_valid', 'gather_rows'):
+        assert callable(getattr(_kernels, kernel)), kernel
 
 LAYOUTS = [dict(), dict(branching=2, top_max=2), dict(branching=4, top_max=8),
            dict(branching=16, top_max=16)]

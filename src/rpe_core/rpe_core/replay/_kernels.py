@@ -2,7 +2,8 @@
 
 Selected once at import: ``NUMBA`` is True when numba imports and ``RPE_NO_NUMBA`` is not
 set to a non-empty value other than ``0``; otherwise every kernel is None and the callers
-use their numpy code. The kernels do exactly the floating-point operations of the numpy
+use their numpy code. ``OPTED_OUT`` says the numpy path was asked for; ``NUMBA_ERROR``
+holds why numba did not import otherwise (the test suite fails on it). The kernels do exactly the floating-point operations of the numpy
 code, in the same order (see sum_tree.py), so both paths give bit-identical trees and
 samples for the same random numbers; the random numbers are always drawn with numpy.
 
@@ -17,13 +18,16 @@ import os
 import numpy as np
 
 NUMBA = False
+NUMBA_ERROR: str | None = None
+OPTED_OUT = os.environ.get('RPE_NO_NUMBA', '') not in ('', '0')
 descend = top_cumsum = update = all_valid = gather_rows = None
 
-if os.environ.get('RPE_NO_NUMBA', '') in ('', '0'):
+if not OPTED_OUT:
     try:
         import numba
-    except Exception:        # not installed, or broken against this numpy
+    except Exception as exc:  # not installed, or broken against this numpy
         numba = None
+        NUMBA_ERROR = f'{type(exc).__name__}: {exc}'
     if numba is not None:
         def _jit(fn):
             try:
