@@ -4,6 +4,7 @@ The rpe-train runs are real (tiny nets, 600 Hopper steps). The stack run is buil
 the learner node checkpoints: its agent's ``state_dict()`` and config in
 ``checkpoints/learner/learner.pt`` via ``torch.save``, beside the run's config.yaml.
 """
+import contextlib
 import ctypes.util
 import json
 import math
@@ -112,6 +113,25 @@ def test_text_output_of_the_console_script(runs):
     mean = np.mean([float(r[1]) for r in rows])
     assert lines[4].startswith('return ') and lines[4].endswith(' over 2 episodes')
     assert float(lines[4].split()[1]) == pytest.approx(mean, abs=2e-3)
+
+
+def test_device(runs, capsys):
+    code, out, err = rpe_eval(capsys, runs['td3'], '--episodes', 2, '--json')
+    cpu = json.loads(out)
+    assert code == 0 and cpu['device'] == 'cpu'
+    with pytest.warns(UserWarning, match='CUDA is not available') if not \
+            torch.cuda.is_available() else contextlib.nullcontext():
+        code, out, err = rpe_eval(capsys, runs['td3'], '--episodes', 2, '--device', 'cuda',
+                                  '--json')
+    assert code == 0, err
+    report = json.loads(out)
+    if torch.cuda.is_available():
+        assert report['device'].startswith('cuda')
+        assert all(math.isfinite(r) for r in report['returns'])
+    else:      # falls back to the cpu, with the warning above
+        assert report['device'] == 'cpu' and report['returns'] == cpu['returns']
+    code, out, err = rpe_eval(capsys, runs['td3'], '--device', 'tpu')
+    assert code == 2 and err.startswith("rpe-eval: --device 'tpu': ") and out == ''
 
 
 # --- the stack's layout ------------------------------------------------------------------

@@ -345,7 +345,8 @@ def evaluate_run(path, episodes: int = DEFAULT_EVAL_EPISODES, seed: int | None =
     return {
         'run': str(path), 'checkpoint': str(policy.checkpoint), 'layout': policy.layout,
         'algo': c.algo, 'buffer': c.buffer, 'env': c.env, 'step': policy.step,
-        'updates': policy.updates, 'seed': seed, 'episodes': int(episodes),
+        'updates': policy.updates, 'device': str(policy.agent.device), 'seed': seed,
+        'episodes': int(episodes),
         'return_mean': float(np.mean(returns)), 'return_std': float(np.std(returns)),
         'returns': [float(r) for r in returns], 'lengths': [int(n) for n in lengths],
         'video': str(render) if render is not None else None,
