@@ -70,3 +70,59 @@ def test_env_rng_state_roundtrip_reproduces_reset():
     assert np.array_equal(o1, o2)
     env.close()
     other.close()
+
+
+# The paper and the authors' code used Gym's MuJoCo v4 generation; v5 is gymnasium's
+# current one. (obs_dim, act_dim) per id, from each version's documentation: Ant-v5 adds
+# the contact forces to the observation by default (105 = 27 + 78), Humanoid-v5 drops
+# the worldbody's zero entries (348 vs 376).
+MUJOCO_IDS = {
+    'Ant-v4': (27, 8), 'Ant-v5': (105, 8),
+    'HalfCheetah-v4': (17, 6), 'HalfCheetah-v5': (17, 6),
+    'Hopper-v4': (11, 3), 'Hopper-v5': (11, 3),
+    'Walker2d-v4': (17, 6), 'Walker2d-v5': (17, 6),
+    'Humanoid-v4': (376, 17), 'Humanoid-v5': (348, 17),
+}
+
+
+@pytest.mark.filterwarnings('ignore:.*out of date.*')
+@pytest.mark.parametrize('env_id', sorted(MUJOCO_IDS))
+def test_mujoco_v4_and_v5_ids_make_and_step(env_id):
+    env = envs.make_env(env_id, seed=0)
+    spec = envs.env_spec(env)
+    assert (spec.obs_dim, spec.act_dim) == MUJOCO_IDS[env_id]
+    assert spec.env_id == env_id and spec.max_episode_steps == 1000
+    assert env.observation_space.shape == (spec.obs_dim,)
+
+    def rollout():
+        obs, _ = env.reset(seed=7)
+        rng = np.random.default_rng(7)
+        trace = [np.asarray(obs, dtype=np.float64)]
+        for _ in range(50):
+            obs, reward, terminated, truncated, _ = env.step(
+                rng.uniform(-1, 1, size=spec.act_dim).astype(np.float32))
+            assert obs.shape == (spec.obs_dim,) and np.isfinite(reward)
+            trace.append(np.asarray(obs, dtype=np.float64))
+            if terminated or truncated:
+                break
+        return np.stack(trace)
+
+    first, second = rollout(), rollout()
+    assert first.shape[0] > 1 and np.all(np.isfinite(first))
+    assert not np.allclose(first[0], first[-1])        # the simulation really moved
+    np.testing.assert_array_equal(first, second)       # and is reproducible from the seed
+    env.close()
+
+
+@pytest.mark.filterwarnings('ignore:.*out of date.*')
+def test_rpe_train_runs_on_a_v4_id(tmp_path):
+    from rpe_core.config import AgentConfig, TrainConfig
+    from rpe_core.run_dir import read_config
+    from rpe_core.trainer import train
+    cfg = TrainConfig(algo='td3', buffer='rpe', env='Hopper-v4', steps=300, start_steps=200,
+                      eval_every=150, eval_episodes=1, buffer_size=300, checkpoint_every=0,
+                      agent=AgentConfig(batch_size=32, hidden=(32, 32)))
+    s = train(cfg, tmp_path / 'run', progress=False)
+    assert s['steps'] == 300 and s['updates'] == 100 and s['evaluations'] == 3
+    meta = read_config(tmp_path / 'run')['meta']
+    assert meta['env_spec']['env_id'] == 'Hopper-v4' and meta['env_spec']['obs_dim'] == 11

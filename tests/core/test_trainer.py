@@ -13,7 +13,7 @@ import torch
 from rpe_core import checkpoint as ckpt_mod
 from rpe_core.config import ALGORITHMS, BUFFERS, AgentConfig, TrainConfig
 from rpe_core.envs import evaluate
-from rpe_core.run_dir import TIMING_COLUMNS
+from rpe_core.run_dir import TIMING_COLUMNS, read_evaluations
 from rpe_core.trainer import config_from_run_dir, main, make_components, train
 
 torch.set_num_threads(1)
@@ -52,8 +52,16 @@ def test_every_combination_trains_and_writes_its_files(tmp_path, algo, buf):
         assert (out / name).is_file(), name
     assert json.loads((out / 'summary.json').read_text())['steps'] == 1000
     ev = _rows(out / 'eval.csv', drop=())
-    assert [int(r['step']) for r in ev] == [500, 1000]
+    assert [int(r['step']) for r in ev] == [0, 500, 1000]   # step 0: the untrained policy
     assert all(int(r['episodes']) == 2 and math.isfinite(float(r['return_mean'])) for r in ev)
+    # evaluations.npz keeps every episode; eval.csv's statistics are computed from them
+    z = read_evaluations(out)
+    assert z['timesteps'].tolist() == [0, 500, 1000]
+    assert z['results'].shape == z['ep_lengths'].shape == (3, 2)
+    assert np.all((z['ep_lengths'] >= 1) & (z['ep_lengths'] <= 1000))
+    np.testing.assert_allclose(z['results'].mean(axis=1), [float(r['return_mean']) for r in ev])
+    np.testing.assert_allclose(z['results'].std(axis=1), [float(r['return_std']) for r in ev])
+    np.testing.assert_allclose(z['results'].min(axis=1), [float(r['return_min']) for r in ev])
     assert all(float(r['wall_time']) > 0 for r in ev)
     tr = _rows(out / 'train.csv', drop=())
     assert [int(r['step']) for r in tr] == [1000]
@@ -115,8 +123,12 @@ def test_resume_after_a_stop_reproduces_the_uninterrupted_run(tmp_path, algo, bu
     s2 = train(cfg, part, resume=True, progress=False)
     assert s2['resumed_from'] == ck.step and s2['steps'] == 1600
     ev_full, ev_part = _rows(full / 'eval.csv'), _rows(part / 'eval.csv')
-    assert [int(r['step']) for r in ev_part] == list(range(200, 1601, 200))
+    assert [int(r['step']) for r in ev_part] == list(range(0, 1601, 200))
     assert ev_part == ev_full                 # identical rows (wall_time aside), no duplicates
+    z_full, z_part = read_evaluations(full), read_evaluations(part)
+    assert z_part['timesteps'].tolist() == list(range(0, 1601, 200))
+    for k in z_full:                          # the npz is cut at the checkpoint and regrown
+        np.testing.assert_array_equal(z_part[k], z_full[k])
     assert _rows(part / 'train.csv') == _rows(full / 'train.csv')
     fa = ckpt_mod.load_checkpoint(full).agent_state['critic']
     fb = ckpt_mod.load_checkpoint(part).agent_state['critic']
@@ -138,7 +150,7 @@ def test_cli_train_extend_and_errors(tmp_path, capsys):
     assert ckpt_mod.load_checkpoint(out).state['at_episode_boundary']
     assert main(['--resume', str(out), '--steps', '900', '--no-progress']) == 0
     assert main(common + ['--steps', '900', '--out', str(ref)]) == 0
-    assert [int(r['step']) for r in _rows(out / 'eval.csv')] == [300, 600, 900]
+    assert [int(r['step']) for r in _rows(out / 'eval.csv')] == [0, 300, 600, 900]
     assert _rows(out / 'eval.csv') == _rows(ref / 'eval.csv')
     assert config_from_run_dir(out).steps == 900
     with pytest.raises(SystemExit):

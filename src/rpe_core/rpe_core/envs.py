@@ -150,20 +150,29 @@ def set_env_rng_state(env, state: dict) -> None:
 
 # --- evaluation ------------------------------------------------------------------------
 
-def run_episodes(policy_fn: Callable[[np.ndarray], np.ndarray], env, episodes: int,
-                 seed: int | None) -> np.ndarray:
-    """Run ``episodes`` episodes of ``policy_fn`` on ``env``; the first reset uses ``seed``."""
+def evaluate_episodes(policy_fn: Callable[[np.ndarray], np.ndarray], env, episodes: int,
+                      seed: int | None) -> tuple[np.ndarray, np.ndarray]:
+    """(returns, lengths) of ``episodes`` episodes of ``policy_fn`` on ``env``; the first
+    reset uses ``seed``."""
     returns = np.zeros(episodes, dtype=np.float64)
+    lengths = np.zeros(episodes, dtype=np.int64)
     for ep in range(episodes):
         obs, _ = env.reset(seed=seed if ep == 0 else None)
-        total, done = 0.0, False
+        total, n, done = 0.0, 0, False
         while not done:
             action = policy_fn(np.asarray(obs, dtype=np.float32))
             obs, reward, terminated, truncated, _ = env.step(action)
             total += float(reward)
+            n += 1
             done = terminated or truncated
-        returns[ep] = total
-    return returns
+        returns[ep], lengths[ep] = total, n
+    return returns, lengths
+
+
+def run_episodes(policy_fn: Callable[[np.ndarray], np.ndarray], env, episodes: int,
+                 seed: int | None) -> np.ndarray:
+    """Returns of ``episodes`` episodes of ``policy_fn`` on ``env`` (see evaluate_episodes)."""
+    return evaluate_episodes(policy_fn, env, episodes, seed)[0]
 
 
 def evaluate(policy_fn: Callable[[np.ndarray], np.ndarray], env_id: str, seed: int,
@@ -176,18 +185,24 @@ def evaluate(policy_fn: Callable[[np.ndarray], np.ndarray], env_id: str, seed: i
     with ``seed + seed_offset`` for the first episode of every evaluation.
     Returns ``(mean, std, returns)``; std is the population std (ddof=0).
     """
+    returns, _ = evaluate_with_lengths(policy_fn, env_id, seed, episodes, seed_offset, env)
+    return float(np.mean(returns)), float(np.std(returns)), returns
+
+
+def evaluate_with_lengths(policy_fn: Callable[[np.ndarray], np.ndarray], env_id: str,
+                          seed: int, episodes: int = DEFAULT_EVAL_EPISODES,
+                          seed_offset: int = EVAL_SEED_OFFSET, env=None):
+    """:func:`evaluate`'s protocol; returns every episode's ``(returns, lengths)``."""
     if episodes < 1:
         raise ValueError('episodes must be >= 1')
     own = env is None
     if own:
         env = make_env(env_id, seed=seed + seed_offset)
     try:
-        returns = run_episodes(policy_fn, env, episodes, seed + seed_offset)
+        returns, lengths = evaluate_episodes(policy_fn, env, episodes, seed + seed_offset)
     finally:
         if own:
             env.close()
-    mean = float(np.mean(returns))
-    std = float(np.std(returns))
-    if not (math.isfinite(mean) and math.isfinite(std)):
+    if not np.all(np.isfinite(returns)):
         raise FloatingPointError(f'non-finite evaluation return on {env_id}: {returns}')
-    return mean, std, returns
+    return returns, lengths

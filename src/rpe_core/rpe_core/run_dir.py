@@ -5,6 +5,9 @@ Layout of a run directory::
     RUN/
       config.yaml          fully resolved configuration (TrainConfig.to_dict() + extras)
       eval.csv             one row per evaluation (EVAL_COLUMNS)
+      evaluations.npz      every evaluation episode, as Stable-Baselines3's EvalCallback
+                           writes it: timesteps (n_evals,), results and ep_lengths
+                           (n_evals, n_episodes); rewritten atomically after each evaluation
       train.csv            one row per logging interval (TRAIN_COLUMNS)
       tb/                  TensorBoard scalars (only when tensorboard is importable)
       checkpoints/         step_<N>/ + `latest` (see rpe_core.checkpoint)
@@ -12,7 +15,7 @@ Layout of a run directory::
 
 CSV files are append-safe: opening an existing run keeps its rows; ``truncate_after(step)``
 (called on resume) drops rows past the resumed step so a resumed run never duplicates or
-leaves stale rows. Each row is flushed when written. Columns not known to the file's
+leaves stale rows; evaluations.npz is cut at the same step. Each row is flushed when written. Columns not known to the file's
 header are ignored; missing values are written empty.
 """
 from __future__ import annotations
@@ -162,6 +165,7 @@ class RunDir:
 
     CONFIG = 'config.yaml'
     EVAL = 'eval.csv'
+    EVALUATIONS = 'evaluations.npz'
     TRAIN = 'train.csv'
     SUMMARY = 'summary.json'
 
@@ -172,9 +176,14 @@ class RunDir:
         self.checkpoints_dir = self.path / 'checkpoints'
         self.eval_log = CsvLog(self.path / self.EVAL, eval_columns or EVAL_COLUMNS)
         self.train_log = CsvLog(self.path / self.TRAIN, train_columns or TRAIN_COLUMNS)
+        self._evals = read_evaluations(self.path)
         if resume_step is not None:
             self.eval_log.truncate_after(resume_step)
             self.train_log.truncate_after(resume_step)
+            keep = self._evals['timesteps'] <= resume_step
+            if not keep.all():
+                self._evals = {k: v[keep] for k, v in self._evals.items()}
+                self._write_evaluations()
         self._tb = None
         if tensorboard is None or tensorboard:
             purge = resume_step + 1 if resume_step is not None else None
@@ -206,17 +215,49 @@ class RunDir:
 
     # --- logs ---
     def log_eval(self, step: int, return_mean: float, return_std: float, episodes: int,
-                 wall_time: float | None = None, **extra) -> dict:
+                 wall_time: float | None = None, episode_returns=None, episode_lengths=None,
+                 **extra) -> dict:
+        """One eval.csv row; with ``episode_returns`` (and ``episode_lengths``) also one
+        evaluations.npz row holding every episode."""
         row = {'step': int(step), 'return_mean': float(return_mean),
                'return_std': float(return_std), 'episodes': int(episodes),
                'wall_time': self.wall_time() if wall_time is None else float(wall_time)}
         row.update(extra)
+        if episode_returns is not None:
+            self._append_evaluation(int(step), episode_returns, episode_lengths)
         self.eval_log.append(row)
         if self._tb is not None:
             self._tb.scalars('eval', {'return_mean': row['return_mean'],
                                       'return_std': row['return_std']}, int(step))
             self._tb.flush()
         return row
+
+    def _append_evaluation(self, step: int, returns, lengths) -> None:
+        returns = np.asarray(returns, dtype=np.float64).ravel()
+        lengths = (np.zeros(returns.size, dtype=np.int64) if lengths is None
+                   else np.asarray(lengths, dtype=np.int64).ravel())
+        ev = self._evals
+        if lengths.size != returns.size:
+            raise ValueError(f'{returns.size} episode returns but {lengths.size} lengths')
+        if ev['timesteps'].size and ev['results'].shape[1] != returns.size:
+            raise ValueError(f'{self.path / self.EVALUATIONS} holds {ev["results"].shape[1]} '
+                             f'episodes per evaluation, got {returns.size}')
+        self._evals = {'timesteps': np.append(ev['timesteps'], np.int64(step)),
+                       'results': np.vstack([ev['results'].reshape(-1, returns.size),
+                                             returns[None]]),
+                       'ep_lengths': np.vstack([ev['ep_lengths'].reshape(-1, returns.size),
+                                                lengths[None]])}
+        self._write_evaluations()
+
+    def _write_evaluations(self) -> None:
+        tmp = self.path / (self.EVALUATIONS + '.tmp')
+        with open(tmp, 'wb') as fh:
+            np.savez(fh, **self._evals)
+        os.replace(tmp, self.path / self.EVALUATIONS)
+
+    def evaluations(self) -> dict:
+        """evaluations.npz as a dict of arrays (empty arrays when none was logged)."""
+        return {k: v.copy() for k, v in self._evals.items()}
 
     def log_train(self, row: dict) -> dict:
         row = dict(row)
@@ -266,6 +307,22 @@ def to_plain(obj):
     if isinstance(obj, np.ndarray):
         return obj.tolist()
     return str(obj)
+
+
+def read_evaluations(path) -> dict:
+    """``RUN/evaluations.npz`` as {timesteps (n,), results (n, k), ep_lengths (n, k)};
+    empty arrays when the file does not exist. Read without pickle."""
+    f = Path(path) / RunDir.EVALUATIONS
+    if not f.exists():
+        return {'timesteps': np.zeros(0, dtype=np.int64),
+                'results': np.zeros((0, 0), dtype=np.float64),
+                'ep_lengths': np.zeros((0, 0), dtype=np.int64)}
+    with np.load(f, allow_pickle=False) as z:
+        out = {k: np.asarray(z[k]) for k in ('timesteps', 'results', 'ep_lengths')}
+    n = out['timesteps'].shape[0]
+    if out['results'].shape[0] != n or out['ep_lengths'].shape != out['results'].shape:
+        raise ValueError(f'{f}: inconsistent shapes {[v.shape for v in out.values()]}')
+    return out
 
 
 def read_config(path) -> dict:

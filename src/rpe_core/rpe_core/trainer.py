@@ -12,8 +12,9 @@ Loop, per environment step t = 0, 1, ... (``t`` counts the transitions stored be
    policy, as in Fujimoto's TD3 code) and ``buffer.size >= batch_size``,
    ``updates_per_step`` times: sample, ``agent.update``, and the new priorities go back
    with ``buffer.update_priorities(indices, priorities, generation)``.
-4. after ``t + 1`` steps: an evaluation when ``(t + 1) % eval_every == 0`` (and once at
-   the end), a train.csv row every ``log_every`` (1000) steps, and a checkpoint at the first
+4. after ``t + 1`` steps: an evaluation when ``(t + 1) % eval_every == 0`` (and once
+   before the first step, as TD3's and LA3P's code do, and once at the end; every
+   episode's return and length also go to evaluations.npz), a train.csv row every ``log_every`` (1000) steps, and a checkpoint at the first
    episode end at or after each multiple of ``checkpoint_every`` (and at the end).
 
 Exact resume. Checkpoints taken during training are written at EPISODE BOUNDARIES only,
@@ -53,8 +54,8 @@ import yaml
 from . import __version__
 from .checkpoint import load_checkpoint, save_checkpoint, set_torch_rng_state
 from .config import ALGORITHMS, BUFFERS, TrainConfig
-from .envs import (EVAL_SEED_OFFSET, env_spec, evaluate, get_env_rng_state, make_env,
-                   set_env_rng_state)
+from .envs import (EVAL_SEED_OFFSET, env_spec, evaluate_with_lengths, get_env_rng_state,
+                   make_env, set_env_rng_state)
 from .run_dir import RunDir, read_config
 
 LOG_EVERY = 1000
@@ -279,11 +280,13 @@ class Trainer:
     def evaluate(self) -> dict:
         c = self.config
         with torch.inference_mode():
-            mean, std, returns = evaluate(self._policy(), c.env, c.seed, c.eval_episodes,
-                                          env=self.eval_env)
+            returns, lengths = evaluate_with_lengths(self._policy(), c.env, c.seed,
+                                                     c.eval_episodes, env=self.eval_env)
+        mean, std = float(returns.mean()), float(returns.std())
         row = self.run.log_eval(self.t, mean, std, c.eval_episodes,
                                 updates=int(self.agent.updates),
-                                return_min=float(returns.min()), return_max=float(returns.max()))
+                                return_min=float(returns.min()), return_max=float(returns.max()),
+                                episode_returns=returns, episode_lengths=lengths)
         self.last_eval_step = self.t
         self.last_eval = {'step': self.t, 'return_mean': mean, 'return_std': std}
         return row
@@ -347,6 +350,9 @@ class Trainer:
             self.obs = np.asarray(o, dtype=np.float32)
             self.needs_reset = False
         obs = self.obs
+        if self.t == 0 and self.last_eval_step < 0:
+            self.evaluate()        # the untrained policy: every curve starts at step 0
+            self._bar_postfix(bar)
         try:
             while self.t < c.steps:
                 if interrupt_at is not None and self.t >= interrupt_at:
