@@ -20,6 +20,7 @@ setup(
         'console_scripts': [
             'rpe-train = rpe_core.trainer:main',
             'rpe-report = rpe_core.report:main',
+            'rpe-sweep = rpe_core.sweep:main',
         ],
     },
 )

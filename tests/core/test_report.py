@@ -68,14 +68,68 @@ def test_two_seeds_mean_and_ci(tmp_path, capsys):
         assert pngs[0].read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
 
 
-def test_curve_smoothing_and_band():
-    assert report.smooth(np.arange(1, 13, dtype=float), 10).tolist()[:3] == [1.0, 1.5, 2.0]
-    assert report.smooth(np.arange(1, 13, dtype=float), 10)[-1] == pytest.approx(7.5)
+def test_smoothing_window_is_centred_and_never_runs_past_the_data():
+    v = np.arange(1, 13, dtype=float)
+    sm = report.smooth(v, 10)
+    # ends: the window shrinks to the distance from the nearer end -> raw first/last points
+    assert sm[0] == 1.0 and sm[-1] == 12.0
+    assert sm[1] == pytest.approx(2.0)          # mean(1, 2, 3)
+    assert sm[-2] == pytest.approx(11.0)        # mean(10, 11, 12)
+    # interior: the full window, evaluations i-4 .. i+5 (10 points)
+    assert sm[5] == pytest.approx(np.mean(v[1:11]))
+    # a linear curve stays linear under a symmetric window (no lag, no drag)
+    lin = np.linspace(0, 1000, 40)
+    sl = report.smooth(lin, 9)
+    np.testing.assert_allclose(sl, lin)
+    assert report.smooth(v, 1).tolist() == v.tolist()
+    # the paper's window for a 1M-step run evaluated every 10k (101 evaluations), less
+    # for shorter curves, never below 1
+    assert report.auto_window(101) == 10 and report.auto_window(1000) == 10
+    assert report.auto_window(21) == 2 and report.auto_window(6) == 1
+    assert report.auto_window(0) == 1
+
+
+def test_curve_band_at_shared_steps():
     runs = [{'steps': np.array([1., 2., 3.]), 'returns': np.array([0., 0., 0.])},
             {'steps': np.array([1., 2., 3., 4.]), 'returns': np.array([2., 2., 2., 9.])}]
     steps, mean, std = report.curve(runs, 10)
     assert steps.tolist() == [1, 2, 3]           # steps all seeds share
     assert mean.tolist() == [1, 1, 1] and std.tolist() == [1, 1, 1]
+    ps, pm = report.raw_points(runs)
+    assert ps.tolist() == [1, 2, 3] and pm.tolist() == [1, 1, 1]
+
+
+@pytest.mark.parametrize('window', [None, 10])
+def test_a_short_run_is_plotted_ending_at_its_last_evaluation(tmp_path, window):
+    # The case that hid the result: 60k steps evaluated every 10k, last evaluation 3496.
+    # A trailing 10-window plotted it ending at the mean of all six (1609).
+    matplotlib = pytest.importorskip('matplotlib')
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    returns = [-250.0, 230.0, 862.0, 1850.0, 2863.0, 3496.0]
+    _fake_run(tmp_path / 'r', 'HalfCheetah-v4', 'td3', 'uniform', 0, returns, eval_every=10000)
+    groups = report.group_runs([report.load_run(tmp_path / 'r')])
+    fig, ax = plt.subplots()
+    report.plot_env(ax, groups, 'HalfCheetah-v4', window)
+    smoothed, points = ax.lines[0], ax.lines[1]
+    assert smoothed.get_xdata()[-1] == 60000 and smoothed.get_ydata()[-1] == 3496.0
+    assert points.get_ydata().tolist() == returns         # the raw points are drawn
+    label = ax.get_legend().get_texts()[0].get_text()
+    w = 1 if window is None else 10
+    assert label.endswith(f'; {report.window_label(w)})')
+    assert ('raw, no smoothing' in label) == (window is None)
+    assert ('centred mean of 10 evals' in label) == (window == 10)
+    # within the smoothing it states: each plotted value is the stated window's mean
+    np.testing.assert_allclose(smoothed.get_ydata(), report.smooth(np.array(returns), w))
+    plt.close(fig)
+
+
+def test_at_step_cuts_every_run(tmp_path):
+    _fake_run(tmp_path / 'a', 'Hopper-v4', 'td3', 'rpe', 0, [1, 2, 3, 4, 100, 100])
+    res = report.report([tmp_path], None, last_n=2, at_step=4000)
+    row = res['summary'][0]
+    assert row['last_step'] == 4000 and row['scores'] == [3.5]
+    assert 'at or before step 4000' in res['markdown']
 
 
 def test_no_runs_is_an_error(tmp_path):

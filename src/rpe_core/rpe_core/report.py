@@ -3,10 +3,19 @@
 Metric (paper, section Experiments): per run (seed) the mean of the last 10 evaluations'
 ``return_mean``; per (env, algo, buffer) group the mean across seeds and the half-width of
 the 95% confidence interval of that mean, ``t_{0.975, n-1} * s / sqrt(n)`` with ``s`` the
-sample std (ddof=1) — Student's t, computed here without scipy. With one seed the CI is
-n/a. Learning curves: each seed's evaluation curve smoothed with a trailing sliding
-window of 10 evaluations, then mean ± std (ddof=0) across seeds at the steps all seeds
-share. PNGs need matplotlib (Agg backend); without it they are skipped with a message.
+sample std (ddof=1) and Student's t from scipy. With one seed the CI is n/a. ``--at-step S``
+first cuts every run at step S, to compare runs of different lengths at one step count.
+
+Learning curves: each seed's evaluation returns, smoothed, then mean ± std (ddof=0) across
+seeds at the steps all seeds share; the raw seed means are drawn as points too. The
+smoothing is a moving mean over a CENTRED window that shrinks near both ends so that it
+never reaches past the data: point i averages the evaluations i-k..i+k' with k, k' at most
+(w-1)//2 and w//2 and at most the distance to the nearer end, so the first and the last
+points are the raw values (a short run ends at its real last evaluation). The window
+``w`` is the paper's 10 evaluations for a curve of 100 or more evaluations (a 1M-step run
+evaluated every 10k) and shrinks with shorter curves, ``w = min(10, n_evals // 10)``,
+(``--window N`` fixes it); the legend states it. PNGs need matplotlib (Agg backend);
+without it they are skipped with a message.
 
 A RUN_DIR argument is either a run directory (holding config.yaml and eval.csv) or any
 directory above run directories (searched recursively).
@@ -28,72 +37,10 @@ LAST_N = 10
 WINDOW = 10
 
 
-# --- Student's t without scipy ----------------------------------------------------------
-
-def _betacf(a: float, b: float, x: float) -> float:
-    """Continued fraction of the incomplete beta function (Lentz's method)."""
-    tiny, eps = 1e-300, 1e-15
-    qab, qap, qam = a + b, a + 1.0, a - 1.0
-    c, d = 1.0, 1.0 - qab * x / qap
-    d = 1.0 / (d if abs(d) > tiny else tiny)
-    h = d
-    for m in range(1, 500):
-        m2 = 2 * m
-        aa = m * (b - m) * x / ((qam + m2) * (a + m2))
-        d = 1.0 + aa * d
-        d = 1.0 / (d if abs(d) > tiny else tiny)
-        c = 1.0 + aa / c
-        c = c if abs(c) > tiny else tiny
-        h *= d * c
-        aa = -(a + m) * (qab + m) * x / ((a + m2) * (qap + m2))
-        d = 1.0 + aa * d
-        d = 1.0 / (d if abs(d) > tiny else tiny)
-        c = 1.0 + aa / c
-        c = c if abs(c) > tiny else tiny
-        de = d * c
-        h *= de
-        if abs(de - 1.0) < eps:
-            break
-    return h
-
-
-def _betainc(a: float, b: float, x: float) -> float:
-    """Regularised incomplete beta I_x(a, b)."""
-    if x <= 0.0:
-        return 0.0
-    if x >= 1.0:
-        return 1.0
-    lbt = (math.lgamma(a + b) - math.lgamma(a) - math.lgamma(b)
-           + a * math.log(x) + b * math.log(1.0 - x))
-    if x < (a + 1.0) / (a + b + 2.0):
-        return math.exp(lbt) * _betacf(a, b, x) / a
-    return 1.0 - math.exp(lbt) * _betacf(b, a, 1.0 - x) / b
-
-
-def t_cdf(t: float, df: float) -> float:
-    x = df / (df + t * t)
-    tail = 0.5 * _betainc(df / 2.0, 0.5, x)
-    return 1.0 - tail if t >= 0 else tail
-
-
 def t_ppf(q: float, df: float) -> float:
-    """Quantile of Student's t (bisection on the CDF; |error| < 1e-10)."""
-    if not 0.0 < q < 1.0:
-        raise ValueError('q must be in (0, 1)')
-    if q < 0.5:
-        return -t_ppf(1.0 - q, df)
-    lo, hi = 0.0, 1.0
-    while t_cdf(hi, df) < q:
-        hi *= 2.0
-    for _ in range(200):
-        mid = 0.5 * (lo + hi)
-        if t_cdf(mid, df) < q:
-            lo = mid
-        else:
-            hi = mid
-        if hi - lo < 1e-12:
-            break
-    return 0.5 * (lo + hi)
+    """Quantile of Student's t with ``df`` degrees of freedom."""
+    from scipy.stats import t
+    return float(t.ppf(q, df))
 
 
 def mean_ci95(values) -> tuple[float, float | None, float]:
@@ -184,10 +131,11 @@ def _cell(row) -> str:
     return f"{row['mean']:.1f} ± {row['ci95']:.1f}"
 
 
-def markdown(summary: list[dict], last_n: int = LAST_N) -> str:
-    lines = [f'# rpe-report', '',
-             f'Mean of the last {last_n} evaluations per seed; mean ± 95% CI across seeds '
-             f'(Student t). One seed: CI n/a.', '']
+def markdown(summary: list[dict], last_n: int = LAST_N, at_step: int | None = None) -> str:
+    cut = f' at or before step {at_step}' if at_step is not None else ''
+    lines = ['# rpe-report', '',
+             f'Mean of the last {last_n} evaluations{cut} per seed; mean ± 95% CI across '
+             f'seeds (Student t). One seed: CI n/a.', '']
     for algo in sorted({r['algo'] for r in summary}):
         rows = [r for r in summary if r['algo'] == algo]
         bufs = list(OrderedDict.fromkeys(r['buffer'] for r in rows))
@@ -226,34 +174,87 @@ def write_csv(summary: list[dict], path: Path) -> None:
                         ' '.join(repr(float(s)) for s in r['scores'])])
 
 
+def auto_window(n_evals: int, paper_window: int = WINDOW) -> int:
+    """The paper's window (10) for >= 100 evaluations, proportionally less for fewer."""
+    return int(max(1, min(paper_window, n_evals // 10)))
+
+
 def smooth(values: np.ndarray, window: int = WINDOW) -> np.ndarray:
-    """Trailing sliding-window mean (the first points average what is available)."""
+    """Centred moving mean of up to ``window`` points that shrinks near both ends, so the
+    first and last points are the raw values (see the module docstring)."""
     v = np.asarray(values, dtype=np.float64)
+    n = v.size
+    if n == 0 or window <= 1:
+        return v.copy()
     c = np.concatenate([[0.0], np.cumsum(v)])
-    idx = np.arange(1, v.size + 1)
-    lo = np.maximum(idx - window, 0)
-    return (c[idx] - c[lo]) / (idx - lo)
+    i = np.arange(n)
+    edge = np.minimum(i, n - 1 - i)                 # distance to the nearer end
+    lo = i - np.minimum((window - 1) // 2, edge)
+    hi = i + np.minimum(window // 2, edge) + 1      # exclusive
+    return (c[hi] - c[lo]) / (hi - lo)
 
 
-def curve(runs: list[dict], window: int = WINDOW):
-    """(steps, mean, std) of the smoothed curves at the steps all seeds share."""
+def shared_steps(runs: list[dict]) -> np.ndarray:
     common = None
     for r in runs:
         s = set(r['steps'].tolist())
         common = s if common is None else common & s
-    steps = np.array(sorted(common or ()), dtype=np.float64)
+    return np.array(sorted(common or ()), dtype=np.float64)
+
+
+def curve(runs: list[dict], window: int = WINDOW):
+    """(steps, mean, std) of the smoothed curves at the steps all seeds share."""
+    steps = shared_steps(runs)
     if steps.size == 0:
         return steps, steps, steps
     curves = []
     for r in runs:
-        sm = smooth(r['returns'], window)
-        lookup = dict(zip(r['steps'].tolist(), sm.tolist()))
-        curves.append([lookup[s] for s in steps.tolist()])
+        keep = np.isin(r['steps'], steps)
+        curves.append(smooth(r['returns'][keep], window))
     arr = np.asarray(curves)
     return steps, arr.mean(axis=0), arr.std(axis=0)
 
 
-def plot_curves(groups, out_dir: Path, window: int = WINDOW) -> list[Path]:
+def raw_points(runs: list[dict]):
+    """(steps, mean across seeds of the raw returns) at the steps all seeds share."""
+    steps = shared_steps(runs)
+    if steps.size == 0:
+        return steps, steps
+    arr = np.asarray([r['returns'][np.isin(r['steps'], steps)] for r in runs])
+    return steps, arr.mean(axis=0)
+
+
+def window_label(window: int) -> str:
+    return 'raw, no smoothing' if window <= 1 else \
+        f'centred mean of {window} evals, shrinking at the ends'
+
+
+def plot_env(ax, groups, env: str, window: int | None = None) -> None:
+    """Draw ``env``'s groups onto ``ax``: smoothed mean ± std band and the raw points."""
+    for (e, algo, buf), runs in groups.items():
+        if e != env:
+            continue
+        steps = shared_steps(runs)
+        if steps.size == 0:
+            print(f'rpe-report: {env} {algo}/{buf}: its seeds share no evaluation step; '
+                  f'no curve drawn', file=sys.stderr)
+            continue
+        w = auto_window(steps.size) if window is None else int(window)
+        steps, mean, std = curve(runs, w)
+        line, = ax.plot(steps, mean,
+                        label=f'{algo.upper()} {buf} (n={len(runs)}; {window_label(w)})')
+        ax.fill_between(steps, mean - std, mean + std, alpha=0.2, color=line.get_color())
+        ps, pm = raw_points(runs)
+        ax.plot(ps, pm, linestyle='none', marker='o', markersize=3, alpha=0.6,
+                color=line.get_color())
+    ax.set_title(env)
+    ax.set_xlabel('environment steps')
+    ax.set_ylabel('evaluation return (points: raw mean over seeds)')
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+
+
+def plot_curves(groups, out_dir: Path, window: int | None = None) -> list[Path]:
     try:
         import matplotlib
         matplotlib.use('Agg')
@@ -264,22 +265,8 @@ def plot_curves(groups, out_dir: Path, window: int = WINDOW) -> list[Path]:
         return []
     written = []
     for env in sorted({k[0] for k in groups}):
-        fig, ax = plt.subplots(figsize=(7, 4.5))
-        for (e, algo, buf), runs in groups.items():
-            if e != env:
-                continue
-            steps, mean, std = curve(runs, window)
-            if steps.size == 0:
-                print(f'rpe-report: {env} {algo}/{buf}: its seeds share no evaluation step; '
-                      f'no curve drawn', file=sys.stderr)
-                continue
-            line, = ax.plot(steps, mean, label=f'{algo.upper()} {buf} (n={len(runs)})')
-            ax.fill_between(steps, mean - std, mean + std, alpha=0.2, color=line.get_color())
-        ax.set_title(env)
-        ax.set_xlabel('environment steps')
-        ax.set_ylabel(f'evaluation return (window {window})')
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
+        fig, ax = plt.subplots(figsize=(8, 5))
+        plot_env(ax, groups, env, window)
         fig.tight_layout()
         path = out_dir / f"curves_{env.replace('/', '_')}.png"
         fig.savefig(path, dpi=120)
@@ -288,13 +275,21 @@ def plot_curves(groups, out_dir: Path, window: int = WINDOW) -> list[Path]:
     return written
 
 
-def report(paths, out_dir=None, last_n: int = LAST_N, plots: bool = True) -> dict:
+def cut_at(run: dict, step: int) -> dict:
+    keep = run['steps'] <= step
+    return {**run, 'steps': run['steps'][keep], 'returns': run['returns'][keep]}
+
+
+def report(paths, out_dir=None, last_n: int = LAST_N, plots: bool = True,
+           window: int | None = None, at_step: int | None = None) -> dict:
     runs = [load_run(p) for p in find_runs(paths)]
     if not runs:
         raise FileNotFoundError('no run directories (config.yaml + eval.csv) found')
+    if at_step is not None:
+        runs = [cut_at(r, at_step) for r in runs]
     groups = group_runs(runs)
     summary = summarise(groups, last_n)
-    md = markdown(summary, last_n)
+    md = markdown(summary, last_n, at_step)
     out = {'summary': summary, 'markdown': md, 'pngs': []}
     if out_dir is not None:
         out_dir = Path(out_dir)
@@ -302,7 +297,7 @@ def report(paths, out_dir=None, last_n: int = LAST_N, plots: bool = True) -> dic
         (out_dir / 'report.md').write_text(md)
         write_csv(summary, out_dir / 'report.csv')
         if plots:
-            out['pngs'] = plot_curves(groups, out_dir)
+            out['pngs'] = plot_curves(groups, out_dir, window)
     return out
 
 
@@ -312,10 +307,19 @@ def main(argv=None) -> int:
     ap.add_argument('--out', default='.', help='where report.md, report.csv, PNGs go')
     ap.add_argument('--last', type=int, default=LAST_N,
                     help='evaluations averaged per seed (paper: 10)')
+    ap.add_argument('--window', type=int, default=None,
+                    help='curve smoothing window in evaluations (default: the paper\'s 10 '
+                         'for >= 100 evaluations, n_evals // 10 for fewer)')
+    ap.add_argument('--at-step', type=int, default=None,
+                    help='use only the evaluations at or before this step')
     ap.add_argument('--no-plots', action='store_true')
     args = ap.parse_args(argv)
+    if args.last < 1 or (args.window is not None and args.window < 1):
+        print('rpe-report: --last and --window must be >= 1', file=sys.stderr)
+        return 2
     try:
-        res = report(args.runs, args.out, args.last, plots=not args.no_plots)
+        res = report(args.runs, args.out, args.last, plots=not args.no_plots,
+                     window=args.window, at_step=args.at_step)
     except FileNotFoundError as exc:
         print(f'rpe-report: {exc}', file=sys.stderr)
         return 2

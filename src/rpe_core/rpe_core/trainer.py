@@ -186,7 +186,8 @@ class Trainer:
         self.obs = np.asarray(obs, dtype=np.float32)
         wall_offset = self._restore(ckpt) if ckpt is not None else 0.0
         # the run directory is touched only once everything above succeeded
-        self.run = RunDir(self.out, resume_step=(ckpt.step if ckpt else 0) if resume else None)
+        # resuming without a checkpoint starts over: no logged row survives (-1)
+        self.run = RunDir(self.out, resume_step=(ckpt.step if ckpt else -1) if resume else None)
         self.run.set_wall_offset(wall_offset)
         self.run.write_config(self._resolved_config())
 

@@ -1,0 +1,420 @@
+"""``rpe-sweep``: the experiment grid (envs x algos x buffers x seeds) on Ray.
+
+    rpe-sweep --envs HalfCheetah-v4 Hopper-v4 --algos td3 sac --buffers uniform per rpe \\
+        --seeds 0-9 --steps 1000000 --out runs/grid [any other rpe-train flag]
+
+Each (env, algo, buffer, seed) is one Ray task that runs ``rpe-train`` (or, with
+``--stack``, ``ros2 run rpe_learner_node train``) as a child process with the same flags,
+writing an ordinary run directory ``OUT/<env>/<algo>-<buffer>/seed<k>/`` (its output goes
+to ``sweep.log`` in that directory). Flags that rpe-sweep does not know are handed to
+every run unchanged, e.g. ``--eval-every 5000 --set agent.hidden=[64,64]``.
+
+Resuming is the normal way to run it: a run whose ``summary.json`` reports at least
+``--steps`` steps is skipped; a run directory that holds a ``config.yaml`` but no finished
+summary is continued with ``rpe-train --resume`` (from its latest checkpoint, or from
+step 0 when it has none); a run that fails is retried once (``--retries``), and the runs
+that still fail are listed at the end and in ``OUT/sweep.json``, with their logs.
+
+Ray: without ``--address`` a local Ray instance is started with ``--num-cpus`` CPUs (all
+cores by default), bound to 127.0.0.1, without the dashboard and with usage statistics
+off. ``--address HOST:PORT`` joins an existing cluster (``ray start --head`` on one
+machine, ``ray start --address HOST:PORT`` on the others; see the README); ``OUT`` must
+then be a path every machine sees (a shared file system). Each task reserves
+``--cpus-per-run`` CPUs (default 1; rpe-train uses one torch thread).
+
+With ``--stack`` every task takes its own ROS_DOMAIN_ID (1..100), held by an exclusive
+lock file in ``RPE_DOMAIN_LOCK_DIR`` (default /tmp/rpe-ros-domains, the lock protocol the
+graph tests use), so concurrent stacks on one machine never share a DDS domain.
+
+While it runs, a table of the grid (rows env algo/buffer, columns seeds) shows each run's
+state: ``done`` (finished now), ``skip`` (finished before), ``NN%`` (running), ``wait``,
+``retry``, ``FAIL``. At the end it calls rpe-report on ``OUT`` and writes the table with
+95% CIs and the curve PNGs into ``OUT/report/`` (``--no-report`` skips that).
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from .config import ALGORITHMS, BUFFERS
+
+SUMMARY = 'summary.json'
+LOG = 'sweep.log'
+STATUS = 'sweep.json'
+# rpe-train flags that the sweep sets itself for every run
+OWN_FLAGS = ('--algo', '--buffer', '--env', '--seed', '--steps', '--out', '--resume')
+DOMAIN_IDS = range(1, 101)   # valid ROS domain ids with Linux's default port mapping
+
+
+# --- the grid ---------------------------------------------------------------------------
+
+def parse_seeds(tokens) -> list[int]:
+    """``['0-4', '7', '9,11']`` -> [0, 1, 2, 3, 4, 7, 9, 11] (order kept, duplicates dropped)."""
+    seeds: list[int] = []
+    for token in tokens:
+        for part in str(token).split(','):
+            part = part.strip()
+            if not part:
+                continue
+            try:
+                if '-' in part:
+                    lo, hi = (int(x) for x in part.split('-', 1))
+                    if hi < lo:
+                        raise ValueError
+                    values = range(lo, hi + 1)
+                else:
+                    values = [int(part)]
+            except ValueError:
+                raise ValueError(f'bad seed {part!r}: use integers >= 0, ranges like 0-9, '
+                                 f'or lists') from None
+            for v in values:
+                if v < 0:
+                    raise ValueError(f'bad seed {v}: seeds are >= 0')
+                if v not in seeds:
+                    seeds.append(v)
+    if not seeds:
+        raise ValueError('no seeds given')
+    return seeds
+
+
+@dataclasses.dataclass(frozen=True)
+class Run:
+    env: str
+    algo: str
+    buffer: str
+    seed: int
+
+    @property
+    def group(self) -> str:
+        return f'{self.env} {self.algo}/{self.buffer}'
+
+    def path(self, out: Path) -> Path:
+        return Path(out) / self.env.replace('/', '_') / f'{self.algo}-{self.buffer}' \
+            / f'seed{self.seed}'
+
+
+def grid(envs, algos, buffers, seeds) -> list[Run]:
+    """Seed-major order: the first seeds of every group come first, so a grid cut short
+    still has comparable columns."""
+    return [Run(e, a, b, s) for s in seeds for e in envs for a in algos for b in buffers]
+
+
+def finished_steps(run_dir: Path) -> int | None:
+    """Steps of a finished run (its summary.json), or None."""
+    try:
+        s = json.loads((Path(run_dir) / SUMMARY).read_text())
+    except (OSError, ValueError):
+        return None
+    if s.get('interrupted'):
+        return None
+    return int(s.get('steps', 0))
+
+
+def run_state(run_dir: Path, steps: int) -> str:
+    """'done' (finished with >= steps), 'resume' (a run is there) or 'new'."""
+    done = finished_steps(run_dir)
+    if done is not None and done >= steps:
+        return 'done'
+    if (Path(run_dir) / 'config.yaml').is_file():
+        return 'resume'
+    return 'new'
+
+
+def run_progress(run_dir: Path, steps: int) -> float:
+    """Fraction of ``steps`` in the run's train.csv (its last row's step)."""
+    try:
+        with open(Path(run_dir) / 'train.csv', 'rb') as fh:
+            fh.seek(0, os.SEEK_END)
+            fh.seek(max(0, fh.tell() - 4096))
+            last = fh.read().decode(errors='replace').strip().splitlines()[-1]
+        return min(1.0, float(last.split(',')[0]) / steps)
+    except (OSError, IndexError, ValueError):
+        return 0.0
+
+
+def command(run: Run, out: Path, steps: int, extra: list[str], stack: bool,
+            state: str) -> list[str]:
+    """The rpe-train (or stack train) argv for one run; ``extra`` is passed through."""
+    base = (['ros2', 'run', 'rpe_learner_node', 'train'] if stack
+            else [sys.executable, '-m', 'rpe_core.trainer'])
+    path = str(run.path(out))
+    if state == 'resume':
+        own = ['--resume', path, '--steps', str(steps)]
+    else:
+        own = ['--algo', run.algo, '--buffer', run.buffer, '--env', run.env,
+               '--seed', str(run.seed), '--steps', str(steps), '--out', path]
+    return base + own + list(extra) + ['--no-progress']
+
+
+# --- one task (runs in a Ray worker) ----------------------------------------------------
+
+def _die_with_parent() -> None:
+    """In the child: SIGTERM when the Ray worker dies, so no run outlives the sweep."""
+    try:
+        import ctypes
+        ctypes.CDLL('libc.so.6', use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+
+def _acquire_domain():
+    import fcntl
+    lock_dir = Path(os.environ.get('RPE_DOMAIN_LOCK_DIR', '/tmp/rpe-ros-domains'))
+    lock_dir.mkdir(parents=True, exist_ok=True)
+    deadline = time.monotonic() + 600
+    while True:
+        for domain in DOMAIN_IDS:
+            handle = open(lock_dir / f'{domain}.lock', 'w')
+            try:
+                fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                return domain, handle
+            except OSError:
+                handle.close()
+        if time.monotonic() > deadline:
+            raise RuntimeError(f'no free ROS domain id in 1..100 (locks in {lock_dir})')
+        time.sleep(1.0)
+
+
+def execute(argv: list[str], run_dir: str, stack: bool) -> dict:
+    """Run one training command to completion; its output is appended to RUN/sweep.log."""
+    import socket
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    env = dict(os.environ)
+    lock, domain = None, None
+    if stack:
+        domain, lock = _acquire_domain()
+        env['ROS_DOMAIN_ID'] = str(domain)
+        env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    t0 = time.time()
+    try:
+        with open(run_dir / LOG, 'a') as log:
+            log.write(f'\n$ {" ".join(argv)}' + (f'  # ROS_DOMAIN_ID={domain}' if stack else '')
+                      + '\n')
+            log.flush()
+            try:
+                rc = subprocess.run(argv, stdout=log, stderr=subprocess.STDOUT, env=env,
+                                    preexec_fn=_die_with_parent).returncode
+            except OSError as exc:      # e.g. ros2 not on PATH
+                log.write(f'rpe-sweep: cannot start {argv[0]}: {exc}\n')
+                rc = 127
+    finally:
+        if lock is not None:
+            lock.close()
+    return {'rc': rc, 'seconds': time.time() - t0, 'host': socket.gethostname(),
+            'domain': domain}
+
+
+# --- the driver -------------------------------------------------------------------------
+
+def start_ray(address: str | None, num_cpus: int | None):
+    """Join ``address``, or start a local Ray whose every socket is on 127.0.0.1."""
+    os.environ.setdefault('RAY_USAGE_STATS_ENABLED', '0')   # no usage reports off the machine
+    if not address:
+        # Ray turns _node_ip_address='127.0.0.1' into the machine's routable address unless
+        # multi-machine mode is off (the same switch it uses on macOS and Windows); with it
+        # off, the node, its gRPC servers and agents all listen on loopback only.
+        os.environ['RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER'] = '0'
+    import ray
+    if address:
+        ray.init(address=address, log_to_driver=False)
+        return ray
+    ray.init(num_cpus=num_cpus or os.cpu_count(), include_dashboard=False,
+             _node_ip_address='127.0.0.1', object_store_memory=100 * 1024 ** 2,
+             log_to_driver=False)
+    ip = ray.util.get_node_ip_address()
+    if ip != '127.0.0.1':
+        ray.shutdown()
+        raise RuntimeError(f'the local Ray came up on {ip}, not 127.0.0.1 (was ray imported '
+                           f'before rpe-sweep set RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0?)')
+    return ray
+
+
+class Progress:
+    """The grid as a text table: rows env algo/buffer, columns seeds."""
+
+    def __init__(self, runs: list[Run], out: Path, steps: int, stream=None):
+        self.runs, self.out, self.steps = runs, out, steps
+        self.stream = stream or sys.stdout
+        self.tty = self.stream.isatty()
+        self.state: dict[Run, str] = {}
+        self._last = None
+
+    def table(self) -> str:
+        groups = list(dict.fromkeys(r.group for r in self.runs))
+        seeds = list(dict.fromkeys(r.seed for r in self.runs))
+        cell = {}
+        for r in self.runs:
+            st = self.state.get(r, 'wait')
+            if st == 'running':
+                st = f'{100 * run_progress(r.path(self.out), self.steps):3.0f}%'
+            cell[(r.group, r.seed)] = st
+        w = max(len(g) for g in groups)
+        lines = [' ' * w + ' | ' + ' '.join(f'{s:>5}' for s in seeds)]
+        for g in groups:
+            lines.append(f'{g:<{w}} | ' + ' '.join(f'{cell.get((g, s), ""):>5}' for s in seeds))
+        counts = {k: sum(1 for v in self.state.values() if v == k)
+                  for k in ('done', 'skip', 'running', 'retry', 'FAIL')}
+        lines.append(f'{counts["done"] + counts["skip"]}/{len(self.runs)} finished '
+                     f'({counts["skip"]} skipped), {counts["running"]} running, '
+                     f'{counts["FAIL"]} failed')
+        return '\n'.join(lines)
+
+    def show(self, force: bool = False) -> None:
+        """Redraw on a terminal; elsewhere (a log file) print only when a state changed."""
+        text = self.table()
+        states = ''.join(c for c in text if not (c.isdigit() or c == '%'))
+        if self.tty:
+            self.stream.write('\x1b[H\x1b[2J' + text + '\n')
+        elif force or states != self._last:
+            self.stream.write(time.strftime('%H:%M:%S rpe-sweep\n') + text + '\n')
+        self.stream.flush()
+        self._last = states
+
+
+def write_status(out: Path, runs, state, attempts, results, steps) -> None:
+    doc = {'steps': steps, 'runs': [], 'failures': []}
+    for r in runs:
+        entry = {**dataclasses.asdict(r), 'dir': str(r.path(out)), 'state': state.get(r),
+                 'attempts': attempts.get(r, 0), 'result': results.get(r)}
+        doc['runs'].append(entry)
+        if state.get(r) == 'FAIL':
+            doc['failures'].append(entry)
+    tmp = out / (STATUS + '.tmp')
+    tmp.write_text(json.dumps(doc, indent=2))
+    os.replace(tmp, out / STATUS)
+
+
+def sweep(runs: list[Run], out: Path, steps: int, extra: list[str], *, stack: bool = False,
+          address: str | None = None, num_cpus: int | None = None, cpus_per_run: float = 1,
+          retries: int = 1, refresh: float = 2.0, stream=None) -> dict:
+    """Run the grid; returns {'state': {run: state}, 'failures': [run], 'results': ...}."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    progress = Progress(runs, out, steps, stream)
+    state, attempts, results = progress.state, {}, {}
+    todo = []
+    for r in runs:
+        if run_state(r.path(out), steps) == 'done':
+            state[r] = 'skip'
+        else:
+            todo.append(r)
+    write_status(out, runs, state, attempts, results, steps)
+    if todo:
+        ray = start_ray(address, num_cpus)
+        try:
+            task = ray.remote(num_cpus=cpus_per_run, max_retries=0)(execute)
+            slots = max(1, int(ray.cluster_resources().get('CPU', 1) // cpus_per_run))
+            pending: dict = {}
+            queue = list(todo)
+
+            def submit(r: Run):
+                attempts[r] = attempts.get(r, 0) + 1
+                argv = command(r, out, steps, extra, stack, run_state(r.path(out), steps))
+                pending[task.remote(argv, str(r.path(out)), stack)] = r
+                state[r] = 'running'
+
+            while queue or pending:
+                while queue and len(pending) < slots:
+                    submit(queue.pop(0))
+                progress.show()
+                ready, _ = ray.wait(list(pending), num_returns=1, timeout=refresh)
+                for ref in ready:
+                    r = pending.pop(ref)
+                    try:
+                        res = ray.get(ref)
+                    except Exception as exc:       # the worker itself died
+                        res = {'rc': -1, 'error': repr(exc)}
+                    results[r] = res
+                    if res['rc'] == 0 and run_state(r.path(out), steps) == 'done':
+                        state[r] = 'done'
+                    elif attempts[r] <= retries:
+                        state[r] = 'retry'
+                        queue.insert(0, r)
+                    else:
+                        state[r] = 'FAIL'
+                    write_status(out, runs, state, attempts, results, steps)
+        finally:
+            ray.shutdown()
+    progress.show(force=True)
+    write_status(out, runs, state, attempts, results, steps)
+    return {'state': dict(state), 'results': results,
+            'failures': [r for r in runs if state.get(r) == 'FAIL']}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog='rpe-sweep', description=__doc__.split('\n')[0], allow_abbrev=False,
+        epilog='Any other flag is passed to every rpe-train run unchanged.')
+    ap.add_argument('--envs', nargs='+', required=True, help='Gymnasium ids, e.g. Hopper-v4')
+    ap.add_argument('--algos', nargs='+', choices=ALGORITHMS, default=['td3'])
+    ap.add_argument('--buffers', nargs='+', choices=BUFFERS, required=True)
+    ap.add_argument('--seeds', nargs='+', required=True, help='e.g. 0-9, or 0 1 2, or 0-4 7')
+    ap.add_argument('--steps', type=int, required=True, help='environment steps per run')
+    ap.add_argument('--out', required=True, help='the grid directory')
+    ap.add_argument('--num-cpus', type=int, help='CPUs of the local Ray (default: all cores)')
+    ap.add_argument('--address', help='join this Ray cluster (HOST:PORT) instead')
+    ap.add_argument('--cpus-per-run', type=float, default=1.0)
+    ap.add_argument('--retries', type=int, default=1, help='extra attempts per failed run')
+    ap.add_argument('--stack', action='store_true',
+                    help='run each task through the ROS stack (ros2 run rpe_learner_node train), '
+                         'each on its own ROS_DOMAIN_ID')
+    ap.add_argument('--no-report', action='store_true', help='do not call rpe-report at the end')
+    ap.add_argument('--refresh', type=float, default=2.0, help='seconds between table redraws')
+    return ap
+
+
+def main(argv=None) -> int:
+    args, extra = build_parser().parse_known_args(argv)
+    for flag in extra:
+        if flag.split('=', 1)[0] in OWN_FLAGS:
+            print(f'rpe-sweep: {flag.split("=", 1)[0]} is set per run by rpe-sweep; use '
+                  f'--envs/--algos/--buffers/--seeds/--steps/--out', file=sys.stderr)
+            return 2
+    try:
+        seeds = parse_seeds(args.seeds)
+    except ValueError as exc:
+        print(f'rpe-sweep: {exc}', file=sys.stderr)
+        return 2
+    if args.steps < 1 or args.retries < 0 or args.cpus_per_run <= 0 \
+            or (args.num_cpus is not None and args.num_cpus < 1):
+        print('rpe-sweep: --steps and --num-cpus must be >= 1, --retries >= 0, '
+              '--cpus-per-run > 0', file=sys.stderr)
+        return 2
+    if not args.stack:
+        from .trainer import build_parser as train_parser
+        try:                            # refuse a typo before any run starts
+            train_parser().parse_args(extra)
+        except SystemExit:
+            print(f'rpe-sweep: rpe-train does not accept {" ".join(extra)}', file=sys.stderr)
+            return 2
+    out = Path(args.out)
+    runs = grid(args.envs, args.algos, args.buffers, seeds)
+    res = sweep(runs, out, args.steps, extra, stack=args.stack, address=args.address,
+                num_cpus=args.num_cpus, cpus_per_run=args.cpus_per_run, retries=args.retries,
+                refresh=args.refresh)
+    for r in res['failures']:
+        print(f'rpe-sweep: FAILED {r.group} seed {r.seed} '
+              f'(rc {res["results"].get(r, {}).get("rc")}): see {r.path(out) / LOG}',
+              file=sys.stderr)
+    if not args.no_report:
+        from .report import report
+        try:
+            rep = report([out], out / 'report')
+        except FileNotFoundError as exc:
+            print(f'rpe-sweep: no report: {exc}', file=sys.stderr)
+        else:
+            print(rep['markdown'])
+            print(f'rpe-sweep: report in {out / "report"}')
+    return 1 if res['failures'] else 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

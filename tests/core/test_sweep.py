@@ -1,0 +1,184 @@
+"""rpe-sweep: the grid on a real local Ray, run directories, the report, resuming, retries."""
+from __future__ import annotations
+
+import csv
+import json
+import os
+import sys
+
+import pytest
+
+from rpe_core import sweep
+from rpe_core.run_dir import read_csv, read_evaluations
+
+# A tiny grid: Pendulum-v1 (200-step episodes), 200 random steps then 200 updates on
+# small networks; checkpoints at each episode end from step 200 on.
+STEPS = 400
+TRAIN_FLAGS = ['--start-steps', '200', '--eval-every', '200', '--eval-episodes', '1',
+               '--checkpoint-every', '200', '--set', 'agent.hidden=[32,32]',
+               '--set', 'agent.batch_size=32', '--set', 'buffer_size=1000']
+
+
+def _sweep_argv(out, buffers=('uniform', 'rpe'), seeds=('0-1',)):
+    return ['--envs', 'Pendulum-v1', '--algos', 'td3', '--buffers', *buffers,
+            '--seeds', *seeds, '--steps', str(STEPS), '--out', str(out), '--num-cpus', '2',
+            '--refresh', '0.5', *TRAIN_FLAGS]
+
+
+def test_parse_seeds_ranges_and_lists():
+    assert sweep.parse_seeds(['0-9']) == list(range(10))
+    assert sweep.parse_seeds(['0-2', '7', '9,11', '1']) == [0, 1, 2, 7, 9, 11]
+    for bad in (['x'], ['5-2'], ['-1'], [''], ['1-']):
+        with pytest.raises(ValueError):
+            sweep.parse_seeds(bad)
+
+
+def test_grid_order_and_commands(tmp_path):
+    runs = sweep.grid(['A-v4', 'B-v4'], ['td3'], ['uniform', 'rpe'], [0, 1])
+    assert len(runs) == 8
+    assert [r.seed for r in runs[:4]] == [0] * 4          # seed-major
+    r = runs[0]
+    assert r.path(tmp_path) == tmp_path / 'A-v4' / 'td3-uniform' / 'seed0'
+    fresh = sweep.command(r, tmp_path, 500, ['--eval-every', '100'], False, 'new')
+    assert fresh[:3] == [sys.executable, '-m', 'rpe_core.trainer']
+    assert fresh[3:] == ['--algo', 'td3', '--buffer', 'uniform', '--env', 'A-v4',
+                         '--seed', '0', '--steps', '500', '--out', str(r.path(tmp_path)),
+                         '--eval-every', '100', '--no-progress']
+    resume = sweep.command(r, tmp_path, 500, [], True, 'resume')
+    assert resume == ['ros2', 'run', 'rpe_learner_node', 'train', '--resume',
+                      str(r.path(tmp_path)), '--steps', '500', '--no-progress']
+
+
+def test_bad_arguments_are_refused_before_anything_runs(tmp_path, capsys):
+    base = ['--envs', 'Pendulum-v1', '--buffers', 'uniform', '--steps', '10',
+            '--out', str(tmp_path / 'g')]
+    assert sweep.main(base + ['--seeds', '0', '--seed', '3']) == 2
+    assert '--seed is set per run' in capsys.readouterr().err
+    assert sweep.main(base + ['--seeds', '0', '--no-such-flag']) == 2
+    assert 'does not accept --no-such-flag' in capsys.readouterr().err
+    assert sweep.main(base + ['--seeds', '3-1']) == 2
+    assert 'bad seed' in capsys.readouterr().err
+    assert not (tmp_path / 'g').exists()
+
+
+def _listening(families=('tcp', 'tcp6')) -> set:
+    """(local address hex, port) of every listening TCP socket on this machine."""
+    out = set()
+    for fam in families:
+        with open(f'/proc/net/{fam}') as fh:
+            next(fh)
+            for line in fh:
+                f = line.split()
+                if f[3] == '0A':                  # TCP_LISTEN
+                    out.add((fam, f[1]))
+    return out
+
+
+def _loopback(fam, local) -> bool:
+    addr = local.split(':')[0]
+    if fam == 'tcp':
+        return addr == '0100007F'                 # 127.0.0.1, little-endian hex
+    return addr in ('00000000000000000000000001000000',     # ::1
+                    '0000000000000000FFFF00000100007F')     # ::ffff:127.0.0.1
+
+
+def test_local_ray_listens_on_loopback_only():
+    before = _listening()
+    ray = sweep.start_ray(None, 1)
+    try:
+        assert ray.util.get_node_ip_address() == '127.0.0.1'
+        assert ray.get(ray.remote(lambda: 41 + 1).remote()) == 42
+        new = _listening() - before
+        assert new, 'Ray opened no listening socket?'
+        exposed = [(fam, local) for fam, local in new if not _loopback(fam, local)]
+        assert not exposed, exposed
+    finally:
+        ray.shutdown()
+
+
+def _partial_run(out, seed):
+    """An interrupted rpe-train run in the sweep's layout (checkpoint at step 200)."""
+    from rpe_core.trainer import build_parser, config_from_args, train
+    run = sweep.Run('Pendulum-v1', 'td3', 'uniform', seed)
+    argv = sweep.command(run, out, STEPS, TRAIN_FLAGS, False, 'new')[3:]
+    config, path, _ = config_from_args(build_parser().parse_args(argv))
+    s = train(config, path, progress=False, interrupt_at=300)
+    assert s['interrupted'] and not (path / 'summary.json').exists()
+    return path
+
+
+def test_tiny_grid_runs_reports_and_resumes(tmp_path, capsys):
+    out = tmp_path / 'grid'
+    interrupted = _partial_run(out, seed=1)
+    assert sweep.run_state(interrupted, STEPS) == 'resume'
+
+    assert sweep.main(_sweep_argv(out)) == 0
+    printed = capsys.readouterr().out
+    runs = sweep.grid(['Pendulum-v1'], ['td3'], ['uniform', 'rpe'], [0, 1])
+    for r in runs:
+        d = r.path(out)
+        s = json.loads((d / 'summary.json').read_text())
+        assert s['steps'] == STEPS and s['seed'] == r.seed and s['buffer'] == r.buffer
+        assert [int(row['step']) for row in read_csv(d / 'eval.csv')] == [0, 200, 400]
+        assert read_evaluations(d)['results'].shape == (3, 1)
+        assert (d / 'sweep.log').is_file() and (d / 'checkpoints').is_dir()
+    # the interrupted run was continued from its checkpoint, not restarted
+    assert json.loads((interrupted / 'summary.json').read_text())['resumed_from'] == 200
+    assert '--resume' in (interrupted / 'sweep.log').read_text()
+    status = json.loads((out / 'sweep.json').read_text())
+    assert [e['state'] for e in status['runs']] == ['done'] * 4 and status['failures'] == []
+    # the progress view showed the grid; the report has both groups with 2 seeds and a CI
+    assert 'Pendulum-v1 td3/uniform' in printed and '4/4 finished' in printed
+    with open(out / 'report' / 'report.csv') as fh:
+        rows = {r['buffer']: r for r in csv.DictReader(fh)}
+    assert set(rows) == {'uniform', 'rpe'}
+    assert all(r['n_seeds'] == '2' and r['seeds'] == '0 1' and float(r['ci95']) > 0
+               for r in rows.values())
+    assert '(n=2)' in (out / 'report' / 'report.md').read_text()
+    assert (out / 'report' / 'curves_Pendulum-v1.png').read_bytes()[:4] == b'\x89PNG'
+
+    # a second invocation finds every run finished: nothing is started or rewritten
+    mtimes = {r: os.stat(r.path(out) / 'eval.csv').st_mtime_ns for r in runs}
+    assert sweep.main(_sweep_argv(out)) == 0
+    assert '4 skipped' in capsys.readouterr().out
+    assert all(os.stat(r.path(out) / 'eval.csv').st_mtime_ns == t for r, t in mtimes.items())
+    assert [e['state'] for e in json.loads((out / 'sweep.json').read_text())['runs']] \
+        == ['skip'] * 4
+
+
+def test_a_failing_run_is_retried_once_and_listed(tmp_path, capsys):
+    out = tmp_path / 'grid'
+    run = sweep.Run('Pendulum-v1', 'td3', 'uniform', 0)
+    bad = run.path(out)
+    bad.mkdir(parents=True)
+    # a run directory whose config disagrees with the sweep's flags: --resume refuses it
+    (bad / 'config.yaml').write_text('algo: td3\nbuffer: uniform\nenv: Pendulum-v1\n'
+                                     'seed: 0\nagent: {hidden: [64, 64]}\n')
+    rc = sweep.main(_sweep_argv(out, buffers=('uniform',), seeds=('0',)) + ['--no-report'])
+    assert rc == 1
+    err = capsys.readouterr().err
+    assert 'FAILED Pendulum-v1 td3/uniform seed 0' in err and str(bad / 'sweep.log') in err
+    status = json.loads((out / 'sweep.json').read_text())
+    assert [f['seed'] for f in status['failures']] == [0]
+    assert status['failures'][0]['attempts'] == 2 and status['failures'][0]['result']['rc'] != 0
+    log = (bad / 'sweep.log').read_text()
+    assert log.count('$ ') == 2 and 'rpe-train: cannot change' in log
+    assert (bad / 'config.yaml').read_text().endswith('[64, 64]}\n')   # nothing lost
+
+
+def test_stack_tasks_each_hold_their_own_ros_domain(tmp_path, monkeypatch):
+    monkeypatch.setenv('RPE_DOMAIN_LOCK_DIR', str(tmp_path / 'locks'))
+    probe = [sys.executable, '-c', 'import os; print("domain", os.environ["ROS_DOMAIN_ID"], '
+             'os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"])']
+    import fcntl
+    (tmp_path / 'locks').mkdir()
+    held = open(tmp_path / 'locks' / '1.lock', 'w')
+    fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)   # domain 1 is taken by someone else
+    res = sweep.execute(probe, str(tmp_path / 'run'), stack=True)
+    assert res['rc'] == 0 and res['domain'] == 2
+    assert 'domain 2 LOCALHOST' in (tmp_path / 'run' / 'sweep.log').read_text()
+    res2 = sweep.execute(probe, str(tmp_path / 'run2'), stack=True)
+    assert res2['domain'] == 2                          # released when the task ended
+    held.close()
+    missing = sweep.execute(['/nonexistent/ros2'], str(tmp_path / 'run3'), stack=False)
+    assert missing['rc'] == 127 and 'cannot start' in (tmp_path / 'run3' / 'sweep.log').read_text()
