@@ -46,7 +46,9 @@ def test_grid_order_and_commands(tmp_path):
                          '--eval-every', '100', '--no-progress']
     resume = sweep.command(r, tmp_path, 500, [], True, 'resume')
     assert resume == ['ros2', 'run', 'rpe_learner_node', 'train', '--resume',
-                      str(r.path(tmp_path)), '--steps', '500', '--no-progress']
+                      str(r.path(tmp_path)), '--steps', '500',
+                      '--bag', str(r.path(tmp_path) / 'bag'), '--no-progress']
+    assert '--bag' not in sweep.command(r, tmp_path, 500, ['--no-record'], True, 'new')
 
 
 def test_bad_arguments_are_refused_before_anything_runs(tmp_path, capsys):
@@ -96,21 +98,23 @@ def test_local_ray_listens_on_loopback_only():
         ray.shutdown()
 
 
-def _partial_run(out, seed):
-    """An interrupted rpe-train run in the sweep's layout (checkpoint at step 200)."""
+def _partial_run(out, buffer, seed, interrupt_at):
+    """An interrupted rpe-train run in the sweep's layout (checkpoints from step 200)."""
     from rpe_core.trainer import build_parser, config_from_args, train
-    run = sweep.Run('Pendulum-v1', 'td3', 'uniform', seed)
+    run = sweep.Run('Pendulum-v1', 'td3', buffer, seed)
     argv = sweep.command(run, out, STEPS, TRAIN_FLAGS, False, 'new')[3:]
     config, path, _ = config_from_args(build_parser().parse_args(argv))
-    s = train(config, path, progress=False, interrupt_at=300)
+    s = train(config, path, progress=False, interrupt_at=interrupt_at)
     assert s['interrupted'] and not (path / 'summary.json').exists()
     return path
 
 
 def test_tiny_grid_runs_reports_and_resumes(tmp_path, capsys):
     out = tmp_path / 'grid'
-    interrupted = _partial_run(out, seed=1)
+    interrupted = _partial_run(out, 'uniform', 1, interrupt_at=300)   # checkpoint at 200
     assert sweep.run_state(interrupted, STEPS) == 'resume'
+    early = _partial_run(out, 'rpe', 0, interrupt_at=150)            # no checkpoint yet
+    assert sweep.run_state(early, STEPS) == 'restart'
 
     assert sweep.main(_sweep_argv(out)) == 0
     printed = capsys.readouterr().out
@@ -125,6 +129,10 @@ def test_tiny_grid_runs_reports_and_resumes(tmp_path, capsys):
     # the interrupted run was continued from its checkpoint, not restarted
     assert json.loads((interrupted / 'summary.json').read_text())['resumed_from'] == 200
     assert '--resume' in (interrupted / 'sweep.log').read_text()
+    # the one with nothing to resume from was set aside (kept) and run from the start
+    assert json.loads((early / 'summary.json').read_text())['resumed_from'] is None
+    kept = list((out / '.partial' / 'Pendulum-v1' / 'td3-rpe').glob('seed0-*'))
+    assert len(kept) == 1 and (kept[0] / 'eval.csv').is_file()
     status = json.loads((out / 'sweep.json').read_text())
     assert [e['state'] for e in status['runs']] == ['done'] * 4 and status['failures'] == []
     # the progress view showed the grid; the report has both groups with 2 seeds and a CI
@@ -154,6 +162,8 @@ def test_a_failing_run_is_retried_once_and_listed(tmp_path, capsys):
     # a run directory whose config disagrees with the sweep's flags: --resume refuses it
     (bad / 'config.yaml').write_text('algo: td3\nbuffer: uniform\nenv: Pendulum-v1\n'
                                      'seed: 0\nagent: {hidden: [64, 64]}\n')
+    (bad / 'checkpoints').mkdir()
+    (bad / 'checkpoints' / 'latest').write_text('step_200\n')
     rc = sweep.main(_sweep_argv(out, buffers=('uniform',), seeds=('0',)) + ['--no-report'])
     assert rc == 1
     err = capsys.readouterr().err

@@ -69,7 +69,9 @@ def find_runs(paths) -> list[Path]:
         else:
             raise FileNotFoundError(f'{p}: not a run directory')
         for c in cands:
-            if 'checkpoints' in c.parts:
+            # checkpoints hold copies of config.yaml; dot-directories hold set-aside runs
+            if 'checkpoints' in c.parts or any(q.startswith('.') and q not in ('.', '..')
+                                               for q in c.relative_to(p).parts):
                 continue
             r = c.resolve()
             if r not in seen and (c / RunDir.EVAL).is_file():

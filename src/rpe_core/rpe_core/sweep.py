@@ -11,8 +11,9 @@ every run unchanged, e.g. ``--eval-every 5000 --set agent.hidden=[64,64]``.
 
 Resuming is the normal way to run it: a run whose ``summary.json`` reports at least
 ``--steps`` steps is skipped; a run directory that holds a ``config.yaml`` but no finished
-summary is continued with ``rpe-train --resume`` (from its latest checkpoint, or from
-step 0 when it has none); a run that fails is retried once (``--retries``), and the runs
+summary is continued with ``rpe-train --resume`` from its latest checkpoint; one that never
+reached a checkpoint is moved to ``OUT/.partial/`` (kept for its logs) and starts over; a
+run that fails is retried once (``--retries``), and the runs
 that still fail are listed at the end and in ``OUT/sweep.json``, with their logs.
 
 Ray: without ``--address`` a local Ray instance is started with ``--num-cpus`` CPUs (all
@@ -24,7 +25,8 @@ then be a path every machine sees (a shared file system). Each task reserves
 
 With ``--stack`` every task takes its own ROS_DOMAIN_ID (1..100), held by an exclusive
 lock file in ``RPE_DOMAIN_LOCK_DIR`` (default /tmp/rpe-ros-domains, the lock protocol the
-graph tests use), so concurrent stacks on one machine never share a DDS domain.
+graph tests use), so concurrent stacks on one machine never share a DDS domain, and records
+its bag into ``RUN/bag`` (unless ``--no-record`` is passed through).
 
 While it runs, a table of the grid (rows env algo/buffer, columns seeds) shows each run's
 state: ``done`` (finished now), ``skip`` (finished before), ``NN%`` (running), ``wait``,
@@ -49,7 +51,7 @@ SUMMARY = 'summary.json'
 LOG = 'sweep.log'
 STATUS = 'sweep.json'
 # rpe-train flags that the sweep sets itself for every run
-OWN_FLAGS = ('--algo', '--buffer', '--env', '--seed', '--steps', '--out', '--resume')
+OWN_FLAGS = ('--algo', '--buffer', '--env', '--seed', '--steps', '--out', '--resume', '--bag')
 DOMAIN_IDS = range(1, 101)   # valid ROS domain ids with Linux's default port mapping
 
 
@@ -117,14 +119,37 @@ def finished_steps(run_dir: Path) -> int | None:
     return int(s.get('steps', 0))
 
 
+def has_checkpoint(run_dir: Path) -> bool:
+    d = Path(run_dir) / 'checkpoints'
+    return d.is_dir() and any(d.iterdir())
+
+
 def run_state(run_dir: Path, steps: int) -> str:
-    """'done' (finished with >= steps), 'resume' (a run is there) or 'new'."""
+    """'done' (finished with >= steps), 'resume' (a run with a checkpoint is there),
+    'restart' (a run that never reached a checkpoint) or 'new'."""
     done = finished_steps(run_dir)
     if done is not None and done >= steps:
         return 'done'
-    if (Path(run_dir) / 'config.yaml').is_file():
+    run_dir = Path(run_dir)
+    if (run_dir / 'config.yaml').is_file() and has_checkpoint(run_dir):
         return 'resume'
+    if any((run_dir / f).exists() for f in ('config.yaml', 'eval.csv', 'checkpoints')):
+        return 'restart'
     return 'new'
+
+
+def set_aside(run_dir: Path, out: Path) -> Path:
+    """Move a run that has nothing to resume from to OUT/.partial/... (kept, for its logs;
+    rpe-report ignores dot-directories) so the run can start over in its own place."""
+    rel = Path(run_dir).resolve().relative_to(Path(out).resolve())
+    dest = Path(out) / '.partial' / f'{rel}-{time.strftime("%Y%m%d-%H%M%S")}'
+    n = 0
+    while dest.exists():
+        n += 1
+        dest = dest.with_name(f'{dest.name}-{n}')
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    os.replace(run_dir, dest)
+    return dest
 
 
 def run_progress(run_dir: Path, steps: int) -> float:
@@ -150,6 +175,8 @@ def command(run: Run, out: Path, steps: int, extra: list[str], stack: bool,
     else:
         own = ['--algo', run.algo, '--buffer', run.buffer, '--env', run.env,
                '--seed', str(run.seed), '--steps', str(steps), '--out', path]
+    if stack and '--no-record' not in extra:
+        own += ['--bag', str(run.path(out) / 'bag')]   # the stack's default is per run name
     return base + own + list(extra) + ['--no-progress']
 
 
@@ -317,7 +344,10 @@ def sweep(runs: list[Run], out: Path, steps: int, extra: list[str], *, stack: bo
 
             def submit(r: Run):
                 attempts[r] = attempts.get(r, 0) + 1
-                argv = command(r, out, steps, extra, stack, run_state(r.path(out), steps))
+                st = run_state(r.path(out), steps)
+                if st == 'restart':
+                    set_aside(r.path(out), out)
+                argv = command(r, out, steps, extra, stack, st)
                 pending[task.remote(argv, str(r.path(out)), stack)] = r
                 state[r] = 'running'
 
