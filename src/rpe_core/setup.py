@@ -24,6 +24,7 @@ setup(
             'rpe-train = rpe_core.trainer:main',
             'rpe-report = rpe_core.report:main',
             'rpe-eval = rpe_core.eval_cli:main',
+            'rpe-sweep = rpe_core.sweep:main',
         ],
     },
 )
