@@ -31,9 +31,11 @@ run with a larger ``--steps`` starts a fresh episode there and is not bit-exact.
 Interrupting (Ctrl-C or a kill) writes nothing: ``--resume`` continues from the latest
 checkpoint and the rows logged after it are dropped and recomputed.
 
-Determinism: same seed + config on one machine -> the same eval.csv. Torch runs with a fixed
-thread count (``--threads``, default 1) and ``torch.use_deterministic_algorithms(True,
-warn_only=True)``; on CUDA, ``CUBLAS_WORKSPACE_CONFIG`` is set when unset.
+Determinism: same seed + config + thread count + device on one machine -> the same eval.csv.
+Torch runs with a fixed thread count (``--threads``; default: the cores this process may use,
+as torch and SB3 do; recorded as ``meta.torch_threads`` in config.yaml) and
+``torch.use_deterministic_algorithms(True, warn_only=True)``; on CUDA,
+``CUBLAS_WORKSPACE_CONFIG`` is set when unset.
 """
 from __future__ import annotations
 
@@ -78,9 +80,24 @@ def make_components(config: TrainConfig, obs_dim: int, act_dim: int):
     return strategy, buffer, agent
 
 
-def setup_determinism(threads: int = 1) -> None:
+def default_threads() -> int:
+    """Torch's own default: ``OMP_NUM_THREADS`` when set, else the cores this process may
+    run on. Independent of any earlier ``torch.set_num_threads`` in the process."""
+    env = os.environ.get('OMP_NUM_THREADS', '').strip()
+    if env.isdigit() and int(env) > 0:
+        return int(env)
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:            # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def setup_determinism(threads: int | None = None) -> None:
+    """Fix torch's thread count (None or 0: ``default_threads()``) and deterministic kernels."""
     os.environ.setdefault('CUBLAS_WORKSPACE_CONFIG', ':4096:8')
-    if threads and threads > 0 and torch.get_num_threads() != threads:
+    if not threads or threads <= 0:
+        threads = default_threads()
+    if torch.get_num_threads() != threads:
         torch.set_num_threads(int(threads))
     torch.use_deterministic_algorithms(True, warn_only=True)
 
@@ -138,7 +155,7 @@ class Trainer:
     """State of one training run. ``train()`` is the public entry point."""
 
     def __init__(self, config: TrainConfig, out_dir, resume: bool = False,
-                 progress: bool = True, threads: int = 1, log_every: int = LOG_EVERY,
+                 progress: bool = True, threads: int | None = None, log_every: int = LOG_EVERY,
                  keep_checkpoints: int = 2):
         config.validate()
         self.config = config
@@ -451,7 +468,7 @@ class Trainer:
 
 
 def train(config: TrainConfig, out_dir, resume: bool = False, progress: bool = True,
-          threads: int = 1, log_every: int = LOG_EVERY, interrupt_at: int | None = None,
+          threads: int | None = None, log_every: int = LOG_EVERY, interrupt_at: int | None = None,
           keep_checkpoints: int = 2) -> dict:
     """Train ``config`` into ``out_dir`` (see the module docstring); returns a summary dict."""
     trainer = Trainer(config, out_dir, resume=resume, progress=progress, threads=threads,
@@ -503,8 +520,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument('--set', action='append', default=[], metavar='KEY=VALUE',
                     help='override any config key, e.g. agent.batch_size=64, replay.alpha=0.6')
     ap.add_argument('--device', help="cpu | cuda | cuda:N | auto (agent.device)")
-    ap.add_argument('--threads', type=int, default=1, help='torch CPU threads (fixed for '
-                    'determinism; default 1)')
+    ap.add_argument('--threads', type=int, default=None,
+                    help='torch CPU threads, fixed for determinism (results are reproducible per '
+                         'seed, threads and device); default: the cores this process may use')
     ap.add_argument('--no-progress', action='store_true', help='no progress bar')
     return ap
 
