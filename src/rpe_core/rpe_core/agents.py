@@ -29,6 +29,7 @@ import torch
 
 from .config import AgentConfig
 from .nets import DeterministicActor, GaussianActor, TwinCritic
+from .precision import autocast
 from .policy import PolicyParameters, actor_to_parameters
 from .replay.api import ROLE_ACTOR, CriticErrors, ReplayStrategy, SampledBatch
 
@@ -93,6 +94,7 @@ class _Agent:
         self.obs_dim, self.act_dim = int(obs_dim), int(act_dim)
         self.strategy, self.cfg, self.seed = strategy, config, int(seed)
         self.device = resolve_device(config.device)
+        self.autocast = lambda: autocast(self.device, config.precision)   # agent.precision
         self.model_heads = bool(strategy.uses_model_heads)
         self.predicted_reward_target = bool(strategy.q_target_uses_predicted_reward)
         if self.predicted_reward_target and not self.model_heads:
@@ -167,12 +169,14 @@ class _Agent:
         xi1, xi2, xi3 = self.xi
 
         # Critic forward: both critics at once. q (2,B), r_hat (2,B), s_hat (2,B,obs_dim)
-        q, r_hat, s_hat = self.critic(crit.obs, crit.action)
+        with self.autocast():
+            q, r_hat, s_hat = self.critic(crit.obs, crit.action)
         assert q.shape == (2, B)
 
         # Q target: real reward (EMCN / all TD baselines) or predicted reward (MaCN).
         with torch.no_grad():
-            v_next = self._target_value(crit.next_obs)
+            with self.autocast():
+                v_next = self._target_value(crit.next_obs)
             assert v_next.shape == (B,)
             r_for_target = r_hat.detach().mean(0) if self.predicted_reward_target else crit.reward
             y = r_for_target + gamma * (1.0 - crit.terminated) * v_next   # truncated bootstraps
@@ -345,7 +349,8 @@ class TD3Agent(_Agent):
             return {}
         # deterministic policy gradient through Q1 (critic weights frozen for this step)
         self.critic.requires_grad_(False)
-        q1 = self.critic.q1(rows.obs, self.actor(rows.obs))                 # (B,)
+        with self.autocast():
+            q1 = self.critic.q1(rows.obs, self.actor(rows.obs))             # (B,)
         assert q1.shape == (rows.obs.shape[0],)
         actor_loss = -q1.mean()
         self.actor_opt.zero_grad(set_to_none=True)
@@ -401,8 +406,9 @@ class SACAgent(_Agent):
         alpha = self.alpha
         # policy: minimise alpha log pi(a|s) - min_k Q_k(s, a), a reparameterised
         self.critic.requires_grad_(False)
-        a, logp = self.actor.sample(rows.obs, self.generator)
-        q, _, _ = self.critic(rows.obs, a, heads=False)
+        with self.autocast():
+            a, logp = self.actor.sample(rows.obs, self.generator)
+            q, _, _ = self.critic(rows.obs, a, heads=False)
         q_min = q.min(0).values
         assert q_min.shape == logp.shape == (rows.obs.shape[0],)
         actor_loss = (alpha * logp - q_min).mean()

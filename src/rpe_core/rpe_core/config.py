@@ -20,6 +20,7 @@ from typing import Any
 ALGORITHMS = ('td3', 'sac')
 BUFFERS = ('uniform', 'per', 'lap', 'la3p', 'maper', 'rpe')
 XI_MODES = ('calibrate', 'fixed')
+PRECISIONS = ('fp32', 'bf16')     # agent.precision (precision.py)
 
 
 def _check(condition: bool, message: str) -> None:
@@ -70,6 +71,9 @@ class AgentConfig:
 
     # --- runtime -----------------------------------------------------------------------
     device: str = 'cpu'                   # 'cpu', 'cuda', 'cuda:N' or 'auto' (cuda if available)
+    # [choice] 'fp32' | 'bf16' (autocast matmuls, fp32 weights/optimiser/targets; see
+    # precision.py). fp32 until a same-science benchmark shows bf16 learns the same.
+    precision: str = 'fp32'
 
     def __post_init__(self) -> None:
         self.hidden = tuple(self.hidden)
@@ -114,6 +118,8 @@ class AgentConfig:
         _check(isinstance(self.device, str)
                and (self.device in ('cpu', 'cuda', 'auto') or self.device.startswith('cuda:')),
                f"agent.device must be 'cpu', 'cuda', 'cuda:N' or 'auto', got {self.device!r}")
+        _check(self.precision in PRECISIONS,
+               f'agent.precision must be one of {PRECISIONS}, got {self.precision!r}')
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)

@@ -5,6 +5,9 @@ batched matmul (``torch.baddbmm``) runs both critics per layer instead of two sm
 GEMMs and twice the Python/autograd overhead. Each critic on its own is exactly
     MLP(obs ++ act -> 256 -> 256, ReLU) -> Linear(1 [+ 1 + obs_dim])
 split into Q(s,a), predicted reward R(s,a) and predicted absolute next state T(s,a).
+
+Every network returns fp32 outputs, also when it runs under a bf16 autocast
+(``agent.precision: bf16``), so the losses, targets and priorities are fp32 either way.
 """
 from __future__ import annotations
 
@@ -76,8 +79,8 @@ class TwinCritic(nn.Module):
         if not (heads and self.model_heads):
             # Q column only (targets and actor losses need no model heads)
             q = torch.baddbmm(self.out.bias[:, :, :1], h, self.out.weight[:, :, :1])
-            return q.squeeze(-1), None, None
-        y = self.out(h)                                             # (2, B, out_dim)
+            return q.squeeze(-1).float(), None, None
+        y = self.out(h).float()                                     # (2, B, out_dim)
         return y[..., 0], y[..., 1], y[..., 2:]
 
     def q1(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
@@ -85,7 +88,8 @@ class TwinCritic(nn.Module):
         h = torch.cat([obs, act], dim=-1)
         for layer in self.layers:
             h = torch.relu_(torch.addmm(layer.bias[0], h, layer.weight[0]))
-        return torch.addmm(self.out.bias[0, :, :1], h, self.out.weight[0, :, :1]).squeeze(-1)
+        return torch.addmm(self.out.bias[0, :, :1], h,
+                           self.out.weight[0, :, :1]).squeeze(-1).float()
 
 
 def _mlp_layers(in_dim: int, hidden, out_dim: int | None) -> nn.ModuleList:
@@ -109,7 +113,7 @@ class DeterministicActor(nn.Module):
         h = obs
         for layer in self.layers[:-1]:
             h = torch.relu_(layer(h))             # in place: a linear's output is not saved
-        return torch.tanh(self.layers[-1](h))
+        return torch.tanh(self.layers[-1](h).float())
 
 
 LOG_2 = math.log(2.0)
@@ -137,8 +141,8 @@ class GaussianActor(nn.Module):
         h = obs
         for layer in self.layers:
             h = torch.relu_(layer(h))
-        log_std = self.log_std(h).clamp(self.log_std_min, self.log_std_max)
-        return self.mean(h), log_std
+        log_std = self.log_std(h).float().clamp(self.log_std_min, self.log_std_max)
+        return self.mean(h).float(), log_std
 
     def sample(self, obs: torch.Tensor, generator: torch.Generator | None = None):
         """Reparameterised sample: (action in [-1, 1] (B, A), log_prob (B,))."""

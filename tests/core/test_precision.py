@@ -1,0 +1,75 @@
+"""agent.precision: bf16 autocast updates keep fp32 weights, gradients, optimiser state and
+targets, and track the fp32 update closely; bad values are refused."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from rpe_core.agents import SACAgent, TD3Agent
+from rpe_core.config import AgentConfig
+from rpe_core.replay.buffer import ReplayBuffer
+from rpe_core.replay.strategies import make_strategy
+
+OBS, ACT, B = 6, 3, 64
+
+
+def _filled_buffer(name, seed=0):
+    rng = np.random.default_rng(seed)
+    buf = ReplayBuffer(512, OBS, ACT, make_strategy(name, 512))
+    for _ in range(300):
+        buf.add(rng.standard_normal(OBS).astype(np.float32),
+                rng.uniform(-1, 1, ACT).astype(np.float32), float(rng.standard_normal()),
+                rng.standard_normal(OBS).astype(np.float32), False, False)
+    return buf
+
+
+def _run(cls, name, precision, updates=6):
+    torch.set_num_threads(1)
+    buf = _filled_buffer(name)
+    agent = cls(OBS, ACT, buf.strategy,
+                AgentConfig(hidden=(64, 64), batch_size=B, precision=precision), seed=3)
+    rng = np.random.default_rng(1)
+    results = []
+    for _ in range(updates):
+        res = agent.update(buf.sample(B, rng))
+        results.append(res)
+        if res.priorities is not None:
+            buf.update_priorities(res.indices, res.priorities, res.generation)
+    return agent, results
+
+
+@pytest.mark.parametrize('cls', [TD3Agent, SACAgent])
+@pytest.mark.parametrize('name', ['uniform', 'rpe'])
+def test_bf16_keeps_fp32_state_and_tracks_fp32(cls, name):
+    a32, r32 = _run(cls, name, 'fp32')
+    a16, r16 = _run(cls, name, 'bf16')
+    nets = [a16.critic, a16.critic_target, a16.actor]
+    for net in nets:
+        assert all(p.dtype == torch.float32 for p in net.parameters())
+    for p in list(a16.critic.parameters()) + list(a16.actor.parameters()):
+        assert p.grad is None or p.grad.dtype == torch.float32
+    for opt in (a16.critic_opt, a16.actor_opt):
+        for st in opt.state.values():
+            assert all(v.dtype == torch.float32 for k, v in st.items() if k != 'step')
+    # the same batches (the priorities may differ slightly; the first update is the same
+    # batch for both): bf16 has ~3 significant digits, so the losses agree to a few %
+    s32, s16 = r32[0].stats, r16[0].stats
+    assert np.isclose(s16['critic_loss'], s32['critic_loss'], rtol=0.05), (s16, s32)
+    assert np.isclose(s16['q_mean'], s32['q_mean'], rtol=0.05, atol=0.01)
+    for res in r16:
+        assert all(np.isfinite(v) for k, v in res.stats.items() if k.endswith('loss')
+                   and not np.isnan(v))
+        if res.priorities is not None:
+            assert res.priorities.dtype == np.float32 and np.isfinite(res.priorities).all()
+    # bf16 really ran: its parameters are not bit-equal to fp32's after the same updates
+    assert not all(torch.equal(p, q) for p, q in zip(a16.critic.parameters(),
+                                                     a32.critic.parameters()))
+    # and they stay close (a few bf16 roundings per step, lr 3e-4)
+    for p, q in zip(a16.critic.parameters(), a32.critic.parameters()):
+        assert (p - q).abs().max() < 1e-2
+
+
+def test_bad_precision_is_refused():
+    with pytest.raises(ValueError, match='agent.precision'):
+        AgentConfig(precision='fp16')
