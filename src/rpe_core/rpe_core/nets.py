@@ -43,6 +43,17 @@ class FusedLinear(nn.Module):
                 self.weight[k].copy_(w.t())
                 self.bias[k].uniform_(-bound, bound)
 
+    @classmethod
+    def from_tensors(cls, weight: torch.Tensor, bias: torch.Tensor) -> 'FusedLinear':
+        """A FusedLinear holding copies of ``weight`` (n, in, out) and ``bias`` (n, 1, out),
+        without drawing an initialisation (no random numbers are consumed)."""
+        layer = cls.__new__(cls)
+        nn.Module.__init__(layer)
+        layer.n, layer.in_features, layer.out_features = weight.shape
+        layer.weight = nn.Parameter(weight.detach().clone().contiguous())
+        layer.bias = nn.Parameter(bias.detach().clone().reshape(layer.n, 1, -1).contiguous())
+        return layer
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if x.dim() == 2:
             x = x.expand(self.n, *x.shape)        # shared input, no copy

@@ -505,6 +505,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument('--env', help='Gymnasium id with a Box action space, e.g. Hopper-v5')
     ap.add_argument('--steps', type=int, help='environment steps (paper: 1,000,000)')
     ap.add_argument('--seed', type=int)
+    ap.add_argument('--seeds', nargs='+', metavar='SEED', help='train several seeds in one '
+                    'process with batched networks (TD3; not la3p), e.g. 0-3 or 0 1 2 3; '
+                    'each seed writes OUT/seed_<k>/ with the single-seed layout')
     ap.add_argument('--out', help='run directory to create')
     ap.add_argument('--eval-every', type=int, help='env steps between evaluations (10,000)')
     ap.add_argument('--eval-episodes', type=int, help='episodes per evaluation (10)')
@@ -585,11 +588,25 @@ def config_from_args(args) -> tuple[TrainConfig, Path, bool]:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     config, out, resume = config_from_args(args)
+    seeds = None
+    if args.seeds:
+        from .multiseed import parse_seeds
+        if args.seed is not None or resume:
+            raise SystemExit('rpe-train: --seeds does not combine with --seed or --resume '
+                             '(continue one seed with --resume OUT/seed_<k>)')
+        try:
+            seeds = parse_seeds(args.seeds)
+        except ValueError as exc:
+            raise SystemExit(f'rpe-train: {exc}')
     try:
         make_env(config.env).close()   # fail early and clearly on a bad env id
     except ValueError as exc:
         print(f'rpe-train: {exc}', file=sys.stderr)
         return 2
+    if seeds is not None:
+        from .multiseed import main_seeds
+        return main_seeds(config, seeds, out, progress=not args.no_progress,
+                          threads=args.threads)
     try:
         summary = train(config, out, resume=resume, progress=not args.no_progress,
                         threads=args.threads)

@@ -1,0 +1,212 @@
+"""Seed-batched training (``rpe-train --seeds``): a seed trained in a batch does what the
+same seed does alone.
+
+* One batched update == S single-agent updates on the same batches, to float rounding
+  (on this machine most weights come out bit-identical; the tolerance allows the
+  summation-order differences a batched GEMM may have).
+* End to end on Pendulum: the run directories have the single-seed layout, the evaluation
+  before learning is bit-identical to the single-seed run's, and the learning curves of
+  the batched seeds are statistically indistinguishable from the same seeds run alone
+  (Welch t-test per evaluation; the trajectories are chaotic, so 1-ulp differences make
+  them part after a few hundred updates).
+* A batched seed's checkpoint resumes as an ordinary single-seed run.
+"""
+from __future__ import annotations
+
+import csv
+import math
+
+import numpy as np
+import pytest
+import torch
+import yaml
+
+from rpe_core import checkpoint as ckpt_mod
+from rpe_core.agents import SACAgent, TD3Agent
+from rpe_core.batched import SeedBatchedTD3
+from rpe_core.config import AgentConfig, TrainConfig
+from rpe_core.multiseed import parse_seeds, seed_dir, train_seeds
+from rpe_core.replay.buffer import ReplayBuffer
+from rpe_core.replay.strategies import make_strategy
+from rpe_core.trainer import main, train
+
+OBS, ACT, B = 5, 2, 64
+TD3_BUFFERS = ('uniform', 'per', 'lap', 'maper', 'rpe')
+
+
+def _buffer(name, seed):
+    rng = np.random.default_rng(seed)
+    buf = ReplayBuffer(512, OBS, ACT, make_strategy(name, 512))
+    n = 300
+    buf.add(rng.standard_normal((n, OBS)).astype(np.float32),
+            rng.uniform(-1, 1, (n, ACT)).astype(np.float32),
+            rng.standard_normal(n).astype(np.float32),
+            rng.standard_normal((n, OBS)).astype(np.float32),
+            rng.random(n) < 0.05, np.zeros(n, bool))
+    return buf
+
+
+def _params(agent):
+    return [p.detach().clone() for m in (agent.critic, agent.critic_target, agent.actor,
+                                         agent.actor_target) for p in m.parameters()]
+
+
+@pytest.mark.parametrize('name', TD3_BUFFERS)
+def test_one_batched_update_is_each_seeds_own_update(name):
+    torch.set_num_threads(1)
+    seeds, cfg, updates = [0, 1, 2], AgentConfig(hidden=(64, 64), batch_size=B), 8
+    alone_bufs = [_buffer(name, 10 + s) for s in seeds]
+    alone = [TD3Agent(OBS, ACT, b.strategy, cfg, seed=s) for b, s in zip(alone_bufs, seeds)]
+    batch_bufs = [_buffer(name, 10 + s) for s in seeds]
+    agents = [TD3Agent(OBS, ACT, b.strategy, cfg, seed=s) for b, s in zip(batch_bufs, seeds)]
+    batched = SeedBatchedTD3(agents)
+    rngs_a = [np.random.default_rng(s) for s in seeds]
+    rngs_b = [np.random.default_rng(s) for s in seeds]
+    for _ in range(updates):
+        ra = [ag.update(b.sample(B, r)) for ag, b, r in zip(alone, alone_bufs, rngs_a)]
+        rb = batched.update([b.sample(B, r) for b, r in zip(batch_bufs, rngs_b)])
+        for res_a, res_b, ba, bb in zip(ra, rb, alone_bufs, batch_bufs):
+            np.testing.assert_array_equal(res_a.indices, res_b.indices)
+            for k in ('critic_loss', 'q_mean', 'td_abs_mean', 'actor_loss', 'rpe_mean'):
+                va, vb = res_a.stats[k], res_b.stats[k]
+                assert (math.isnan(va) and math.isnan(vb)) or np.isclose(va, vb, rtol=1e-5,
+                                                                         atol=1e-6), k
+            if res_a.priorities is not None:
+                np.testing.assert_allclose(res_b.priorities, res_a.priorities, rtol=1e-5,
+                                           atol=1e-6)
+                ba.update_priorities(res_a.indices, res_a.priorities, res_a.generation)
+                bb.update_priorities(res_b.indices, res_b.priorities, res_b.generation)
+    batched.export_all()
+    for a, b in zip(alone, agents):
+        assert b.updates == a.updates == updates
+        assert b.xi == pytest.approx(a.xi, rel=1e-5)
+        for pa, pb in zip(_params(a), _params(b)):
+            torch.testing.assert_close(pb, pa, rtol=1e-5, atol=1e-6)
+        sa, sb = a.critic_opt.state_dict()['state'], b.critic_opt.state_dict()['state']
+        assert sa.keys() == sb.keys()
+        for k in sa:
+            assert float(sa[k]['step']) == float(sb[k]['step']) == updates
+            torch.testing.assert_close(sb[k]['exp_avg_sq'], sa[k]['exp_avg_sq'],
+                                       rtol=1e-4, atol=1e-10)
+    # the seeds really differ from each other (no accidental sharing)
+    assert not torch.equal(_params(agents[0])[0], _params(agents[1])[0])
+    # the exported state is a valid single-agent checkpoint
+    fresh = TD3Agent(OBS, ACT, make_strategy(name, 512), cfg, seed=99)
+    fresh.load_state_dict(agents[1].state_dict())
+    assert all(torch.equal(p, q) for p, q in zip(_params(fresh), _params(agents[1])))
+
+
+def test_batched_acting_and_scoring_match_the_single_agents():
+    torch.set_num_threads(1)
+    cfg = AgentConfig(hidden=(64, 64), batch_size=B)
+    bufs = [_buffer('rpe', s) for s in (3, 4)]
+    agents = [TD3Agent(OBS, ACT, b.strategy, cfg, seed=s) for b, s in zip(bufs, (3, 4))]
+    batched = SeedBatchedTD3(agents)
+    obs = [np.random.default_rng(s).standard_normal(OBS).astype(np.float32) for s in (0, 1)]
+    acts = batched.act(obs, True, [np.random.default_rng(7), np.random.default_rng(8)])
+    for ag, o, a, g in zip(agents, obs, acts, (7, 8)):
+        np.testing.assert_allclose(a, ag.act(o, True, np.random.default_rng(g)), atol=1e-6)
+        assert a.shape == (ACT,) and a.dtype == np.float32
+    datas = [b.storage.get(np.array([5])) for b in bufs]
+    for ag, d, p in zip(agents, datas, batched.score(datas)):
+        np.testing.assert_allclose(p, ag.score(d), rtol=1e-5)
+
+
+def test_unsupported_agents_are_refused():
+    cfg = AgentConfig(hidden=(16,), batch_size=8)
+    with pytest.raises(ValueError, match='TD3 only'):
+        SeedBatchedTD3([SACAgent(OBS, ACT, make_strategy('uniform', 64), cfg, seed=0)])
+    with pytest.raises(ValueError, match='la3p'):
+        SeedBatchedTD3([TD3Agent(OBS, ACT, make_strategy('la3p', 64), cfg, seed=0)])
+    with pytest.raises(ValueError, match='share config'):
+        SeedBatchedTD3([TD3Agent(OBS, ACT, make_strategy('uniform', 64), cfg, seed=0),
+                        TD3Agent(OBS, ACT, make_strategy('per', 64), cfg, seed=1)])
+
+
+def test_parse_seeds():
+    assert parse_seeds('0-3') == [0, 1, 2, 3]
+    assert parse_seeds(['0', '1', '5-6']) == [0, 1, 5, 6]
+    assert parse_seeds(['2,4']) == [2, 4]
+    for bad in (['3-1'], ['a'], ['1', '1'], []):
+        with pytest.raises(ValueError):
+            parse_seeds(bad)
+
+
+# --- end to end --------------------------------------------------------------------------
+
+PENDULUM = dict(env='Pendulum-v1', steps=1600, start_steps=400, eval_every=400,
+                eval_episodes=3, buffer_size=5000, checkpoint_every=1000)
+SEEDS = [0, 1, 2, 3]
+
+
+def _curve(run):
+    with open(run / 'eval.csv', newline='') as fh:
+        return [(int(r['step']), float(r['return_mean'])) for r in csv.DictReader(fh)]
+
+
+def _welch_p(a, b) -> float:
+    """Two-sided Welch t-test p-value."""
+    from scipy import stats
+    return float(stats.ttest_ind(a, b, equal_var=False).pvalue)
+
+
+@pytest.mark.parametrize('buf', ['uniform', 'rpe'])
+def test_batched_seeds_learn_like_the_same_seeds_alone(tmp_path, buf):
+    cfg = TrainConfig(algo='td3', buffer=buf, agent=AgentConfig(hidden=(64, 64), batch_size=64),
+                      **PENDULUM)
+    summaries = train_seeds(cfg, SEEDS, tmp_path / 'batch', progress=False, threads=1)
+    assert [s['seed'] for s in summaries] == SEEDS
+    alone = {}
+    for s in SEEDS:
+        one = TrainConfig.from_dict({**cfg.to_dict(), 'seed': s})
+        train(one, tmp_path / f'alone{s}', progress=False, threads=1)
+        alone[s] = _curve(tmp_path / f'alone{s}')
+    batch = {s: _curve(seed_dir(tmp_path / 'batch', s)) for s in SEEDS}
+    for s in SEEDS:
+        d = seed_dir(tmp_path / 'batch', s)
+        for name in ('config.yaml', 'eval.csv', 'train.csv', 'summary.json'):
+            assert (d / name).is_file()
+        meta = yaml.safe_load((d / 'config.yaml').read_text())
+        assert meta['seed'] == s and meta['meta']['seed_batch'] == SEEDS
+        assert meta['meta']['torch_threads'] == 1
+        assert [st for st, _ in batch[s]] == [st for st, _ in alone[s]] == [400, 800, 1200, 1600]
+        # before any update the batched seed is the single seed, bit for bit
+        assert batch[s][0] == alone[s][0]
+        assert (d / 'checkpoints').is_dir()
+    # the seeds are distinct runs
+    assert len({batch[s][-1][1] for s in SEEDS}) == len(SEEDS)
+    # learning curves: per evaluation after learning began, batched vs alone over seeds.
+    # Identical distributions give p ~ U(0, 1); each check fails a correct implementation
+    # with probability 0.01 (fixed seeds make the outcome reproducible).
+    for i in range(1, 4):
+        a = [alone[s][i][1] for s in SEEDS]
+        b = [batch[s][i][1] for s in SEEDS]
+        assert _welch_p(a, b) > 0.01, (i, a, b)
+
+
+def test_batched_seed_checkpoint_resumes_alone_and_cli(tmp_path, capsys):
+    out = tmp_path / 'cli'
+    common = ['--algo', 'td3', '--buffer', 'rpe', '--env', 'Pendulum-v1', '--steps', '600',
+              '--start-steps', '300', '--eval-every', '300', '--eval-episodes', '1',
+              '--checkpoint-every', '200', '--set', 'agent.batch_size=32',
+              '--set', 'agent.hidden=[32,32]', '--set', 'buffer_size=2000', '--no-progress',
+              '--threads', '1']
+    assert main(common + ['--seeds', '5', '7', '--out', str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert 'seed 5' in printed and 'seed 7' in printed
+    ck = ckpt_mod.load_checkpoint(seed_dir(out, 7))
+    assert ck.step == 600 and ck.state['config']['seed'] == 7
+    # continue seed 7 alone from the batched run's checkpoint
+    assert main(['--resume', str(seed_dir(out, 7)), '--steps', '900', '--no-progress',
+                 '--threads', '1']) == 0
+    assert [st for st, _ in _curve(seed_dir(out, 7))] == [300, 600, 900]
+    # errors are clear and create nothing
+    assert main(common + ['--seeds', '5', '--out', str(out)]) == 2        # exists
+    for bad in (['--seeds', '0-1', '--buffer', 'la3p'], ['--seeds', '0-1', '--algo', 'sac']):
+        assert main(common + bad + ['--out', str(tmp_path / 'bad')]) == 2
+        assert not (tmp_path / 'bad').exists()
+    err = capsys.readouterr().err
+    assert 'already holds a run' in err and 'la3p' in err
+    for bad in (['--seeds', '3-1'], ['--seeds', '0-1', '--seed', '2']):
+        with pytest.raises(SystemExit):
+            main(common + bad + ['--out', str(tmp_path / 'bad2')])
