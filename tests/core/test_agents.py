@@ -157,7 +157,7 @@ def test_q_target_real_reward_for_emcn_predicted_for_maper(algo, flags):
     batch = make_batch(np.random.default_rng(2), reward_scale=50.0)
     q, r_hat = _forward_before(agent, batch)
     agent.update(batch)
-    td = torch.stack(strat.tds[:2])                    # the td handed to td_loss, per critic
+    td = strat.tds[0]                    # the td handed to td_loss, per critic
     y_real = torch.as_tensor(batch.data.reward)
     y_pred = r_hat.mean(0)
     assert (y_real - y_pred).abs().min() > 1.0         # the two targets really differ
@@ -172,7 +172,7 @@ def test_terminated_cuts_bootstrap_truncated_does_not():
     batch.data.truncated[:] = 1.0
     q, _ = _forward_before(agent, batch)
     agent.update(batch)
-    torch.testing.assert_close(torch.stack(agent.strategy.tds[:2]),
+    torch.testing.assert_close(agent.strategy.tds[0],
                                q - torch.as_tensor(batch.data.reward))
     # truncated only: y = r + gamma * V(s')
     agent2 = TD3Agent(OBS, ACT, FakeStrategy(), AgentConfig(**SMALL, policy_noise=0.0), seed=0)
@@ -182,7 +182,7 @@ def test_terminated_cuts_bootstrap_truncated_does_not():
         v = agent2.critic_target(nxt, agent2.actor_target(nxt))[0].min(0).values
     agent2.update(batch)
     y = torch.as_tensor(batch.data.reward) + 0.99 * v
-    torch.testing.assert_close(torch.stack(agent2.strategy.tds[:2]), q - y)
+    torch.testing.assert_close(agent2.strategy.tds[0], q - y)
 
 
 # ---------------------------------------------------------------- loss, weights, shapes

@@ -26,11 +26,12 @@ def buffer(name='per', capacity=10):
 # ---------------------------------------------------------------------- storage
 def test_storage_dtypes_and_nbytes():
     s = TransitionStorage(100, 17, 6)
-    arrays = [s.obs, s.action, s.reward, s.next_obs, s.terminated, s.truncated, s.write_stamp]
+    arrays = [s.obs, s.action, s.reward, s.next_obs, s.terminated, s.truncated, s.log_prob,
+              s.write_stamp]
     assert all(a.dtype in (np.float32, np.uint8, np.int64) for a in arrays)
     assert s.obs.dtype == s.reward.dtype == np.float32
     assert s.nbytes == sum(a.nbytes for a in arrays)
-    assert s.nbytes == 100 * (4 * (17 + 6 + 1 + 17 + 1 + 1) + 8)
+    assert s.nbytes == 100 * (4 * (17 + 6 + 1 + 17 + 1 + 1 + 1) + 8)
 
 
 def test_single_and_batched_add():
@@ -94,7 +95,7 @@ def test_sample_returns_consistent_batch(name):
     b.add(**batch(30))
     s = b.sample(8, np.random.default_rng(0), actor_batch_size=4)
     assert isinstance(s, SampledBatch)
-    n = 12 if name == 'la3p' else 8
+    n = {'la3p': 4 + 4 + 2, 'signed_rpe': 8 + 4}.get(name, 8)
     assert len(s.data) == n == s.indices.size == s.weights.size == s.roles.size
     assert s.indices.max() < 30 and s.generation == 30
     np.testing.assert_array_equal(s.data.reward, s.indices.astype(np.float32))

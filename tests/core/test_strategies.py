@@ -26,11 +26,13 @@ def filled(name, n=20, **options):
 
 # ---------------------------------------------------------------------- factory, flags
 def test_factory_names_and_flags():
-    assert STRATEGY_NAMES == ('uniform', 'per', 'lap', 'la3p', 'maper', 'rpe')
+    assert STRATEGY_NAMES == ('uniform', 'per', 'lap', 'la3p', 'maper', 'rpe', 'signed_rpe',
+                              'entropy_rpe')
     flags = {n: (make_strategy(n, 8).uses_model_heads,
                  make_strategy(n, 8).q_target_uses_predicted_reward) for n in STRATEGY_NAMES}
     assert flags == {'uniform': (False, False), 'per': (False, False), 'lap': (False, False),
-                     'la3p': (False, False), 'maper': (True, True), 'rpe': (True, False)}
+                     'la3p': (False, False), 'maper': (True, True), 'rpe': (True, False),
+                     'signed_rpe': (True, False), 'entropy_rpe': (True, False)}
     assert not make_strategy('uniform', 8).prioritised
     for n in STRATEGY_NAMES:
         assert make_strategy(n, 8).name == n
@@ -98,18 +100,20 @@ def test_priorities_are_float32():
 
 
 # ---------------------------------------------------------------------- losses
-TD_T = torch.tensor([0.5, -2.0, 0.0, 3.0], dtype=torch.float64)
+# twin critics' TD errors (2, B): critic 1 on the first row, critic 2 on the second
+TD_T = torch.tensor([[0.5, -2.0, 0.0, 3.0],
+                     [0.2, 0.5, -3.0, 0.1]], dtype=torch.float64)
 
 
-@pytest.mark.parametrize('name', ['uniform', 'per', 'maper', 'rpe'])
+@pytest.mark.parametrize('name', ['uniform', 'per', 'maper', 'rpe', 'signed_rpe', 'entropy_rpe'])
 def test_mse_strategies_return_squared_td(name):
     loss = make_strategy(name, 4).td_loss(TD_T, np.zeros(4, np.uint8))
-    np.testing.assert_allclose(loss.numpy(), [0.25, 4.0, 0.0, 9.0])
+    np.testing.assert_allclose(loss.numpy(), [[0.25, 4.0, 0.0, 9.0], [0.04, 0.25, 9.0, 0.01]])
 
 
 def test_lap_loss():
     loss = make_strategy('lap', 4).td_loss(TD_T, np.zeros(4, np.uint8))
-    np.testing.assert_allclose(loss.numpy(), [0.125, 2.0, 0.0, 3.0])
+    np.testing.assert_allclose(loss.numpy(), [[0.125, 2.0, 0.0, 3.0], [0.02, 0.125, 3.0, 0.005]])
 
 
 def test_la3p_loss_pal_on_uniform_rows_lap_on_prioritised():
@@ -117,14 +121,21 @@ def test_la3p_loss_pal_on_uniform_rows_lap_on_prioritised():
                       ROLE_CRITIC_PRIORITISED, ROLE_CRITIC_PRIORITISED], dtype=np.uint8)
     td = TD_T.clone().requires_grad_(True)
     loss = make_strategy('la3p', 4).td_loss(td, torch.as_tensor(roles))
-    # PAL rows: td 0.5 -> 0.125, td -2 -> 2^1.4/1.4; normaliser mean(max(|td|,1)^0.4) over
-    # the uniform rows = (1 + 2^0.4) / 2
+    # PAL rows 0, 1: per critic 0.5 td^2 below 1, |td|^1.4 / 1.4 above; one normaliser for
+    # both critics, the mean over the uniform rows of max(|td1|, |td2|, 1)^0.4 (the official
+    # code's max over the twin): rows 0, 1 -> max(0.5, 0.2, 1) = 1, max(2, 0.5, 1) = 2
     norm = (1.0 + 2 ** 0.4) / 2
-    expected = [0.125 / norm, 2 ** 1.4 / 1.4 / norm, 0.0, 3.0]
+    expected = [[0.125 / norm, 2 ** 1.4 / 1.4 / norm, 0.0, 3.0],
+                [0.02 / norm, 0.125 / norm, 3.0, 0.005]]
     np.testing.assert_allclose(loss.detach().numpy(), expected, rtol=1e-12)
     loss.sum().backward()   # the normaliser is detached: d/dtd of row 1 = -2^0.4 / norm
-    assert td.grad[1].item() == pytest.approx(-(2 ** 0.4) / norm)
+    assert td.grad[0, 1].item() == pytest.approx(-(2 ** 0.4) / norm)
     assert np.isfinite(td.grad.numpy()).all()
+    # a per-critic normaliser would differ: critic 2 alone gives mean(1, 1) = 1 on rows 0, 1
+    assert norm != pytest.approx(1.0)
+    # all-uniform rows (the official structure's step 1): PAL everywhere, same normaliser
+    all_uniform = make_strategy('la3p', 4).td_loss(TD_T[:, :2], np.full(2, ROLE_CRITIC_UNIFORM))
+    np.testing.assert_allclose(all_uniform.numpy(), np.array(expected)[:, :2], rtol=1e-12)
 
 
 # ---------------------------------------------------------------------- IS weights, beta
@@ -140,13 +151,17 @@ def test_is_weights_match_formula():
     assert w.dtype == np.float32 and (roles == ROLE_CRITIC_AND_ACTOR).all()
 
 
-def test_maper_beta_is_one():
-    s = MaPERStrategy(4)
+@pytest.mark.parametrize('beta0', [None, 1.0])
+def test_maper_beta_paper_and_reference(beta0):
+    # default: 0.4, the RPE-PER paper's value "as described in" MaPER; 1.0: MaPER's code
+    s = MaPERStrategy(4) if beta0 is None else MaPERStrategy(4, beta0=beta0)
+    beta = 0.4 if beta0 is None else 1.0
     s.update_priorities(np.arange(4), [1.0, 2.0, 4.0, 8.0])
-    idx, w, _ = s.sample(4, 32, 0, np.random.default_rng(1))
+    for _ in range(3):   # constant: no annealing
+        idx, w, _ = s.sample(4, 32, 0, np.random.default_rng(1))
     p = np.array([1.0, 2.0, 4.0, 8.0])[idx]
-    np.testing.assert_allclose(w, p.min() / p, rtol=1e-6)     # (N P)^-1 normalised
-    assert s.beta == 1.0
+    np.testing.assert_allclose(w, (p.min() / p) ** beta, rtol=1e-6)     # (N P)^-beta normalised
+    assert s.beta == beta and s.beta_schedule == 'constant'
 
 
 @pytest.mark.parametrize('name', ['uniform', 'lap', 'la3p'])
@@ -159,7 +174,9 @@ def test_unweighted_strategies_return_ones(name):
 
 def test_beta_schedules():
     rng = np.random.default_rng(0)
-    lin = filled('rpe', beta_anneal_samples=10)
+    assert make_strategy('rpe', 4).beta_schedule == 'constant'        # [paper] beta 0.4
+    assert make_strategy('per', 4).beta_schedule == 'linear'          # [PER] Schaul's anneal
+    lin = filled('per', beta_anneal_samples=10)
     assert lin.beta == pytest.approx(0.4)
     for _ in range(5):
         lin.sample(20, 4, 0, rng)
@@ -170,9 +187,10 @@ def test_beta_schedules():
     const = filled('per', beta_schedule='constant')
     const.sample(20, 4, 0, rng)
     assert const.beta == 0.4
-    ref = filled('per', beta_schedule='reference')
-    ref.sample(20, 256, 0, rng)
-    assert ref.beta == pytest.approx(0.4 + 256 * 2e-7)
+    ref = filled('rpe', beta_schedule='reference')
+    for _ in range(3):   # the reference code adds 2e-7 per sample call, whatever its size
+        ref.sample(20, 256, 0, rng)
+    assert ref.beta == pytest.approx(0.4 + 3 * 2e-7)
     with pytest.raises(ValueError, match='beta_schedule'):
         make_strategy('per', 4, beta_schedule='cosine')
 
@@ -210,18 +228,44 @@ def test_uniform_frequencies(chi2_test):
 
 
 def test_la3p_batch_layout():
+    # official (LA3P's update_parameters, fraction 0.5): int(B/2) uniform, int(B/2)
+    # prioritised, int(B_actor/2) inverse-priority rows
     s = filled('la3p', 20)
+    idx, w, roles = s.sample(20, 256, 256, np.random.default_rng(0))
+    assert roles.tolist() == [ROLE_CRITIC_UNIFORM] * 128 + [ROLE_CRITIC_PRIORITISED] * 128 \
+        + [ROLE_ACTOR] * 128
     idx, w, roles = s.sample(20, 7, 5, np.random.default_rng(0))
+    assert idx.shape == (8,) and idx.dtype == np.int64
+    assert roles.tolist() == [ROLE_CRITIC_UNIFORM] * 3 + [ROLE_CRITIC_PRIORITISED] * 3 + [ROLE_ACTOR] * 2
+    # fused: the B critic rows split, B_actor actor rows
+    f = filled('la3p', 20, la3p_structure='fused')
+    idx, w, roles = f.sample(20, 7, 5, np.random.default_rng(0))
     assert idx.shape == (12,) and idx.dtype == np.int64
     assert roles.tolist() == [ROLE_CRITIC_UNIFORM] * 3 + [ROLE_CRITIC_PRIORITISED] * 4 + [ROLE_ACTOR] * 5
-    idx, _, roles = s.sample(20, 4, 0, np.random.default_rng(0))
+    idx, _, roles = f.sample(20, 4, 0, np.random.default_rng(0))
     assert roles.tolist() == [ROLE_CRITIC_UNIFORM] * 2 + [ROLE_CRITIC_PRIORITISED] * 2
+    with pytest.raises(ValueError, match='la3p_structure'):
+        make_strategy('la3p', 4, la3p_structure='both')
+    with pytest.raises(ValueError, match='prioritized_fraction'):
+        make_strategy('la3p', 4, prioritized_fraction=0.0)
+
+
+def test_la3p_update_plan():
+    roles = np.array([ROLE_CRITIC_UNIFORM] * 2 + [ROLE_CRITIC_PRIORITISED] * 3
+                     + [ROLE_ACTOR] * 4, np.uint8)
+    plan = make_strategy('la3p', 4).update_plan(roles)
+    # step 1: critic and actor on the uniform rows; step 2: critic on the prioritised rows,
+    # actor on the inverse-priority rows
+    assert [(c.tolist(), a.tolist()) for c, a in plan] == [([0, 1], [0, 1]),
+                                                          ([2, 3, 4], [5, 6, 7, 8])]
+    fused = make_strategy('la3p', 4, la3p_structure='fused').update_plan(roles)
+    assert [(c.tolist(), a.tolist()) for c, a in fused] == [([0, 1, 2, 3, 4], [5, 6, 7, 8])]
 
 
 def test_la3p_sampling_distributions(chi2_test):
     rng = np.random.default_rng(7)
     n = 10
-    s = filled('la3p', n)
+    s = filled('la3p', n, la3p_structure='fused')
     p = np.linspace(1.0, 4.0, n)
     s.update_priorities(np.arange(n), p)
     counts = {r: np.zeros(n) for r in (ROLE_CRITIC_UNIFORM, ROLE_CRITIC_PRIORITISED, ROLE_ACTOR)}

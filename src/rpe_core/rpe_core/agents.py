@@ -1,14 +1,16 @@
 """TD3 and SAC agents with a twin critic that is plain or has model heads (EMCN / MaCN).
 
-One ``update(batch)`` = one critic gradient step (+ the actor / target / entropy steps
-that fall on it), and returns the new priorities of the critic rows computed from the
-SAME critic forward pass as the loss. The replay strategy decides:
+One ``update(batch)`` = the strategy's ``update_plan``: one critic gradient step (+ the
+actor / target / entropy steps that fall on it) per planned step, two for LA3P's official
+structure, one otherwise; it returns the new priorities of the critic rows computed from
+the SAME critic forward pass as each step's loss. The replay strategy decides:
   * ``uses_model_heads``: the critic also predicts R(s,a) and T(s,a) (EMCN / MaCN);
   * ``q_target_uses_predicted_reward``: MaCN's target y = R(s,a) + gamma (1-d) V(s');
     otherwise (EMCN, RPE-PER and all TD baselines) y = r + gamma (1-d) V(s');
-  * ``td_loss(td, roles)``: the per-sample TD loss (MSE, LAP's Huber, LA3P's PAL);
+  * ``td_loss(td, roles)``: the per-sample TD loss of both critics (MSE, LAP, LA3P's PAL);
   * ``compute_priorities(CriticErrors)``: the new priorities;
-  * the roles of the rows (LA3P: ROLE_ACTOR rows train the actor only, the rest the critic).
+  * ``update_plan(roles)``: which rows train the critic and which the actor in each step
+    (LA3P, signed RPE: ROLE_ACTOR rows train the actor only).
 
 EMCN critic loss (paper eq. 12), per sample i, summed over the critics k = 1, 2:
     L_i = xi1 * td_loss(Q_k - y)_i + xi2 * (R_k - r)_i^2 + xi3 * mean_d (T_k - s')_{i,d}^2
@@ -19,21 +21,29 @@ calibrated xi the two forms give the same loss, since the halving cancels in the
 from __future__ import annotations
 
 import copy
-import dataclasses
 import math
 import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 
 from .config import AgentConfig
-from .nets import DeterministicActor, GaussianActor, TwinCritic
+from .nets import LOG_2, DeterministicActor, GaussianActor, TwinCritic
 from .policy import PolicyParameters, actor_to_parameters
-from .replay.api import ROLE_ACTOR, CriticErrors, ReplayStrategy, SampledBatch
+from .replay.api import CriticErrors, ReplayStrategy, SampledBatch
 
-# H1 may or may not have added ``xi`` to CriticErrors yet: pass it only when it exists.
-_ERRORS_HAVE_XI = 'xi' in {f.name for f in dataclasses.fields(CriticErrors)}
+
+
+def _mean_stats(steps: list[dict]) -> dict:
+    """Per key, the mean over the steps of one update that report it (NaN-aware)."""
+    keys = dict.fromkeys(k for s in steps for k in s)
+    out = {}
+    for k in keys:
+        vals = [s[k] for s in steps if k in s and math.isfinite(s[k])]
+        out[k] = float(np.mean(vals)) if vals else math.nan
+    return out
 
 
 @dataclass
@@ -80,6 +90,7 @@ class _Rows:
     weights: torch.Tensor
     roles: np.ndarray
     indices: np.ndarray
+    log_prob: np.ndarray | None = None   # numpy: only the priorities read it
 
 
 class _Agent:
@@ -132,6 +143,8 @@ class _Agent:
 
     def _rows(self, batch: SampledBatch, sel: np.ndarray | None) -> _Rows:
         d = batch.data
+        if sel is not None and len(sel) == len(d):   # a plan's "all rows" (unique, sorted)
+            sel = None
 
         def pick(x):
             return x if sel is None else x[sel]
@@ -140,7 +153,8 @@ class _Agent:
             reward=self._tensor(pick(d.reward)), next_obs=self._tensor(pick(d.next_obs)),
             terminated=self._tensor(pick(d.terminated)),
             weights=self._tensor(pick(batch.weights)),      # stays float (reference cast to int)
-            roles=pick(batch.roles), indices=np.asarray(pick(batch.indices), dtype=np.int64))
+            roles=pick(batch.roles), indices=np.asarray(pick(batch.indices), dtype=np.int64),
+            log_prob=None if d.log_prob is None else np.asarray(pick(d.log_prob)))
         n = rows.obs.shape[0]
         assert rows.obs.shape == (n, self.obs_dim) and rows.next_obs.shape == (n, self.obs_dim)
         assert rows.action.shape == (n, self.act_dim)
@@ -148,21 +162,37 @@ class _Agent:
             'reward, terminated and weights must be flat (B,) arrays'
         return rows
 
-    def _split(self, batch: SampledBatch) -> tuple[_Rows, _Rows]:
-        """(critic rows, actor rows): LA3P's ROLE_ACTOR rows train the actor only."""
-        roles = np.asarray(batch.roles)
-        actor_mask = roles == ROLE_ACTOR
-        if not actor_mask.any():
-            rows = self._rows(batch, None)
-            return rows, rows
-        critic_rows = self._rows(batch, np.flatnonzero(~actor_mask))
-        actor_rows = self._rows(batch, np.flatnonzero(actor_mask))
-        return critic_rows, actor_rows
-
     # ---- the update -----------------------------------------------------------------
     def update(self, batch: SampledBatch) -> UpdateResult:
-        crit, act = self._split(batch)
+        """One update: the strategy's plan of (critic step, actor step) pairs, in order.
+
+        Every strategy but LA3P's official structure plans one pair; LA3P plans two
+        (uniform rows, then prioritised and inverse-priority rows). The priorities of all
+        critic rows come back in plan order (a later step's value wins for a slot)."""
         self.updates += 1
+        indices, priorities, step_stats = [], [], []
+        for critic_sel, actor_sel in self.strategy.update_plan(batch.roles):
+            crit = self._rows(batch, critic_sel)
+            act = None
+            if actor_sel is not None and len(actor_sel):
+                act = crit if actor_sel is critic_sel else self._rows(batch, actor_sel)
+            pri, stats = self._step(crit, act)
+            indices.append(crit.indices)
+            if pri is not None:
+                priorities.append(pri)
+            step_stats.append(stats)
+        stats = _mean_stats(step_stats)
+        stats.setdefault('actor_loss', math.nan)
+        stats['critic_steps'] = float(len(step_stats))
+        stats['xi1'], stats['xi2'], stats['xi3'] = (self.xi if self.model_heads
+                                                    else (self.xi[0], math.nan, math.nan))
+        return UpdateResult(indices=np.concatenate(indices),
+                            priorities=np.concatenate(priorities) if priorities else None,
+                            generation=int(batch.generation), stats=stats)
+
+    def _step(self, crit: _Rows, act: _Rows | None) -> tuple[np.ndarray | None, dict]:
+        """One critic gradient step on ``crit`` (+ the actor step on ``act``); returns the
+        new priorities of the critic rows, from the SAME forward pass as the loss."""
         B, gamma = crit.obs.shape[0], self.cfg.gamma
         xi1, xi2, xi3 = self.xi
 
@@ -179,9 +209,9 @@ class _Agent:
             assert y.shape == (B,)
         td = q - y                                                         # (2, B)
 
-        # L_Q: the strategy's per-sample TD loss, per critic, summed over the critics.
-        l_q = torch.stack([self.strategy.td_loss(td[k], crit.roles) for k in range(2)])
-        assert l_q.shape == (2, B), f'td_loss must return ({B},) per critic, got {l_q.shape}'
+        # L_Q: the strategy's per-sample TD loss of both critics, summed over the critics.
+        l_q = self.strategy.td_loss(td, crit.roles)
+        assert l_q.shape == (2, B), f'td_loss must return (2, {B}), got {tuple(l_q.shape)}'
         q_term = l_q.sum(0)                                                # (B,)
         w = crit.weights
         if self.model_heads:
@@ -201,7 +231,7 @@ class _Agent:
         self.critic_opt.step()
 
         # Actor / targets / alpha (subclass), on the actor rows.
-        actor_stats = self._actor_step(act)
+        actor_stats = self._actor_step(act) if act is not None else {}
 
         # One device->host transfer: errors for the priorities + all scalar stats.
         scalars = {
@@ -227,25 +257,19 @@ class _Agent:
             rerr_np = flat[2 * B:4 * B].reshape(2, B)
             serr_np = flat[4 * B:6 * B].reshape(2, B)
         stats = {k: float(v) for k, v in zip(scalars, flat[-len(scalars):])}
+        for key in ('reward_loss', 'state_loss', 'rpe_mean'):
+            stats.setdefault(key, math.nan)
 
         if not self.xi_calibrated:
             self._calibrate_xi(td_np, rerr_np, serr_np)
 
         priorities = None
         if self.strategy.prioritised:
-            kwargs = {'xi': self.xi} if _ERRORS_HAVE_XI else {}
-            errors = CriticErrors(td=td_np, reward_err=rerr_np, state_err=serr_np, **kwargs)
+            errors = CriticErrors(td=td_np, reward_err=rerr_np, state_err=serr_np, xi=self.xi,
+                                  log_prob=crit.log_prob, act_dim=self.act_dim)
             priorities = np.asarray(self.strategy.compute_priorities(errors), dtype=np.float32)
             assert priorities.shape == (B,), f'priorities must be ({B},), got {priorities.shape}'
-
-        stats.setdefault('reward_loss', math.nan)
-        stats.setdefault('state_loss', math.nan)
-        stats.setdefault('rpe_mean', math.nan)
-        stats.setdefault('actor_loss', math.nan)
-        stats['xi1'], stats['xi2'], stats['xi3'] = (self.xi if self.model_heads
-                                                    else (xi1, math.nan, math.nan))
-        return UpdateResult(indices=crit.indices, priorities=priorities,
-                            generation=int(batch.generation), stats=stats)
+        return priorities, stats
 
     @torch.no_grad()
     def score(self, data) -> np.ndarray:
@@ -254,7 +278,7 @@ class _Agent:
 
         One critic forward: RPE = R(s,a) - r from the reward heads. The TD error is not
         computed (it would need the target networks and their noise, which would shift
-        the agent's random stream); RPE-PER's priority does not use it.
+        the agent's random stream); the RPE strategies' priorities do not use it.
         """
         if not self.model_heads:
             raise ValueError(f'{self.strategy.name}: scoring at insert needs the reward head')
@@ -262,9 +286,10 @@ class _Agent:
         _, r_hat, s_hat = self.critic(obs, action)
         reward_err = (r_hat - self._tensor(data.reward)).cpu().numpy()
         state_err = (s_hat - self._tensor(data.next_obs)).pow(2).mean(-1).cpu().numpy()
-        kwargs = {'xi': self.xi} if _ERRORS_HAVE_XI else {}
+        log_prob = getattr(data, 'log_prob', None)
         errors = CriticErrors(td=np.zeros_like(reward_err), reward_err=reward_err,
-                              state_err=state_err, **kwargs)
+                              state_err=state_err, xi=self.xi, act_dim=self.act_dim,
+                              log_prob=None if log_prob is None else np.asarray(log_prob))
         return np.asarray(self.strategy.compute_priorities(errors), dtype=np.float32)
 
     def _calibrate_xi(self, td, reward_err, state_err) -> None:
@@ -358,14 +383,19 @@ class TD3Agent(_Agent):
         return {'actor_loss': actor_loss.detach()}
 
     @torch.no_grad()
-    def act(self, obs, explore: bool, rng: np.random.Generator) -> np.ndarray:
+    def act(self, obs, explore: bool, rng: np.random.Generator, with_log_prob: bool = False):
+        """Action(s) in [-1, 1]; ``with_log_prob``: (action, NaN log-prob), since the clipped
+        Gaussian exploration of a deterministic policy has no useful density."""
         x, single = self._obs_tensor(obs)
         a = self.actor(x).cpu().numpy()
         if explore:
             rng = rng if rng is not None else np.random.default_rng()
             a = np.clip(a + rng.normal(0.0, self.cfg.exploration_noise, size=a.shape), -1.0, 1.0)
         a = a.astype(np.float32)
-        return a[0] if single else a
+        a = a[0] if single else a
+        if with_log_prob:
+            return a, np.full(a.shape[:-1], np.nan, dtype=np.float32)
+        return a
 
     def _modules(self):
         return {**super()._modules(), 'actor_target': self.actor_target}
@@ -424,17 +454,28 @@ class SACAgent(_Agent):
         return stats
 
     @torch.no_grad()
-    def act(self, obs, explore: bool, rng: np.random.Generator) -> np.ndarray:
+    def act(self, obs, explore: bool, rng: np.random.Generator, with_log_prob: bool = False):
+        """Action(s) in [-1, 1]; ``with_log_prob``: (action, log pi(a|s)) of the tanh-Gaussian
+        (the stored behaviour log-prob ``entropy_rpe`` reads; NaN when not exploring)."""
         x, single = self._obs_tensor(obs)
         mean, log_std = self.actor(x)
         if explore:
             rng = rng if rng is not None else np.random.default_rng()
-            eps = rng.standard_normal(size=tuple(mean.shape)).astype(np.float32)
-            u = mean + log_std.exp() * self._tensor(eps)
+            eps = self._tensor(rng.standard_normal(size=tuple(mean.shape)).astype(np.float32))
+            u = mean + log_std.exp() * eps
         else:
             u = mean
         a = torch.tanh(u).cpu().numpy().clip(-1.0, 1.0).astype(np.float32)
-        return a[0] if single else a
+        a = a[0] if single else a
+        if not with_log_prob:
+            return a
+        if explore:   # the same density as GaussianActor.sample, for this eps
+            logp = (-0.5 * eps.pow(2) - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
+            logp = logp - (2.0 * (LOG_2 - u - F.softplus(-2.0 * u))).sum(-1)
+            logp = logp.cpu().numpy().astype(np.float32)
+        else:
+            logp = np.full(mean.shape[0], np.nan, dtype=np.float32)
+        return a, (logp[0] if single else logp)
 
     def _modules(self):
         m = super()._modules()

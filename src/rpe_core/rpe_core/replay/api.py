@@ -31,6 +31,9 @@ class TransitionBatch:
     next_obs: np.ndarray     # (B, obs_dim) float32
     terminated: np.ndarray   # (B,) float32: 1 = no bootstrap
     truncated: np.ndarray    # (B,) float32: time limit; still bootstraps
+    # (B,) float32 log pi(a|s) of the behaviour policy when the action was taken (NaN where
+    # unknown); None: not recorded. ``entropy_rpe`` prioritises by it.
+    log_prob: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.reward.shape[0])
@@ -55,13 +58,16 @@ class CriticErrors:
     mean over state dims of (T_k(s,a) - s')^2. First axis: critic k in {0, 1}.
     ``reward_err``/``state_err`` are None for critics without model heads.
     ``xi`` = (xi1, xi2, xi3), the critic's loss weights (eq. 12); MaPER's priority uses
-    xi2 and xi3 (None: all 1).
+    xi2 and xi3 (None: all 1). ``log_prob``: the rows' stored behaviour log-probabilities
+    (``entropy_rpe``).
     """
 
     td: np.ndarray                       # (2, B)
     reward_err: np.ndarray | None = None  # (2, B)
     state_err: np.ndarray | None = None   # (2, B)
     xi: tuple | None = None              # (xi1, xi2, xi3) or None
+    log_prob: np.ndarray | None = None   # (B,) behaviour log pi(a|s) of the rows, or None
+    act_dim: int | None = None           # |A|, with log_prob (per-dimension entropy)
 
 
 class ReplayStrategy(ABC):
@@ -94,6 +100,23 @@ class ReplayStrategy(ABC):
     def compute_priorities(self, errors: CriticErrors) -> np.ndarray:
         """Final (B,) float32 priorities of the critic rows from the critics' errors."""
 
+    # Whether ``compute_priorities`` returns a signed score (``signed_rpe``) that
+    # ``update_priorities`` maps onto its trees, rather than non-negative final priorities.
+    signed_priorities: bool = False
+
     @abstractmethod
     def td_loss(self, td, roles):
-        """Per-sample TD loss (torch tensor (B,)) for the critic rows; MSE by default."""
+        """Per-sample TD loss of the twin critics: td (2, B) torch -> (2, B); MSE by default."""
+
+    def update_plan(self, roles: np.ndarray) -> list[tuple[np.ndarray, np.ndarray | None]]:
+        """The steps of one update as (critic rows, actor rows) index arrays into the batch.
+
+        Each entry is one critic gradient step on its critic rows followed by the actor
+        step (TD3: on policy-delay updates) on its actor rows (None: no actor step).
+        Default: one step; ROLE_ACTOR rows train the actor only, the rest the critic; with
+        no ROLE_ACTOR rows the critic rows train the actor too.
+        """
+        roles = np.asarray(roles)
+        actor = np.flatnonzero(roles == ROLE_ACTOR)
+        critic = np.flatnonzero(roles != ROLE_ACTOR)
+        return [(critic, actor if actor.size else critic)]

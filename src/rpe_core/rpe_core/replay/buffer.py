@@ -48,9 +48,13 @@ class ReplayBuffer:
         return self.storage.size
 
     # ------------------------------------------------------------------ data flow
-    def add(self, obs, action, reward, next_obs, terminated, truncated) -> np.ndarray:
-        """Store one transition or a batch; new slots get the running max priority."""
-        indices = self.storage.add(obs, action, reward, next_obs, terminated, truncated)
+    def add(self, obs, action, reward, next_obs, terminated, truncated,
+            log_prob=None) -> np.ndarray:
+        """Store one transition or a batch; new slots get the running max priority.
+
+        ``log_prob``: the behaviour policy's log pi(a|s) per transition (None: unknown)."""
+        indices = self.storage.add(obs, action, reward, next_obs, terminated, truncated,
+                                   log_prob)
         self.strategy.on_insert(indices)
         return indices
 
@@ -71,7 +75,8 @@ class ReplayBuffer:
     def update_priorities(self, indices, priorities, generation: int) -> tuple[int, int]:
         """Apply priorities computed on a batch sampled at ``generation``.
 
-        Dropped silently: indices outside [0, size), non-finite or negative priorities.
+        Dropped silently: indices outside [0, size), non-finite or negative priorities
+        (negative ones are kept for strategies whose scores are signed: ``signed_rpe``).
         Dropped and counted as stale: slots overwritten after the batch was sampled.
         Returns (n_applied, n_stale).
         """
@@ -81,9 +86,10 @@ class ReplayBuffer:
             raise ValueError(f'{idx.size} indices but {pri.size} priorities')
         if idx.size == 0:
             return 0, 0
-        if not (_kernels.NUMBA and _kernels.all_valid(idx, pri, self.storage.size)):
+        signed = self.strategy.signed_priorities
+        if signed or not (_kernels.NUMBA and _kernels.all_valid(idx, pri, self.storage.size)):
             # (pri >= 0) & (pri < inf) is False for nan too: one pass covers all bad values.
-            valid = (pri >= 0) & (pri < np.inf)
+            valid = np.isfinite(pri) if signed else (pri >= 0) & (pri < np.inf)
             if not (valid.all() and idx.min() >= 0 and idx.max() < self.storage.size):
                 valid &= (idx >= 0) & (idx < self.storage.size)
                 idx, pri = idx[valid], pri[valid]

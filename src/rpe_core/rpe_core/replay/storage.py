@@ -15,13 +15,16 @@ class TransitionStorage:
     """Fixed-capacity FIFO of transitions; the oldest slot is overwritten when full.
 
     All float fields of a slot live in ONE float32 row (obs | action | reward | next_obs |
-    terminated | truncated), and ``obs``, ``action``, ... are column views of it. Sampling
+    terminated | truncated | log_prob), and ``obs``, ``action``, ... are column views of it. Sampling
     then costs one random-row gather instead of six: at 1M slots every random access is a
     cache miss, so this is the dominant cost of ``get``.
 
     ``write_stamp[slot]`` is the value of ``inserts`` right after the transition in that
     slot was written. A learner that sampled when ``inserts == g`` can tell that a slot
     was overwritten since (and its new priority would be stale) by ``write_stamp > g``.
+
+    ``log_prob`` is the behaviour policy's log pi(a|s) when the action was taken, NaN where
+    the producer did not record one (it only matters to ``entropy_rpe``).
     """
 
     def __init__(self, capacity: int, obs_dim: int, act_dim: int):
@@ -34,8 +37,9 @@ class TransitionStorage:
         o, a = self.obs_dim, self.act_dim
         self._columns = {'obs': slice(0, o), 'action': slice(o, o + a), 'reward': o + a,
                          'next_obs': slice(o + a + 1, 2 * o + a + 1),
-                         'terminated': 2 * o + a + 1, 'truncated': 2 * o + a + 2}
-        self._rows = np.zeros((capacity, 2 * o + a + 3), dtype=np.float32)
+                         'terminated': 2 * o + a + 1, 'truncated': 2 * o + a + 2,
+                         'log_prob': 2 * o + a + 3}
+        self._rows = np.zeros((capacity, 2 * o + a + 4), dtype=np.float32)
         for name, col in self._columns.items():
             setattr(self, name, self._rows[:, col])
         self.write_stamp = np.zeros(capacity, dtype=np.int64)
@@ -43,15 +47,19 @@ class TransitionStorage:
         self.size = 0         # filled slots
         self.inserts = 0      # transitions ever written
 
-    _ARRAYS = ('obs', 'action', 'reward', 'next_obs', 'terminated', 'truncated', 'write_stamp')
+    _ARRAYS = ('obs', 'action', 'reward', 'next_obs', 'terminated', 'truncated', 'log_prob',
+               'write_stamp')
 
     @property
     def nbytes(self) -> int:
         return int(self._rows.nbytes + self.write_stamp.nbytes)
 
     # ------------------------------------------------------------------ writing
-    def add(self, obs, action, reward, next_obs, terminated, truncated) -> np.ndarray:
-        """Write one transition (1-D obs) or a batch (2-D obs); return the slots (int64)."""
+    def add(self, obs, action, reward, next_obs, terminated, truncated,
+            log_prob=None) -> np.ndarray:
+        """Write one transition (1-D obs) or a batch (2-D obs); return the slots (int64).
+
+        ``log_prob``: None (not recorded: NaN) or one float per transition (NaN allowed)."""
         obs = np.asarray(obs, dtype=np.float32)
         single = obs.ndim == 1
         obs = np.atleast_2d(obs)
@@ -64,6 +72,14 @@ class TransitionStorage:
         terminated = np.asarray(terminated).reshape(-1)
         truncated = np.asarray(truncated).reshape(-1)
         self._validate(n, obs, action, reward, next_obs, terminated, truncated)
+        if log_prob is None:
+            log_prob = np.full(n, np.nan, dtype=np.float32)
+        else:
+            log_prob = np.asarray(log_prob, dtype=np.float32).reshape(-1)
+            if log_prob.shape != (n,):
+                raise ValueError(f'log_prob has shape {log_prob.shape}, expected ({n},)')
+            if np.isinf(log_prob).any():
+                raise ValueError('log_prob contains inf (NaN marks an unknown value)')
 
         slots = (self.pos + np.arange(n, dtype=np.int64)) % self.capacity
         self.obs[slots] = obs
@@ -72,6 +88,7 @@ class TransitionStorage:
         self.next_obs[slots] = next_obs
         self.terminated[slots] = terminated
         self.truncated[slots] = truncated
+        self.log_prob[slots] = log_prob
         self.write_stamp[slots] = self.inserts + 1 + np.arange(n, dtype=np.int64)
         self.inserts += n
         self.pos = (self.pos + n) % self.capacity
@@ -106,7 +123,7 @@ class TransitionStorage:
                 ok, _, *fields = _kernels.gather_rows(self._rows, idx, self.obs_dim,
                                                       self.act_dim)
                 if ok:
-                    return TransitionBatch(*fields)
+                    return TransitionBatch(*fields, log_prob=self.log_prob[idx])
         rows = np.take(self._rows, np.asarray(indices, dtype=np.int64), axis=0)
         c = self._columns
         return TransitionBatch(
@@ -116,6 +133,7 @@ class TransitionStorage:
             next_obs=np.ascontiguousarray(rows[:, c['next_obs']]),
             terminated=np.ascontiguousarray(rows[:, c['terminated']]),
             truncated=np.ascontiguousarray(rows[:, c['truncated']]),
+            log_prob=np.ascontiguousarray(rows[:, c['log_prob']]),
         )
 
     # ------------------------------------------------------------------ checkpoint
@@ -136,5 +154,8 @@ class TransitionStorage:
         for name in self._ARRAYS:
             arr = getattr(self, name)
             arr[:] = 0
+            if name == 'log_prob' and name not in state:   # saved before the column existed
+                arr[:size] = np.nan
+                continue
             arr[:size] = state[name]
         self.pos, self.size, self.inserts = int(state['pos']), size, int(state['inserts'])
