@@ -197,6 +197,7 @@ def test_learner_restart_resumes_with_buffer_intact(spawn, small_config, listene
     assert size_before >= 300
 
     listener.latest.pop(graph.LEARNER_STATS)
+    seen_before = len(listener.history[graph.LEARNER_STATS])
     spawn(learner_cmd(small_config, checkpoint_dir=str(ckpt), checkpoint_every=100,
                       resume=True), name='learner2')
     listener.spin_until(lambda: graph.LEARNER_STATS in listener.latest and
@@ -204,9 +205,10 @@ def test_learner_restart_resumes_with_buffer_intact(spawn, small_config, listene
                         'the restarted learner to continue')
     stats = listener.latest[graph.REPLAY_STATS]
     assert stats.size >= size_before          # nothing lost, still growing
-    first = [m for m in listener.history[graph.LEARNER_STATS]
-             if m.header.stamp.sec > 0][-1]
-    assert first.updates > saved_updates
+    # The first statistics of the restarted learner already count the saved updates: a
+    # learner that restarted from 0 would report fewer.
+    first = listener.history[graph.LEARNER_STATS][seen_before]
+    assert first.updates >= saved_updates, (first.updates, saved_updates)
 
 
 def test_bad_inputs_are_rejected_and_counted_while_training_continues(

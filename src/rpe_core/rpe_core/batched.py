@@ -31,7 +31,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from .agents import TD3Agent, UpdateResult, _adam, _ERRORS_HAVE_XI, polyak
+from .agents import TD3Agent, UpdateResult, _adam, polyak
 from .nets import FusedLinear, TwinCritic
 from .precision import autocast
 from .replay.api import ROLE_ACTOR, CriticErrors, SampledBatch, TransitionBatch
@@ -312,7 +312,7 @@ class SeedBatchedTD3:
                 ag._calibrate_xi(td_np, rerr_np, serr_np)
             priorities = None
             if self.prioritised:
-                kwargs = {'xi': ag.xi} if _ERRORS_HAVE_XI else {}
+                kwargs = {'xi': ag.xi}
                 errs = CriticErrors(td=td_np, reward_err=rerr_np, state_err=serr_np, **kwargs)
                 priorities = np.asarray(self.strategies[s].compute_priorities(errs),
                                         dtype=np.float32)
@@ -355,7 +355,7 @@ class SeedBatchedTD3:
         state_err = (s_hat - next_obs).pow(2).mean(-1).cpu().numpy()
         out = []
         for s, ag in enumerate(self.agents):
-            kwargs = {'xi': ag.xi} if _ERRORS_HAVE_XI else {}
+            kwargs = {'xi': ag.xi}
             errs = CriticErrors(td=np.zeros_like(reward_err[s]), reward_err=reward_err[s],
                                 state_err=state_err[s], **kwargs)
             out.append(np.asarray(self.strategies[s].compute_priorities(errs), dtype=np.float32))

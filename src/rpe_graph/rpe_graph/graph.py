@@ -51,6 +51,7 @@ def run_node(label: str, node_class, run=None, on_exit=None, args=None) -> int:
 
     import rclpy
     from rclpy._rclpy_pybind11 import RCLError
+    from rclpy.exceptions import ParameterException
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
     rclpy.init(args=args)
@@ -58,7 +59,7 @@ def run_node(label: str, node_class, run=None, on_exit=None, args=None) -> int:
     try:
         try:
             node = node_class()
-        except ValueError as exc:
+        except (ValueError, ParameterException) as exc:   # a bad parameter: one line
             print(f'{label}: {exc}', file=sys.stderr)
             return 2
         executor = SingleThreadedExecutor()

@@ -249,7 +249,7 @@ class Stack:
             # A restarted learner continues from its checkpoint.
             'resume': resume or self.restarts.get('learner', 0) > 0,
             'requests_in_flight': a.requests_in_flight, 'policy_period': a.policy_period,
-            'torch_threads': a.threads, 'run_id': self.run_id})
+            'torch_threads': a.threads or 0, 'run_id': self.run_id})
 
         def split(n):
             return [n // a.sims + (1 if i < n % a.sims else 0) for i in range(a.sims)]

@@ -179,6 +179,12 @@ class SimNode(Node):
                 self.steps = start
                 self.started = True
                 if start:
+                    # A new stream of experience from here: reseeded by the step, so a
+                    # restarted or resumed sim does not replay the steps it began with.
+                    self.rng = np.random.default_rng([self.seed, start])
+                    obs, _ = self.env.reset(seed=self.seed + start)
+                    self.obs = np.asarray(obs, dtype=np.float32)
+                    self.ep_return, self.ep_len = 0.0, 0
                     self.get_logger().info(f'continuing at step {start} (replay receipts)')
         resend = self.outbox.on_receipts(source, int(msg.epoch), receipt, durable,
                                          time.monotonic())

@@ -1,0 +1,311 @@
+"""Faults injected into a running stack: nothing lost, nothing stored twice, no silent hang.
+
+Each test starts `ros2 run rpe_learner_node train` (real nodes, real processes, real DDS)
+in its own namespace and injects one fault from outside: SIGSTOP/SIGCONT, kill -9,
+raw payloads on the wire, a second run on the same domain, a bag path that exists.
+"""
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+import time
+
+import numpy as np
+import pytest
+import yaml
+
+pytestmark = [pytest.mark.graph, pytest.mark.slow]
+
+HOPPER_OBS, HOPPER_ACT = 11, 3
+SMALL = ['--set', 'agent.batch_size=64', '--set', 'agent.hidden=[64,64]', '--no-progress']
+FIELDS = ('obs', 'action', 'reward', 'next_obs', 'terminated', 'truncated')
+
+
+def train_cmd(out, ns, steps, start, *extra):
+    return ['ros2', 'run', 'rpe_learner_node', 'train', '--algo', 'td3', '--buffer', 'rpe',
+            '--env', 'Hopper-v5', '--steps', str(steps), '--start-steps', str(start),
+            '--eval-every', str(steps), '--eval-episodes', '1', '--seed', '1',
+            '--out', str(out), '--namespace', ns, *SMALL, *extra]
+
+
+def child_pid(ns: str, node: str) -> int:
+    """The pid of the stack's child ``node`` in namespace ``ns``."""
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        out = subprocess.run(['pgrep', '-f', f'__node:={node} .*__ns:={ns}$'],
+                             capture_output=True, text=True).stdout.split()
+        if out:
+            return int(out[0])
+        time.sleep(0.2)
+    raise AssertionError(f'no {node} process in {ns}')
+
+
+def saved_buffer(out):
+    with np.load(out / 'checkpoints' / 'replay.npz', allow_pickle=False) as f:
+        return {k: f[k] for k in f.files}
+
+
+def bag_parts(out):
+    parts = [p for p in sorted(out.glob('bag*')) if p.is_dir()]
+    return sorted(parts, key=lambda p: int(p.name.split('-')[1]) if '-' in p.name else 0)
+
+
+def bag_arrays(out):
+    """Every transition in the run's bag parts, in recording order."""
+    from rpe_core.bags import load_transitions
+
+    arrays = [load_transitions(p, obs_dim=HOPPER_OBS, act_dim=HOPPER_ACT)[0]
+              for p in bag_parts(out)]
+    return {f: np.concatenate([getattr(a, f) for a in arrays]) for f in FIELDS}
+
+
+def assert_complete(out, steps):
+    """The run stored every step exactly once, and the bag holds exactly the same."""
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['steps'] == steps, summary
+    assert summary['lost_transitions'] == 0 and not any(summary['sim_lost'].values()), summary
+    stored = saved_buffer(out)
+    assert int(stored['storage/inserts']) == steps
+    rows = np.concatenate([stored['storage/obs'], stored['storage/action']], axis=1)
+    assert len(np.unique(rows, axis=0)) == steps, 'a step stored twice'
+    bag = bag_arrays(out)
+    for f in FIELDS:
+        np.testing.assert_array_equal(stored[f'storage/{f}'], bag[f], err_msg=f)
+    return summary
+
+
+def test_replay_stall_during_warmup_loses_nothing(spawn, tmp_path):
+    """Fault 1: SIGSTOP of the replay for 3 s during the random warm-up (when the sim
+    could otherwise run thousands of steps ahead): the sim stops within its credit
+    window, nothing is lost, the run finishes."""
+    out, ns = tmp_path / 'run', '/rpe_stall'
+    proc = spawn(train_cmd(out, ns, 3000, 2500), name='train')
+    replay = child_pid(ns, 'replay')
+    deadline = time.monotonic() + 120
+    while not (out / 'logs' / 'sim.log').exists() or 'Hopper-v5' not in \
+            (out / 'logs' / 'sim.log').read_text():
+        assert time.monotonic() < deadline, proc.log()
+        time.sleep(0.2)
+    time.sleep(1.0)
+    os.kill(replay, signal.SIGSTOP)
+    time.sleep(3.0)
+    os.kill(replay, signal.SIGCONT)
+    assert proc.popen.wait(300) == 0, proc.log()[-3000:]
+    assert_complete(out, 3000)
+
+
+def test_crashed_replay_and_learner_are_restarted_and_the_run_finishes(spawn, tmp_path):
+    """Fault 3: kill -9 of the replay, later of the learner: `train` restarts each; the
+    replay restores its snapshot and the sim resends what it lacks; the learner resumes
+    from its checkpoint; every step is stored once and is in the bag."""
+    out, ns = tmp_path / 'run', '/rpe_crash'
+    proc = spawn(train_cmd(out, ns, 3000, 500, '--snapshot-period', '2',
+                           '--checkpoint-every', '200'), name='train')
+    replay = child_pid(ns, 'replay')
+    snapshot = out / 'checkpoints' / 'replay.npz'
+    deadline = time.monotonic() + 240
+    while not snapshot.exists() or int(saved_buffer(out)['storage/inserts']) < 800:
+        assert time.monotonic() < deadline and proc.alive(), proc.log()[-3000:]
+        time.sleep(0.5)
+    os.kill(replay, signal.SIGKILL)
+    # The restarted replay is another process.
+    deadline = time.monotonic() + 120
+    while child_pid(ns, 'replay') == replay:
+        assert time.monotonic() < deadline, proc.log()[-3000:]
+        time.sleep(0.5)
+    learner_ckpt = out / 'checkpoints' / 'learner' / 'learner.pt'
+    while not learner_ckpt.exists():
+        assert time.monotonic() < deadline and proc.alive(), proc.log()[-3000:]
+        time.sleep(0.5)
+    os.kill(child_pid(ns, 'learner'), signal.SIGKILL)
+    assert proc.popen.wait(400) == 0, proc.log()[-3000:]
+    summary = assert_complete(out, 3000)
+    assert summary['restarts'] == {'replay': 1, 'learner': 1}, summary
+    assert 'restarted' in proc.log() and "'replay'" in proc.log()
+
+
+def test_resume_after_kill_9_of_train(spawn, tmp_path):
+    """kill -9 of `train` itself: its children stop with it (and save), and `--resume`
+    finishes the run with every step stored once."""
+    out, ns = tmp_path / 'run', '/rpe_kill_train'
+    proc = spawn(train_cmd(out, ns, 2500, 400, '--no-record'), name='train')
+    deadline = time.monotonic() + 240
+    while not (out / 'train.csv').exists() or len((out / 'train.csv').read_text().splitlines()) < 2:
+        assert time.monotonic() < deadline and proc.alive(), proc.log()[-3000:]
+        time.sleep(0.5)
+    os.kill(proc.popen.pid, signal.SIGKILL)
+    proc.popen.wait(30)
+    deadline = time.monotonic() + 60
+    while subprocess.run(['pgrep', '-f', f'__ns:={ns}$'], capture_output=True).returncode == 0:
+        assert time.monotonic() < deadline, 'children outlived a killed train'
+        time.sleep(0.5)
+    resumed = spawn(['ros2', 'run', 'rpe_learner_node', 'train', '--resume', str(out),
+                     '--no-record', '--no-progress'], name='resume')
+    assert resumed.popen.wait(300) == 0, resumed.log()[-3000:]
+    stored = saved_buffer(out)
+    assert int(stored['storage/inserts']) == 2500
+    rows = np.concatenate([stored['storage/obs'], stored['storage/action']], axis=1)
+    assert len(np.unique(rows, axis=0)) == 2500
+    config = yaml.safe_load((out / 'config.yaml').read_text())
+    assert config['meta']['namespace'] == ns   # the resumed run keeps its namespace and id
+
+
+def test_two_runs_on_one_domain_train_as_if_alone(spawn, tmp_path):
+    """Fault 2: two runs at once on one ROS domain, each in its own (default) namespace:
+    each does its own updates and writes only its own evaluations."""
+    runs = [tmp_path / 'first', tmp_path / 'second']
+    procs = [spawn(['ros2', 'run', 'rpe_learner_node', 'train', '--algo', 'td3', '--buffer',
+                    'uniform', '--env', 'Hopper-v5', '--steps', '1500', '--start-steps', '500',
+                    '--eval-every', '500', '--eval-episodes', '1', '--seed', str(i),
+                    '--out', str(out), '--no-record', *SMALL], name=f'train{i}')
+             for i, out in enumerate(runs)]
+    for proc in procs:
+        assert proc.popen.wait(400) == 0, proc.log()[-3000:]
+    namespaces = set()
+    for out in runs:
+        summary = json.loads((out / 'summary.json').read_text())
+        namespaces.add(summary['namespace'])
+        # One update per step after the warm-up, within the limiter's error buffer (10)
+        # and what is in flight.
+        assert abs(summary['updates'] - 1000) <= 30, summary
+        steps = [int(line.split(',')[0]) for line in
+                 (out / 'eval.csv').read_text().splitlines()[1:]]
+        assert steps == sorted(set(steps)) and steps[-1] == 1500, steps
+        assert len(steps) <= 4, steps    # (step 0 where evaluated), 500, 1000, 1500
+    assert namespaces == {'/rpe/first', '/rpe/second'}
+
+
+def test_rejected_messages_are_trusted_for_nothing(spawn, tmp_path, ros_context):
+    """Fault 4: raw payloads and bad messages on `transitions` and `priority_updates`:
+    rejected and counted per message (never by a count they claim), never touching any
+    sim's receipts; absurd values and other runs' messages are rejected; training goes on
+    and loses nothing."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.serialization import serialize_message
+    from rpe_core import wire
+    from rpe_core.replay.api import TransitionBatch
+    from rpe_interfaces.msg import FlowControl, PriorityUpdate, ReplayStats, Transitions
+
+    out, ns = tmp_path / 'run', '/rpe_fuzz'
+    proc = spawn(train_cmd(out, ns, 2500, 500), name='train')
+    node = rclpy.create_node('fuzzer', namespace=ns, context=ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    latest = {}
+    node.create_subscription(ReplayStats, 'replay/stats',
+                             lambda m: latest.__setitem__('stats', m), 10)
+    node.create_subscription(FlowControl, 'replay/flow',
+                             lambda m: latest.__setitem__('flow', m), 1)
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    def on_diagnostics(msg):
+        for status in msg.status:
+            if status.hardware_id == f'{ns}/replay':
+                latest['diagnostics'] = {v.key: v.value for v in status.values}
+    node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 10)
+    raw = node.create_publisher(Transitions, 'transitions', 1000)
+    prio = node.create_publisher(PriorityUpdate, 'priority_updates', 1000)
+
+    def spin_until(pred, timeout, what):
+        deadline = time.monotonic() + timeout
+        while not pred():
+            assert time.monotonic() < deadline and proc.alive(), f'{what}; {proc.log()[-2000:]}'
+            executor.spin_once(timeout_sec=0.05)
+
+    spin_until(lambda: 'stats' in latest and latest['stats'].inserts > 0, 180, 'inserts')
+    sim_id = f'{ns}/sim'
+    config = yaml.safe_load((out / 'config.yaml').read_text())
+    run_id = config['meta']['run_id']
+
+    def message(reward=0.0, count=1, run=run_id, epoch=1):
+        batch = TransitionBatch(np.zeros((count, HOPPER_OBS), np.float32),
+                                np.zeros((count, HOPPER_ACT), np.float32),
+                                np.full(count, reward, np.float32),
+                                np.zeros((count, HOPPER_OBS), np.float32),
+                                np.zeros(count, np.float32), np.zeros(count, np.float32))
+        return wire.fill_transitions(Transitions(), batch, env_id='Hopper-v5', sim_id=sim_id,
+                                     policy_version=0, episode_id=[0] * count,
+                                     step_index=[0] * count, run_id=run, seq=10**9,
+                                     sim_epoch=epoch)
+
+    rng = np.random.default_rng(0)
+    good = serialize_message(message())
+    payloads = []
+    for i in range(200):
+        kind = i % 4
+        if kind == 0:
+            payloads.append(rng.bytes(int(rng.integers(4, 400))))
+        elif kind == 1:
+            b = bytearray(good)
+            b[int(rng.integers(4, len(b)))] ^= 1 << int(rng.integers(0, 8))
+            payloads.append(bytes(b))
+        elif kind == 2:
+            payloads.append(good[:int(rng.integers(4, len(good) - 1))])
+        else:   # a huge length prefix where the sim_id string starts
+            b = bytearray(good)
+            b[20:24] = (2**31).to_bytes(4, 'little')
+            payloads.append(bytes(b))
+    bad = [message()]
+    bad[0].count = 4_000_000_000        # claims 4e9 steps, carries 1
+    absurd = message(reward=1e30)       # structurally valid, absurd value
+    foreign = message(run='another-run', epoch=7)   # valid, of another run
+
+    spin_until(lambda: raw.get_subscription_count() >= 2, 60, 'subscribers')
+    before = latest['stats']
+    receipts_before = dict(zip(latest['flow'].sim_ids, latest['flow'].sim_inserts))
+    for data in payloads:
+        raw.publish(data)
+    for msg in bad + [absurd]:
+        raw.publish(msg)
+    raw.publish(foreign)
+    for _ in range(50):
+        prio.publish(rng.bytes(int(rng.integers(4, 200))))
+
+    def counted():
+        s = latest.get('stats')
+        return s is not None and s.foreign_messages >= 1 and \
+            s.rejected_transitions - before.rejected_transitions >= len(bad) + 1
+    spin_until(counted, 60, 'the rejections to be counted')
+    stats = latest['stats']
+    # Counted per message: no claimed count is ever added.
+    rejected = stats.rejected_transitions - before.rejected_transitions
+    assert len(bad) + 1 <= rejected <= len(payloads) + len(bad) + 2, rejected
+    assert stats.rejected_transitions < 10_000
+    spin_until(lambda: 'rejected[transitions:out_of_bounds]' in latest.get('diagnostics', {}),
+               30, 'the absurd value to be rejected as out of bounds')
+    assert int(latest['diagnostics']['rejected[transitions:other_run]']) >= 1
+    # The real sim's receipts moved only by its own steps.
+    flow = latest['flow']
+    receipts = dict(zip(flow.sim_ids, flow.sim_inserts))
+    assert receipts.get(sim_id, 0) >= receipts_before.get(sim_id, 0)
+    assert receipts[sim_id] <= 2500
+    assert 'bad_sim' not in receipts and not any(k != sim_id for k in receipts), receipts
+    assert proc.popen.wait(400) == 0, proc.log()[-3000:]
+    executor.shutdown()
+    node.destroy_node()
+    summary = assert_complete(out, 2500)
+    assert summary['steps'] == 2500
+    stored = saved_buffer(out)
+    assert np.abs(stored['storage/reward']).max() < 1e6
+
+
+def test_existing_bag_is_refused_before_any_child_starts(tmp_path):
+    """Fault 5: a bag path that exists: one line, exit 2, nothing started or written."""
+    bag, out = tmp_path / 'bag', tmp_path / 'run'
+    bag.mkdir()
+    (bag / 'metadata.yaml').write_text('rosbag2_bagfile_information: {}\n')
+    result = subprocess.run(train_cmd(out, '/rpe_bag', 1000, 100, '--bag', str(bag)),
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2, result.stderr
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and 'exists already' in lines[0] and str(bag) in lines[0], lines
+    assert 'Traceback' not in result.stderr
+    assert not out.exists(), 'a half-written run directory was left behind'
+    # The default bag lives in the run directory, so a fresh --out never collides.
+    help_text = subprocess.run(['ros2', 'run', 'rpe_learner_node', 'train', '--help'],
+                               capture_output=True, text=True, timeout=60).stdout
+    assert re.search(r'OUT/bag', help_text)
