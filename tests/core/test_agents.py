@@ -218,7 +218,8 @@ def test_no_bb_broadcasting():
 
 # ---------------------------------------------------------------- xi calibration
 def test_xi_calibration_hand_case():
-    agent = TD3Agent(OBS, ACT, FakeStrategy('rpe', **FLAGS['rpe']), AgentConfig(**SMALL), seed=0)
+    agent = TD3Agent(OBS, ACT, FakeStrategy('rpe', **FLAGS['rpe']),
+                     AgentConfig(**SMALL, xi_mode='calibrate'), seed=0)
     td = np.array([[1.0, 3.0], [1.0, 3.0]], np.float32)          # mean td^2 = 5
     reward_err = np.array([[1.0, -1.0], [1.0, -1.0]], np.float32)  # mean err^2 = 1
     state_err = np.array([[0.5, 0.5], [0.5, 0.5]], np.float32)     # mean = 0.5
@@ -230,7 +231,7 @@ def test_xi_calibration_hand_case():
 @pytest.mark.parametrize('algo', ['td3', 'sac'])
 def test_xi_calibrated_once_after_first_update(algo):
     strat = FakeStrategy('rpe', **FLAGS['rpe'])
-    agent = AGENTS[algo](OBS, ACT, strat, AgentConfig(**SMALL), seed=0)
+    agent = AGENTS[algo](OBS, ACT, strat, AgentConfig(**SMALL, xi_mode='calibrate'), seed=0)
     rng = np.random.default_rng(0)
     first = agent.update(make_batch(rng))
     assert first.stats['critic_loss'] > 0
@@ -241,8 +242,7 @@ def test_xi_calibrated_once_after_first_update(algo):
     assert agent.xi == pytest.approx(xi_expected, rel=1e-5)
     agent.update(make_batch(rng))
     assert agent.xi == pytest.approx(xi_expected, rel=1e-5)     # fixed afterwards
-    if hasattr(CriticErrors, '__dataclass_fields__') and 'xi' in CriticErrors.__dataclass_fields__:
-        assert strat.errors[1].xi == pytest.approx(xi_expected, rel=1e-5)
+    assert strat.errors[1].xi == pytest.approx(xi_expected, rel=1e-5)
 
 
 def test_xi_fixed_mode_never_changes():
@@ -382,6 +382,8 @@ def test_train_config_round_trip(tmp_path):
     ({'agent': {'log_std_min': 3.0}}, 'log_std_min'),
     ({'steps': 0}, 'steps must be'),
     ({'agent': {'device': 'tpu'}}, 'device'),
+    ({'preset': 'mine'}, 'preset must be one of'),
+    ({'buffer': 'entropy_rpe', 'algo': 'td3'}, 'stochastic policy'),
 ])
 def test_config_validation(d, message):
     with pytest.raises(ValueError, match=message):
@@ -390,7 +392,8 @@ def test_config_validation(d, message):
 
 # ---------------------------------------------------------------- with the real strategies
 @pytest.mark.parametrize('algo', ['td3', 'sac'])
-@pytest.mark.parametrize('name', ['uniform', 'per', 'lap', 'la3p', 'maper', 'rpe'])
+@pytest.mark.parametrize('name', ['uniform', 'per', 'lap', 'la3p', 'maper', 'rpe', 'signed_rpe',
+                                  'entropy_rpe'])
 def test_real_strategies_end_to_end(algo, name):
     buffer_mod = pytest.importorskip('rpe_core.replay.buffer')
     buf = buffer_mod.ReplayBuffer(500, OBS, ACT, name)
@@ -402,7 +405,7 @@ def test_real_strategies_end_to_end(algo, name):
             rng.standard_normal((n, OBS)).astype(np.float32),
             np.zeros(n, np.float32), np.zeros(n, np.float32))
     agent = AGENTS[algo](OBS, ACT, buf.strategy, AgentConfig(**SMALL), seed=0)
-    assert agent.critic.model_heads == (name in ('maper', 'rpe'))
+    assert agent.critic.model_heads == (name in ('maper', 'rpe', 'signed_rpe', 'entropy_rpe'))
     for _ in range(3):
         batch = buf.sample(B, rng)
         res = agent.update(batch)

@@ -38,8 +38,8 @@ def _rows(path, drop=TIMING_COLUMNS):
 _RUNS = {}   # (algo, buffer) -> run dir of the combination test (reused below)
 
 
-@pytest.mark.parametrize('buf', BUFFERS)
-@pytest.mark.parametrize('algo', ALGORITHMS)
+@pytest.mark.parametrize('algo, buf', [(a, b) for b in BUFFERS for a in ALGORITHMS
+                                       if not (b == 'entropy_rpe' and a == 'td3')])
 def test_every_combination_trains_and_writes_its_files(tmp_path, algo, buf):
     cfg = _cfg(algo, buf)
     out = tmp_path / 'run'

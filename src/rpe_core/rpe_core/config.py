@@ -5,7 +5,17 @@ Every default carries its source in the comment beside it:
   [TD3]     Fujimoto et al. 2018 and the authors' TD3 code
   [SAC]     Haarnoja et al. 2018 ("SAC: algorithms and applications", automatic entropy)
   [ref]     the RPE-PER authors' reference code (UoA-CARES/RPE-PER)
+  [MaPER]   the MaPER authors' code (Oh et al. 2022)
   [choice]  our choice where the sources disagree or are silent (reason given)
+
+The rule for defaults: where the paper states a formula or value, the paper's; where it
+is silent, the reference code's; every departure is a named option. ``preset: reference``
+(``rpe-train --preset reference``) switches every reference-code behaviour at once (the
+table ``PRESET_CHOICES``: xi calibration, RPE priority form, beta schedule, insert priority,
+MaPER's beta, SAC's alpha). The preset fills the keys a config leaves at the paper's value
+(replay options it leaves out); a key set to any other value keeps it. ``sources()``
+maps every effective choice to its value and source; rpe-train writes it into config.yaml
+next to the values (``from_dict`` ignores that derived ``sources`` key when reading back).
 
 ``TrainConfig.to_dict()`` / ``from_dict()`` round-trip through plain dicts (and YAML via
 ``yaml.safe_dump`` / ``yaml.safe_load``); unknown keys are rejected with a clear error.
@@ -18,8 +28,44 @@ from dataclasses import dataclass, field
 from typing import Any
 
 ALGORITHMS = ('td3', 'sac')
-BUFFERS = ('uniform', 'per', 'lap', 'la3p', 'maper', 'rpe')
+BUFFERS = ('uniform', 'per', 'lap', 'la3p', 'maper', 'rpe', 'signed_rpe', 'entropy_rpe')
 XI_MODES = ('calibrate', 'fixed')
+PRESETS = ('paper', 'reference')
+RPE_BUFFERS = ('rpe', 'signed_rpe', 'entropy_rpe')      # RPE-PER and its two variants
+MODEL_HEAD_BUFFERS = ('maper',) + RPE_BUFFERS           # critics with reward/state heads
+STOCHASTIC_POLICY_BUFFERS = ('entropy_rpe',)            # need log pi(a|s): SAC only
+
+# Every behaviour in which the reference code departs from the paper:
+# key -> (buffers it applies to (None: all), algorithms (None: both),
+#         (paper value, source), (reference value, source)).
+PRESET_CHOICES = {
+    'agent.xi_mode': (MODEL_HEAD_BUFFERS, None,
+                      ('fixed', '[paper] eq. 12: xi1, xi2, xi3 are fixed hyperparameters '
+                                '(their values, agent.xi, are the reference code\'s initial 1.0)'),
+                      ('calibrate', '[ref] xi2, xi3 set once after the first update to '
+                                    'mean(TD^2)/mean(error) and fixed (rpe_per_td3.py)')),
+    'replay.priority_form': (('rpe', 'entropy_rpe'), None,
+                             ('paper', '[paper] eq. 13-14: p = (RPE + eps)^alpha'),
+                             ('reference', '[ref] p = max(max_k 0.5 (R_k - r)^2, 1)^alpha')),
+    'replay.beta_schedule': (RPE_BUFFERS, None,
+                             ('constant', '[paper] section Experiments: beta set to 0.4'),
+                             ('reference', '[ref] beta0 + 2e-7 per sample call, capped at 1 '
+                                           '(PrioritizedReplayBuffer.sample)')),
+    'replay.score_on_insert': (RPE_BUFFERS, None,
+                               (True, '[paper] Algorithm 1: RPE of a transition computed '
+                                      'when it is stored'),
+                               (False, '[ref] new transitions get the running max priority '
+                                       '(PrioritizedReplayBuffer.add)')),
+    'replay.beta0': (('maper',), None,
+                     (0.4, '[paper] section Experiments: beta 0.4 "as described in" MaPER'),
+                     (1.0, '[MaPER] the MaPER authors\' code: beta 1.0')),
+    'agent.alpha_init': (None, ('sac',),
+                         (1.0, '[paper][SAC] SAC as in Haarnoja et al.: log alpha starts at 0'),
+                         (0.01, '[ref] init_temperature 0.01 (rpe_per_sac.py)')),
+    'agent.alpha_lr': (None, ('sac',),
+                       (3e-4, '[paper][SAC] Adam lr 3e-4, the networks\' lr'),
+                       (1e-3, '[ref] log_alpha Adam lr 1e-3 (rpe_per_sac.py)')),
+}
 
 
 def _check(condition: bool, message: str) -> None:
@@ -56,17 +102,18 @@ class AgentConfig:
     # --- SAC -------------------------------------------------------------------------
     autotune_alpha: bool = True           # [paper][SAC] automatic entropy tuning
     target_entropy: float | None = None   # [paper][SAC] None = -|A| (minus the action dimension)
-    alpha_init: float = 1.0               # [SAC] log_alpha starts at 0 (softlearning, CleanRL)
-    alpha_lr: float = 3e-4                # [SAC] Adam lr of log_alpha (same as the networks)
+    alpha_init: float = 1.0               # [paper][SAC] log_alpha starts at 0 (ref: 0.01)
+    alpha_lr: float = 3e-4                # [paper][SAC] Adam lr of log_alpha (ref: 1e-3)
     log_std_min: float = -20.0            # [paper][SAC] log-std clamped to [-20, 2]
     log_std_max: float = 2.0              # [paper][SAC]
 
     # --- EMCN / MaCN critics with model heads -----------------------------------------
-    # 'calibrate' [ref]: xi1 = 1 and the first update uses ``xi``; right after it xi2, xi3 are
-    # set once to mean(TD^2)/mean(reward err) and mean(TD^2)/mean(state err) and then fixed.
-    # 'fixed' [paper]: ``xi`` is used as given (the paper notes a larger xi2 helps).
-    xi_mode: str = 'calibrate'
-    xi: tuple[float, float, float] = (1.0, 1.0, 1.0)  # [ref] initial scales 1.0
+    # 'fixed' [paper] (eq. 12: fixed hyperparameters): ``xi`` is used as given (the paper
+    # notes a larger xi2 helps). 'calibrate' [ref]: the first update uses ``xi``; right after
+    # it xi2, xi3 are set once to xi1 mean(TD^2)/mean(reward err) and xi1 mean(TD^2)/mean(state
+    # err) and then fixed.
+    xi_mode: str = 'fixed'
+    xi: tuple[float, float, float] = (1.0, 1.0, 1.0)  # [ref] initial scales 1.0 (paper: silent)
 
     # --- runtime -----------------------------------------------------------------------
     device: str = 'cpu'                   # 'cpu', 'cuda', 'cuda:N' or 'auto' (cuda if available)
@@ -149,7 +196,8 @@ class TrainConfig:
     """One training run: algorithm, replay strategy, environment, schedule, agent."""
 
     algo: str = 'td3'                     # 'td3' | 'sac'
-    buffer: str = 'rpe'                   # uniform | per | lap | la3p | maper | rpe
+    buffer: str = 'rpe'                   # one of BUFFERS
+    preset: str = 'paper'                 # paper | reference: see PRESET_CHOICES
     env: str = 'Hopper-v5'                # [paper] used gym -v4; gymnasium -v5 is its successor
     steps: int = 1_000_000                # [paper] 1M environment steps
     seed: int = 0
@@ -164,7 +212,8 @@ class TrainConfig:
     updates_per_step: int = 1             # [paper] one gradient update per env step
     checkpoint_every: int = 100_000       # [choice] env steps between checkpoints (0 = never)
     # Options for ``make_strategy(buffer, capacity, **replay)``: alpha, beta0,
-    # beta_schedule, priority_form, eps, ... (defaults live in the strategies).
+    # beta_schedule, priority_form, eps, ... (defaults live in the strategies; the
+    # reference preset adds its values here).
     replay: dict = field(default_factory=dict)
     agent: AgentConfig = field(default_factory=AgentConfig)
 
@@ -172,10 +221,15 @@ class TrainConfig:
         if isinstance(self.agent, dict):
             self.agent = AgentConfig.from_dict(self.agent)
         self.validate()
+        self.apply_preset()
 
     def validate(self) -> None:
         _check(self.algo in ALGORITHMS, f'algo must be one of {ALGORITHMS}, got {self.algo!r}')
         _check(self.buffer in BUFFERS, f'buffer must be one of {BUFFERS}, got {self.buffer!r}')
+        _check(self.preset in PRESETS, f'preset must be one of {PRESETS}, got {self.preset!r}')
+        _check(self.buffer not in STOCHASTIC_POLICY_BUFFERS or self.algo == 'sac',
+               f'buffer {self.buffer!r} prioritises by the policy\'s entropy and needs a '
+               f'stochastic policy: use algo sac, not {self.algo!r}')
         _check(isinstance(self.env, str) and self.env != '',
                f'env must be a non-empty string, got {self.env!r}')
         for name in ('steps', 'buffer_size', 'updates_per_step', 'eval_every', 'eval_episodes'):
@@ -190,6 +244,72 @@ class TrainConfig:
                f'agent must be an AgentConfig, got {type(self.agent).__name__}')
         self.agent.validate()
 
+    # ---- presets and sources ------------------------------------------------------------
+    def _choices(self):
+        """(key, paper, reference) of the PRESET_CHOICES that apply to algo and buffer."""
+        for key, (buffers, algos, paper, reference) in PRESET_CHOICES.items():
+            if (buffers is None or self.buffer in buffers) and (algos is None or self.algo in algos):
+                yield key, paper, reference
+
+    def _get(self, key: str):
+        where, name = key.split('.', 1)
+        if where == 'agent':
+            return getattr(self.agent, name)
+        return self.replay.get(name)
+
+    def apply_preset(self) -> None:
+        """``reference``: set each reference-code choice the config leaves at the paper's
+        value (or, for replay options, leaves out). ``paper`` is the defaults: no change."""
+        if self.preset != 'reference':
+            return
+        agent_changes, replay = {}, dict(self.replay)   # copies: the caller's stay as given
+        for key, (paper_value, _), (ref_value, _) in self._choices():
+            current = self._get(key)
+            if current is None or current == paper_value:
+                where, name = key.split('.', 1)
+                if where == 'agent':
+                    agent_changes[name] = ref_value
+                else:
+                    replay[name] = ref_value
+        self.replay = replay
+        self.agent = dataclasses.replace(self.agent, **agent_changes)
+
+    def sources(self) -> dict:
+        """Every effective choice: {key: {'value': v, 'source': s}}, for config.yaml.
+
+        The preset-controlled keys, every agent and schedule field, and the effective
+        options of the replay strategy (read from a strategy built with them)."""
+        from .replay.strategies import make_strategy, option_sources
+        out = {}
+        for key, (paper_value, paper_src), (ref_value, ref_src) in self._choices():
+            out[key] = None   # keep the preset keys first
+        for f in dataclasses.fields(AgentConfig):
+            key = f'agent.{f.name}'
+            v = getattr(self.agent, f.name)
+            default = f.default
+            out[key] = {'value': list(v) if isinstance(v, tuple) else v,
+                        'source': _FIELD_SOURCES.get(key, '[choice]') if v == default
+                        else '[set] in this configuration'}
+        for name in ('env', 'steps', 'start_steps', 'eval_every', 'eval_episodes',
+                     'buffer_size', 'updates_per_step'):
+            v = getattr(self, name)
+            default = TrainConfig.__dataclass_fields__[name].default
+            out[name] = {'value': v, 'source': _FIELD_SOURCES.get(name, '[choice]')
+                         if v == default else '[set] in this configuration'}
+        strategy = make_strategy(self.buffer, 2, **dict(self.replay))
+        for name, (value, src) in option_sources(strategy).items():
+            key = f'replay.{name}'
+            out[key] = {'value': value, 'source': src if name not in self.replay
+                        else '[set] in this configuration'}
+        for key, (paper_value, paper_src), (ref_value, ref_src) in self._choices():
+            where, name = key.split('.', 1)
+            v = getattr(self.agent, name) if where == 'agent' else getattr(strategy, name)
+            src = paper_src if v == paper_value else ref_src if v == ref_value \
+                else '[set] in this configuration'
+            out[key] = {'value': v, 'source': src + (f' (preset {self.preset})'
+                                                     if not src.startswith('[set]') else '')}
+        return out
+
     def to_dict(self) -> dict:
         d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
         d['replay'] = dict(self.replay)
@@ -198,6 +318,7 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> 'TrainConfig':
+        d = {k: v for k, v in d.items() if k != 'sources'} if isinstance(d, dict) else d
         _reject_unknown(cls, d, 'train config')
         d = dict(d)
         if 'agent' in d:
@@ -217,3 +338,34 @@ class TrainConfig:
         import yaml
         with open(path, 'w', encoding='utf-8') as f:
             yaml.safe_dump(self.to_dict(), f, sort_keys=False)
+
+
+# Sources of the defaults that the presets do not switch (config.yaml's ``sources``).
+_FIELD_SOURCES = {
+    'agent.batch_size': '[paper] mini-batch of 256',
+    'agent.actor_lr': '[paper] Adam, actor lr 3e-4',
+    'agent.critic_lr': '[paper] Adam, critic lr 3e-4',
+    'agent.hidden': '[paper] two hidden layers of 256',
+    'agent.gamma': '[paper][TD3] discount 0.99',
+    'agent.tau': '[paper][TD3] Polyak rate 0.005',
+    'agent.policy_noise': '[paper][TD3] target policy smoothing std 0.2',
+    'agent.noise_clip': '[paper][TD3] smoothing noise clipped to +-0.5',
+    'agent.policy_delay': '[paper][TD3] actor and targets every 2 critic updates',
+    'agent.exploration_noise': '[paper][TD3] N(0, 0.1) exploration',
+    'agent.autotune_alpha': '[paper][SAC] automatic entropy tuning',
+    'agent.target_entropy': '[paper][SAC] null = -|A|',
+    'agent.log_std_min': '[paper][SAC] log-std clamped to [-20, 2]',
+    'agent.log_std_max': '[paper][SAC] log-std clamped to [-20, 2]',
+    'agent.xi_mode': '[paper] eq. 12: fixed hyperparameters',
+    'agent.xi': "[ref] initial scales 1.0 (the paper gives no values)",
+    'agent.alpha_init': '[paper][SAC] log alpha starts at 0',
+    'agent.alpha_lr': '[paper][SAC] Adam lr 3e-4',
+    'agent.device': '[choice] cpu',
+    'env': '[choice] gymnasium -v5 (the paper used gym -v4; both are supported)',
+    'steps': '[paper] 1M environment steps',
+    'start_steps': '[choice] 10,000 random warm-up steps for every method (ref 1,000, TD3 25,000)',
+    'eval_every': '[paper] every 10,000 steps',
+    'eval_episodes': '[paper] 10 deterministic episodes',
+    'buffer_size': '[paper][TD3] 1M transitions',
+    'updates_per_step': '[paper] one gradient update per environment step',
+}

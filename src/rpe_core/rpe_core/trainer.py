@@ -52,7 +52,7 @@ import yaml
 
 from . import __version__
 from .checkpoint import load_checkpoint, save_checkpoint, set_torch_rng_state
-from .config import ALGORITHMS, BUFFERS, TrainConfig
+from .config import ALGORITHMS, BUFFERS, PRESETS, TrainConfig
 from .envs import (EVAL_SEED_OFFSET, env_spec, evaluate, get_env_rng_state, make_env,
                    set_env_rng_state)
 from .run_dir import RunDir, read_config
@@ -212,6 +212,7 @@ class Trainer:
             'learning_starts': 'after storing transition t >= start_steps with '
                                'buffer.size >= agent.batch_size',
         }
+        d['sources'] = self.config.sources()    # every effective choice and its source
         return d
 
     def _save_checkpoint(self, at_boundary: bool) -> None:
@@ -336,6 +337,10 @@ class Trainer:
         act_dim = self.spec.act_dim
         start_steps, bs, ups = c.start_steps, self.batch_size, c.updates_per_step
         score_on_insert = bool(getattr(self.strategy, 'score_on_insert', False))
+        # entropy_rpe: store the behaviour log pi(a|s) (uniform warm-up: -|A| log 2)
+        needs_log_prob = bool(getattr(self.strategy, 'needs_log_prob', False))
+        warmup_log_prob = -act_dim * math.log(2.0)
+        log_prob = None
         eval_every, ckpt_every = c.eval_every, c.checkpoint_every
         bar = self._bar()
         self._bar_postfix(bar)
@@ -355,12 +360,15 @@ class Trainer:
                 t = self.t
                 if t < start_steps:
                     action = rng.uniform(-1.0, 1.0, size=act_dim).astype(np.float32)
+                    log_prob = warmup_log_prob if needs_log_prob else None
+                elif needs_log_prob:
+                    action, log_prob = agent.act(obs, explore=True, rng=rng, with_log_prob=True)
                 else:
                     action = agent.act(obs, explore=True, rng=rng)
                 next_obs, reward, terminated, truncated, _ = env.step(action)
                 next_obs = np.asarray(next_obs, dtype=np.float32)
                 idx = buffer.add(obs, action, float(reward), next_obs, bool(terminated),
-                                 bool(truncated))
+                                 bool(truncated), log_prob=log_prob)
                 if score_on_insert and t >= start_steps:
                     # RPE-PER's Algorithm 1: score the new transition with the current
                     # reward head instead of giving it the running max priority.
@@ -485,6 +493,8 @@ def build_parser() -> argparse.ArgumentParser:
                     'task; writes config.yaml, eval.csv, train.csv, checkpoints/ into --out.')
     ap.add_argument('--algo', choices=ALGORITHMS)
     ap.add_argument('--buffer', choices=BUFFERS)
+    ap.add_argument('--preset', choices=PRESETS, help='paper (default): the paper\'s stated '
+                    'choices; reference: the authors\' code\'s (see config.PRESET_CHOICES)')
     ap.add_argument('--env', help='Gymnasium id with a Box action space, e.g. Hopper-v5')
     ap.add_argument('--steps', type=int, help='environment steps (paper: 1,000,000)')
     ap.add_argument('--seed', type=int)
@@ -509,7 +519,7 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-_FLAG_KEYS = {'algo': 'algo', 'buffer': 'buffer', 'env': 'env', 'steps': 'steps', 'seed': 'seed',
+_FLAG_KEYS = {'algo': 'algo', 'buffer': 'buffer', 'preset': 'preset', 'env': 'env', 'steps': 'steps', 'seed': 'seed',
               'eval_every': 'eval_every', 'eval_episodes': 'eval_episodes',
               'start_steps': 'start_steps', 'buffer_size': 'buffer_size',
               'updates_per_step': 'updates_per_step', 'checkpoint_every': 'checkpoint_every',
