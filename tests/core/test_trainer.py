@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from rpe_core import checkpoint as ckpt_mod
-from rpe_core.config import ALGORITHMS, BUFFERS, AgentConfig, TrainConfig
+from rpe_core.config import ALGORITHMS, BUFFERS, MODEL_HEAD_BUFFERS, AgentConfig, TrainConfig
 from rpe_core.envs import evaluate
 from rpe_core.run_dir import TIMING_COLUMNS
 from rpe_core.trainer import config_from_run_dir, main, make_components, train
@@ -60,7 +60,7 @@ def test_every_combination_trains_and_writes_its_files(tmp_path, algo, buf):
     assert math.isfinite(float(tr[0]['critic_loss'])) and math.isfinite(float(tr[0]['q_mean']))
     assert math.isfinite(float(tr[0]['actor_loss']))
     assert float(tr[0]['steps_per_s']) > 0 and int(tr[0]['buffer_size']) == 600
-    model_heads = buf in ('rpe', 'maper')
+    model_heads = buf in MODEL_HEAD_BUFFERS
     assert (tr[0]['rpe_mean'] != '') == model_heads
     assert float(tr[0]['priority_max']) >= float(tr[0]['priority_mean']) > 0
     # config.yaml is the fully resolved config and round-trips
