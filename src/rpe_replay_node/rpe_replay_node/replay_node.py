@@ -302,7 +302,7 @@ class ReplayNode(Node):
             self._reject(getattr(exc, 'reason', 'invalid'), str(exc), 'priorities')
             return
         valid = ((indices >= 0) & (indices < self.buffer.size) & np.isfinite(priorities)
-                 & (priorities >= 0))
+                 & ((priorities >= 0) | self.buffer.strategy.signed_priorities))  # signed_rpe
         if not valid.all():
             self._reject('bad_values', f'{int((~valid).sum())} of {indices.size} entries '
                          'out of range or not finite', 'priorities')
