@@ -62,6 +62,9 @@ def test_reference_preset_keeps_explicit_choices_and_round_trips():
                       replay={'beta_schedule': 'linear'}, agent=AgentConfig(alpha_init=0.2))
     assert cfg.replay['beta_schedule'] == 'linear' and cfg.agent.alpha_init == 0.2
     assert cfg.replay['priority_form'] == 'reference' and cfg.agent.alpha_lr == 1e-3
+    # a replay option set to the paper's value is a choice too
+    kept = TrainConfig(buffer='rpe', preset='reference', replay={'score_on_insert': True})
+    assert kept.replay['score_on_insert'] is True and kept.replay['beta_schedule'] == 'reference'
     d = cfg.to_dict()
     d['sources'] = cfg.sources()                  # what config.yaml holds
     back = TrainConfig.from_dict(yaml.safe_load(yaml.safe_dump(d)))

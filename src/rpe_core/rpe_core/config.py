@@ -12,8 +12,8 @@ The rule for defaults: where the paper states a formula or value, the paper's; w
 is silent, the reference code's; every departure is a named option. ``preset: reference``
 (``rpe-train --preset reference``) switches every reference-code behaviour at once (the
 table ``PRESET_CHOICES``: xi calibration, RPE priority form, beta schedule, insert priority,
-MaPER's beta, SAC's alpha). The preset fills the keys a config leaves at the paper's value
-(replay options it leaves out); a key set to any other value keeps it. ``sources()``
+MaPER's beta, SAC's alpha). The preset fills the keys a config leaves open: replay options
+it leaves out, agent fields at their (paper) default; any other value is kept. ``sources()``
 maps every effective choice to its value and source; rpe-train writes it into config.yaml
 next to the values (``from_dict`` ignores that derived ``sources`` key when reading back).
 
@@ -251,26 +251,19 @@ class TrainConfig:
             if (buffers is None or self.buffer in buffers) and (algos is None or self.algo in algos):
                 yield key, paper, reference
 
-    def _get(self, key: str):
-        where, name = key.split('.', 1)
-        if where == 'agent':
-            return getattr(self.agent, name)
-        return self.replay.get(name)
-
     def apply_preset(self) -> None:
-        """``reference``: set each reference-code choice the config leaves at the paper's
-        value (or, for replay options, leaves out). ``paper`` is the defaults: no change."""
+        """``reference``: set each reference-code choice the config leaves open: an agent
+        field at the paper's value (its default), a replay option left out. ``paper`` is
+        the defaults: no change."""
         if self.preset != 'reference':
             return
         agent_changes, replay = {}, dict(self.replay)   # copies: the caller's stay as given
         for key, (paper_value, _), (ref_value, _) in self._choices():
-            current = self._get(key)
-            if current is None or current == paper_value:
-                where, name = key.split('.', 1)
-                if where == 'agent':
-                    agent_changes[name] = ref_value
-                else:
-                    replay[name] = ref_value
+            where, name = key.split('.', 1)
+            if where == 'agent' and getattr(self.agent, name) == paper_value:
+                agent_changes[name] = ref_value
+            elif where == 'replay' and name not in replay:
+                replay[name] = ref_value
         self.replay = replay
         self.agent = dataclasses.replace(self.agent, **agent_changes)
 
