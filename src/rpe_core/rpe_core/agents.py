@@ -35,9 +35,10 @@ from .policy import PolicyParameters, actor_to_parameters
 from .replay.api import CriticErrors, ReplayStrategy, SampledBatch
 
 
-
 def _mean_stats(steps: list[dict]) -> dict:
     """Per key, the mean over the steps of one update that report it (NaN-aware)."""
+    if len(steps) == 1:
+        return dict(steps[0])
     keys = dict.fromkeys(k for s in steps for k in s)
     out = {}
     for k in keys:
