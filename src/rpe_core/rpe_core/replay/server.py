@@ -214,8 +214,9 @@ class ReplayServer:
         negative or not finite). Stale entries are counted in ``counters``."""
         if self.buffer is None:
             return int(indices.size)
+        signed = self.buffer.strategy.signed_priorities   # signed_rpe: priorities < 0 too
         valid = ((indices >= 0) & (indices < self.buffer.size) & np.isfinite(priorities)
-                 & (priorities >= 0))
+                 & ((priorities >= 0) | signed))
         _, stale = self.buffer.update_priorities(indices[valid], priorities[valid], generation)
         self.counters.stale_updates += stale
         return int((~valid).sum())
