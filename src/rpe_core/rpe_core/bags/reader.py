@@ -5,8 +5,10 @@ framing against the file size, and mcap's ``StreamReader`` parses the record. It
 no summary, so a truncated file yields every complete chunk before the cut; a record or
 chunk that fails to parse, decompress or match its CRC is skipped and counted, and the
 walk goes on with the next record. The data-section CRC is checked when the file has one.
-Message payloads are kept in one numpy buffer (offsets per message) so that the CDR
-decoder can read them vectorised.
+Inside a chunk, schemas and channels are parsed by mcap too; messages by a short loop
+that only records each payload's offset, and the payloads stay in one numpy buffer so that
+the CDR decoder reads them vectorised (mcap's ``breakup_chunk`` builds one Message object
+per message: 3-4x slower on a bag of K=1 messages).
 
 ``read_summary`` returns the summary section of a complete file (no chunk is read).
 """
