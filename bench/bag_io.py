@@ -113,7 +113,7 @@ def decode_numpy(scans, od: int, ad: int) -> dict:
                                ('reward', k, np.float32), ('next_obs', k * od, np.float32),
                                ('terminated', k, np.uint8), ('truncated', k, np.uint8)):
             parts[name].append(gather_elems(s.buf, base + f[name][0][g], n, dtype).reshape(-1))
-    return {name: np.concatenate(v) for name, v in parts.items()}
+    return {name: v[0] if len(v) == 1 else np.concatenate(v) for name, v in parts.items()}
 
 
 def decode_rosbags(scans) -> dict:

@@ -16,12 +16,24 @@ def gather_u32(buf, pos):
             | (b[pos + 2].astype(np.int64) << 16) | (b[pos + 3].astype(np.int64) << 24))
 
 
+ROW_COPY_MIN = 64   # elements per row from which one slice copy per row beats an index
+
+
 def gather_elems(buf: np.ndarray, pos: np.ndarray, n: int, dtype) -> np.ndarray:
-    """Rows of ``n`` little-endian ``dtype`` elements starting at byte offsets ``pos``."""
+    """Rows of ``n`` little-endian ``dtype`` elements starting at byte offsets ``pos``.
+
+    Short rows (K=1 messages): one fancy-index gather per alignment residue. Long rows
+    (K*obs_dim floats): one slice copy per row, which needs no (rows x n) index array."""
     dtype = np.dtype(dtype).newbyteorder('<')
     size = dtype.itemsize
     out = np.empty((pos.size, n), dtype=dtype)
     if pos.size == 0 or n == 0:
+        return out
+    if n >= ROW_COPY_MIN:
+        nbytes = n * size
+        rows = out.view(np.uint8).reshape(pos.size, nbytes)
+        for i, p in enumerate(pos.tolist()):
+            rows[i] = buf[p:p + nbytes]
         return out
     ar = np.arange(n, dtype=np.int64)
     block = max(1, (1 << 22) // n)
