@@ -79,7 +79,7 @@ def test_numpy_cdr_decoder_matches_rosbags_deserializer(tmp_path):
     conn = w.add_topic('/transitions', T)
     msgs = []
     for i in range(400):
-        k = int(rng.integers(1, 9))
+        k = int(rng.integers(1, 25))        # K*obs_dim both sides of ROW_COPY_MIN
         m = make_msg(7, i, k, 5, 2, env_id='E' * int(rng.integers(0, 12)),
                      sim_id='s' * int(rng.integers(0, 9)))
         m.header.frame_id = 'f' * int(rng.integers(0, 13))
