@@ -22,6 +22,10 @@ REPO = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / 'tests'))
 
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+# rpe-train defaults to one torch thread per core; on a shared machine many concurrent
+# test processes each spinning several OpenMP threads slow each other down badly, so the
+# suite runs one thread per process (tests that need the default pass their own value).
+os.environ.setdefault('OMP_NUM_THREADS', '1')
 
 # Domain ids 1..100 are valid on Linux with the default port mapping. A test holds an
 # exclusive lock on its domain's file for as long as it runs, so pytest sessions running
