@@ -1,0 +1,129 @@
+"""Sweep speed: S seeds of one config, ``rpe-train --seeds`` vs SB3 TD3 run as S processes.
+
+Ours: ONE process trains seeds 0..S-1 with batched networks (rpe_core.multiseed), TD3 +
+RPE-PER on HalfCheetah-v5, at rpe-train's default thread count (one per core) unless
+``--threads`` says otherwise. SB3: the same S seeds as S separate processes started
+together and scheduled by the OS over the same cores -- the usual way to run a sweep --
+each with torch's default threads (out of the box, here oversubscribing the cores) and
+with 1 thread each (the better setting for S processes on few cores). Both sides use the
+learner_speed.py loops (same hyperparameters, warm-up, settle and measured steps).
+
+Throughput is seed-steps/s. Ours: S * measured steps / measured time. SB3: the sum of the
+S processes' own measured rates (when they overlap imperfectly this overstates SB3, i.e.
+favours the baseline). Efficiency is seed-steps per CPU-second (user+system time of all
+threads of all processes over the measured window): on a shared machine the wall-clock
+rate mostly says how much of the CPU the runs got -- S processes get S shares where one
+process gets one -- while the CPU-time rate says how much work each seed-step costs.
+Each (ours, SB3) set runs back to back, ``--repeat`` times interleaved; medians reported.
+
+The LAST line is one JSON object: value = ours seed-steps/s (first precision), baseline =
+SB3's best (the faster of its thread settings), ratio = value / baseline, rows = all.
+
+    scripts/with-env python bench/sweep_speed.py [--seeds 4] [--repeat 3]
+        [--precision fp32 bf16] [--threads default]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+import learner_speed as ls  # noqa: E402  (the two loops and the worker helpers)
+
+
+def _worker_cmd(args, kind: str, threads: str, seed: int, precision: str = 'fp32') -> list:
+    return [sys.executable, str(Path(__file__).resolve()), '--worker', kind,
+            '--worker-seed', str(seed), '--threads', threads, '--precision', precision,
+            '--seeds', str(args.seeds), '--env', args.env, '--buffer', args.buffer,
+            '--warmup', str(args.warmup), '--settle', str(args.settle),
+            '--measure', str(args.measure), '--device', args.device]
+
+
+def worker(args) -> int:
+    kw = dict(env_id=args.env, warmup=args.warmup, settle=args.settle, measure=args.measure,
+              device=args.device)
+    if args.worker == 'ours':
+        r = ls.ours('td3', args.buffer, seed=0, precision=args.precision,
+                    seeds=list(range(args.seeds)), threads=ls.resolve_threads(args.threads),
+                    **kw)
+    else:                            # no rpe_core import here: SB3 gets its own defaults
+        r = ls.sb3('td3', seed=args.worker_seed,
+                   threads=None if args.threads == 'default' else int(args.threads), **kw)
+    print(json.dumps(r))
+    return 0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap.add_argument('--seeds', type=int, default=4, help='S: seeds 0..S-1')
+    ap.add_argument('--env', default='HalfCheetah-v5')
+    ap.add_argument('--buffer', default='rpe')
+    ap.add_argument('--warmup', type=int, default=1000)
+    ap.add_argument('--settle', type=int, default=200)
+    ap.add_argument('--measure', type=int, default=1000)
+    ap.add_argument('--device', default='cpu')
+    ap.add_argument('--threads', default='default', help="ours: 'default' or N torch threads")
+    ap.add_argument('--sb3-threads', nargs='+', default=['default', '1'],
+                    help="SB3 per-process torch threads: 'default' and/or N")
+    ap.add_argument('--precision', nargs='+', default=['fp32'], choices=['fp32', 'bf16'])
+    ap.add_argument('--repeat', type=int, default=1)
+    ap.add_argument('--worker', choices=['ours', 'sb3'], help=argparse.SUPPRESS)
+    ap.add_argument('--worker-seed', type=int, default=0, help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.worker:
+        args.precision = args.precision[0]
+        return worker(args)
+
+    S = args.seeds
+    runs = {}                                            # name -> [(steps/s, steps/cpu-s)]
+    threads_of = {}
+    for _ in range(max(1, args.repeat)):                 # interleaved, side by side
+        for p in args.precision:
+            name = f'rpe-train --seeds 0-{S - 1} ({args.buffer}, {p}), 1 process'
+            r = ls.run_workers([_worker_cmd(args, 'ours', args.threads, 0, p)])[0]
+            runs.setdefault(name, []).append((r['steps_per_s'], r['steps_per_cpu_s']))
+            threads_of[name] = f"{args.threads} ({r['threads']})"
+        for t in args.sb3_threads:
+            name = f'SB3 TD3, {S} processes'
+            name += '' if t == 'default' else f', {t} thread(s) each'
+            rs = ls.run_workers([_worker_cmd(args, 'sb3', t, s) for s in range(S)],
+                                [ls.worker_env(False)] * S)
+            rate = sum(r['steps_per_s'] for r in rs)
+            per_cpu = S * args.measure / sum(r['cpu_s'] for r in rs)
+            runs.setdefault(name, []).append((rate, per_cpu))
+            threads_of[name] = f"{t} ({rs[0]['threads']} each)"
+    med = {n: (float(np.median([a for a, _ in v])), float(np.median([b for _, b in v])))
+           for n, v in runs.items()}
+    sb3_names = [n for n in med if n.startswith('SB3')]
+    best = max(sb3_names, key=lambda n: med[n][0])
+    best_cpu = max(sb3_names, key=lambda n: med[n][1])
+    print(f'{S} seeds of TD3 on {args.env}, {args.measure} measured steps per seed after '
+          f'{args.warmup} random + {args.settle} learning steps; device {args.device}; '
+          f'{args.repeat} interleaved repeat(s), medians')
+    print('| run | torch threads | seed-steps/s | vs SB3 best | seed-steps per CPU-s | '
+          'vs SB3 best | runs (seed-steps/s) |')
+    print('| --- | --- | --- | --- | --- | --- | --- |')
+    for n, (rate, per_cpu) in med.items():
+        print(f'| {n} | {threads_of[n]} | {rate:.1f} | {rate / med[best][0]:.2f}x | '
+              f'{per_cpu:.1f} | {per_cpu / med[best_cpu][1]:.2f}x | '
+              f'{[round(a, 1) for a, _ in runs[n]]} |')
+    n0 = next(n for n in med if n.startswith('rpe-train'))
+    result = {'bench': 'sweep_speed', 'value': round(med[n0][0], 2), 'unit': 'seed-steps/s',
+              'baseline': round(med[best][0], 2), 'ratio': round(med[n0][0] / med[best][0], 3),
+              'cpu_value': round(med[n0][1], 2), 'cpu_baseline': round(med[best_cpu][1], 2),
+              'cpu_ratio': round(med[n0][1] / med[best_cpu][1], 3),
+              'seeds': S, 'env': args.env, 'buffer': args.buffer, 'device': args.device,
+              'precision': args.precision[0], 'repeat': args.repeat,
+              'rows': {n: {'seed_steps_per_s': round(a, 2), 'seed_steps_per_cpu_s': round(b, 2),
+                           'threads': threads_of[n]} for n, (a, b) in med.items()}}
+    print(json.dumps(result))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
