@@ -12,7 +12,6 @@ sequence of start states and does not depend on the training history), 10 episod
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Callable
 
