@@ -169,7 +169,7 @@ def test_batched_seeds_learn_like_the_same_seeds_alone(tmp_path, buf):
         meta = yaml.safe_load((d / 'config.yaml').read_text())
         assert meta['seed'] == s and meta['meta']['seed_batch'] == SEEDS
         assert meta['meta']['torch_threads'] == 1
-        assert [st for st, _ in batch[s]] == [st for st, _ in alone[s]] == [400, 800, 1200, 1600]
+        assert [st for st, _ in batch[s]] == [st for st, _ in alone[s]] == [0, 400, 800, 1200, 1600]
         # before any update the batched seed is the single seed, bit for bit
         assert batch[s][0] == alone[s][0]
         assert (d / 'checkpoints').is_dir()
@@ -199,7 +199,7 @@ def test_batched_seed_checkpoint_resumes_alone_and_cli(tmp_path, capsys):
     # continue seed 7 alone from the batched run's checkpoint
     assert main(['--resume', str(seed_dir(out, 7)), '--steps', '900', '--no-progress',
                  '--threads', '1']) == 0
-    assert [st for st, _ in _curve(seed_dir(out, 7))] == [300, 600, 900]
+    assert [st for st, _ in _curve(seed_dir(out, 7))] == [0, 300, 600, 900]
     # errors are clear and create nothing
     assert main(common + ['--seeds', '5', '--out', str(out)]) == 2        # exists
     for bad in (['--seeds', '0-1', '--buffer', 'la3p'], ['--seeds', '0-1', '--algo', 'sac']):

@@ -118,6 +118,10 @@ class MultiSeedTrainer:
         bar_pending = 0
         t_win, t_win_step, t_win_upd = time.perf_counter(), self.t, agent.updates
         interrupted = False
+        if self.t == 0 and all(tr.last_eval_step < 0 for tr in trs):
+            agent.export_all()     # the untrained policies: every curve starts at step 0
+            for tr in trs:
+                tr.evaluate()
         try:
             while self.t < c.steps:
                 if interrupt_at is not None and self.t >= interrupt_at:
