@@ -255,13 +255,28 @@ def test_bad_input_clear_messages(tmp_path):
     assert rep.loaded == 0 and "env 'Hopper-v5'" in next(iter(rep.reasons))
 
 
+def _reward_length_offset(payload: bytes) -> int:
+    """Where the `reward` array's length prefix sits in a serialized Transitions."""
+    from rpe_core.wire import _Cursor
+
+    c = _Cursor(payload)
+    c.scalar('i', 4), c.scalar('I', 4), c.string()        # header
+    c.string(), c.string()                                 # env_id, sim_id
+    c.scalar('I', 4), c.scalar('I', 4), c.scalar('I', 4)   # obs_dim, act_dim, count
+    c.scalar('Q', 8)                                       # policy_version
+    for item in (8, 4, 4, 4):                              # episode_id .. action
+        c.skip_sequence(item)
+    return c.pos
+
+
 def test_corrupt_messages_unknown_types_nan_skipped_and_counted(tmp_path):
     good = _serialize(make_msg(0, 0, 4, 11, 3))
 
     def extra(w):
         conn = w.conn_t
         bad = bytearray(good)
-        bad[-20:] = b'\xff' * 20                     # lengths now run past the end
+        at = _reward_length_offset(good)
+        bad[at:at + 4] = b'\xff\xff\xff\x7f'         # a length that runs past the end
         w.write(conn, 2_000_000_000, bytes(bad))
         w.write(conn, 2_000_000_001, good[:40])     # truncated message
         w.write(conn, 2_000_000_002, b'\x00\x00')   # shorter than a CDR header
