@@ -329,6 +329,14 @@ def test_numpy_policy_matches_torch(algo):
     if algo == 'sac':   # same eps stream -> same stochastic action
         np.testing.assert_allclose(pol.act(obs, False, np.random.default_rng(4)),
                                    agent.act(obs, True, np.random.default_rng(4)), atol=1e-5)
+        # ... and the same behaviour log-probability (what a sim sends for entropy_rpe)
+        a_np, logp_np = pol.act(obs, False, np.random.default_rng(4), with_log_prob=True)
+        a_t, logp_t = agent.act(obs, True, np.random.default_rng(4), with_log_prob=True)
+        np.testing.assert_allclose(a_np, a_t, atol=1e-5)
+        np.testing.assert_allclose(logp_np, logp_t, rtol=1e-4, atol=1e-3)
+        assert np.isfinite(logp_np).all()
+    else:
+        assert np.isnan(pol.act(obs, with_log_prob=True)[1]).all()
 
 
 def _td3_params():

@@ -149,11 +149,14 @@ class NumpyPolicy:
     def from_parameters(cls, params: PolicyParameters) -> 'NumpyPolicy':
         return cls(params)
 
-    def act(self, obs, deterministic: bool = True, rng: np.random.Generator | None = None):
+    def act(self, obs, deterministic: bool = True, rng: np.random.Generator | None = None,
+            with_log_prob: bool = False):
         """Action(s) for obs (obs_dim,) or (N, obs_dim).
 
         td3: tanh(mlp(obs)) always (the caller adds exploration noise).
         sac: tanh(mean) when deterministic, else tanh(mean + std * eps), eps ~ N(0, I) from rng.
+        ``with_log_prob`` (sac, stochastic): also log pi(a|s) of the tanh-Gaussian, the same
+        density as ``GaussianActor.sample`` (NaN otherwise).
         """
         x = np.asarray(obs, dtype=np.float32)
         single = x.ndim == 1
@@ -174,7 +177,17 @@ class NumpyPolicy:
             if not deterministic:
                 log_std = np.clip(h @ Ws + bs, self.log_std_min, self.log_std_max)
                 rng = rng if rng is not None else np.random.default_rng()
-                u = u + np.exp(log_std) * rng.standard_normal(u.shape).astype(np.float32)
+                eps = rng.standard_normal(u.shape).astype(np.float32)
+                u = u + np.exp(log_std) * eps
+                # log N(u; mean, std) and the tanh change of variables (stable form)
+                logp = (-0.5 * eps ** 2 - log_std - 0.5 * np.log(2 * np.pi)).sum(-1)
+                logp -= (2.0 * (np.log(2.0) - u - np.logaddexp(0.0, -2.0 * u))).sum(-1)
             a = np.tanh(u)
         a = np.clip(a, -1.0, 1.0).astype(np.float32, copy=False)
-        return a[0] if single else a
+        out = a[0] if single else a
+        if not with_log_prob:
+            return out
+        if self.algorithm == 'td3' or deterministic:
+            logp = np.full(a.shape[0], np.nan, dtype=np.float32)
+        logp = np.asarray(logp, dtype=np.float32)
+        return out, (logp[0] if single else logp)

@@ -160,6 +160,7 @@ def fill_sample_response(response, batch: SampledBatch):
     response.next_obs = _a_f32(data.next_obs)
     response.terminated = _a_u8(data.terminated != 0)
     response.truncated = _a_u8(data.truncated != 0)
+    response.log_prob = _a_f32(np.zeros(0) if data.log_prob is None else data.log_prob)
     return response
 
 
@@ -181,10 +182,13 @@ def read_sample_response(response) -> SampledBatch:
                          ('truncated', truncated)):
         _expect_len(name, values, b)
     _expect_len('next_obs', next_obs, b * od)
+    log_prob = _f32(getattr(response, 'log_prob', ()))
+    if log_prob.size not in (0, b):
+        raise WireError('bad_length', f'log_prob has {log_prob.size} values, expected 0 or {b}')
     data = TransitionBatch(
         obs=obs.reshape(b, od), action=action.reshape(b, ad), reward=reward,
         next_obs=next_obs.reshape(b, od), terminated=terminated.astype(np.float32),
-        truncated=truncated.astype(np.float32))
+        truncated=truncated.astype(np.float32), log_prob=log_prob if log_prob.size else None)
     return SampledBatch(data=data, indices=indices.copy(), weights=weights,
                         roles=roles.copy(), generation=int(response.generation))
 

@@ -36,6 +36,7 @@ from rpe_core import wire
 from rpe_core.agents import SACAgent, TD3Agent
 from rpe_core.config import AgentConfig, TrainConfig
 from rpe_core.envs import get_env_spec
+from rpe_core.replay.api import ROLE_SCORE, SampledBatch, TransitionBatch
 from rpe_core.replay.strategies import make_strategy
 from rpe_interfaces.msg import PolicyParameters, PriorityUpdate, TrainingStats
 from rpe_interfaces.srv import SampleBatch
@@ -106,6 +107,7 @@ class LearnerNode(Node):
         self._rate_mark = (time.monotonic(), 0)
         self.last_generation = 0
         self.run_id = p['run_id']
+        self.scored_on_insert = 0
         self.waiting_for = ''
         self._waiting_since: float | None = None
         self.checkpoint_dir = Path(p['checkpoint_dir']) if p['checkpoint_dir'] else None
@@ -174,14 +176,26 @@ class LearnerNode(Node):
             self.failed[getattr(exc, 'reason', 'invalid')] += 1
             self.get_logger().warning(f'bad batch ignored: {exc}', throttle_duration_sec=2.0)
             return
+        batch, to_score = split_rows_to_score(batch)
         result = self.agent.update(batch)
         self.last_generation = batch.generation
-        if result.priorities is not None:
+        indices, priorities = result.indices, result.priorities
+        if to_score is not None:
+            # Algorithm 1: the rows stored since the last batch, scored with the critic's
+            # reward head (the replay has no critic).
+            scores = self.agent.score(to_score.data)
+            self.scored_on_insert += len(scores)
+            if priorities is None:
+                indices, priorities = to_score.indices, scores
+            else:
+                indices = np.concatenate([indices, to_score.indices])
+                priorities = np.concatenate([priorities, scores])
+        if priorities is not None:
             msg = PriorityUpdate()
             msg.header.stamp = self.get_clock().now().to_msg()
             wire.fill_priority_update(msg, strategy=self.config.buffer,
-                                      generation=result.generation, indices=result.indices,
-                                      priorities=result.priorities, run_id=self.run_id)
+                                      generation=result.generation, indices=indices,
+                                      priorities=priorities, run_id=self.run_id)
             self.priority_pub.publish(msg)
         for key, value in result.stats.items():
             self.window[key].append(float(value))
@@ -225,7 +239,8 @@ class LearnerNode(Node):
         status.message = ('training' if msg.updates_per_s > 0 else
                           f'waiting for {self.waiting_for or "batches"}')
         values = {'updates': msg.updates, 'updates_per_s': f'{msg.updates_per_s:.1f}',
-                  'policy_version': msg.policy_version, 'critic_loss': msg.critic_loss}
+                  'policy_version': msg.policy_version, 'critic_loss': msg.critic_loss,
+                  'scored_on_insert': self.scored_on_insert}
         values.update({f'failed[{k}]': v for k, v in sorted(self.failed.items())})
         status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
         self.diag_pub.publish(DiagnosticArray(header=msg.header, status=[status]))
@@ -304,6 +319,23 @@ class LearnerNode(Node):
         if rclpy.ok():
             self.publish_policy()
             self.get_logger().info(f'stopped after {self.agent.updates} updates')
+
+
+def split_rows_to_score(batch: SampledBatch):
+    """(the training rows, the ROLE_SCORE rows or None) of a sampled batch."""
+    score = batch.roles == ROLE_SCORE
+    if not score.any():
+        return batch, None
+
+    def part(mask):
+        d = batch.data
+        return SampledBatch(
+            data=TransitionBatch(d.obs[mask], d.action[mask], d.reward[mask], d.next_obs[mask],
+                                 d.terminated[mask], d.truncated[mask],
+                                 log_prob=None if d.log_prob is None else d.log_prob[mask]),
+            indices=batch.indices[mask], weights=batch.weights[mask], roles=batch.roles[mask],
+            generation=batch.generation)
+    return part(~score), part(score)
 
 
 _STATUS = {SampleBatch.Response.NOT_READY: 'not_ready', SampleBatch.Response.BAD_SIZE: 'bad_size',

@@ -41,7 +41,6 @@ from ament_index_python.packages import PackageNotFoundError, get_package_prefix
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rpe_core.envs import EVAL_SEED_OFFSET, get_env_spec
-from rpe_core.replay.strategies import make_strategy
 from rpe_core.run_dir import RunDir
 from rpe_core.trainer import build_parser, config_from_args
 from rpe_interfaces.msg import EvaluationResult, ReplayStats, SimStats, TrainingStats
@@ -500,18 +499,6 @@ def main(argv=None) -> int:
     config, out, resume = config_from_args(args)
     if args.sims < 1:
         raise SystemExit('train: --sims must be >= 1')
-    if config.replay.get('score_on_insert') and not args.offline_bag:
-        # The replay node has no critic to score with; the learner sees only samples.
-        raise SystemExit('train: replay.score_on_insert is supported by rpe-train only, '
-                         'not by the ROS stack')
-    if getattr(make_strategy(config.buffer, 1, **config.replay), 'score_on_insert', False) \
-            and not args.offline_bag:
-        # Algorithm 1's score at insert is the default, which the stack cannot do yet:
-        # say so, and record the running max priority that new transitions get instead.
-        config.replay['score_on_insert'] = False
-        print('train: the stack gives new transitions the running max priority '
-              '(replay.score_on_insert: false); scoring at insert needs rpe-train',
-              file=sys.stderr)
     if args.offline_bag:
         from rpe_learner_node.offline import train_offline
         try:

@@ -245,22 +245,27 @@ class SimNode(Node):
         return False
 
     # ------------------------------------------------------------------ acting
-    def act(self) -> np.ndarray:
+    def act(self) -> tuple[np.ndarray, float]:
+        """The action and its log-probability under the acting policy (uniform in the
+        warm-up: -|A| log 2; TD3's noisy action has none: NaN)."""
         act_dim = self.spec.act_dim
         if self.steps < self.p['start_steps'] or self.policy is None:
-            return self.rng.uniform(-1.0, 1.0, size=act_dim).astype(np.float32)
+            return (self.rng.uniform(-1.0, 1.0, size=act_dim).astype(np.float32),
+                    -act_dim * float(np.log(2.0)))
         if self.policy.algorithm == 'sac':
-            return self.policy.act(self.obs, deterministic=False, rng=self.rng)
+            action, log_prob = self.policy.act(self.obs, deterministic=False, rng=self.rng,
+                                               with_log_prob=True)
+            return action, float(log_prob)
         action = self.policy.act(self.obs)
         noise = self.rng.normal(0.0, self.p['exploration_noise'], size=act_dim)
-        return np.clip(action + noise, -1.0, 1.0).astype(np.float32)
+        return np.clip(action + noise, -1.0, 1.0).astype(np.float32), float('nan')
 
     def step(self) -> None:
-        action = self.act()
+        action, log_prob = self.act()
         next_obs, reward, terminated, truncated, _ = self.env.step(action)
         next_obs = np.asarray(next_obs, dtype=np.float32)
         self._pending.append((self.obs, action, float(reward), next_obs, bool(terminated),
-                              bool(truncated), self.episodes, self.ep_len))
+                              bool(truncated), self.episodes, self.ep_len, log_prob))
         self.steps += 1
         self.ep_return += float(reward)
         self.ep_len += 1
@@ -276,7 +281,10 @@ class SimNode(Node):
     def flush(self) -> None:
         if not self._pending:
             return
-        obs, act, rew, nxt, term, trunc, ep, idx = zip(*self._pending)
+        obs, act, rew, nxt, term, trunc, ep, idx, logp = zip(*self._pending)
+        # Sent only when every step has one (SAC, or the warm-up): entropy_rpe reads it.
+        log_prob = np.asarray(logp, dtype=np.float32)
+        log_prob = log_prob if np.isfinite(log_prob).all() else None
         batch = TransitionBatch(obs=np.stack(obs), action=np.stack(act),
                                 reward=np.asarray(rew, dtype=np.float32),
                                 next_obs=np.stack(nxt),
@@ -287,7 +295,7 @@ class SimNode(Node):
         wire.fill_transitions(msg, batch, env_id=self.env_id, sim_id=self.sim_id,
                               policy_version=self.policy.version if self.policy else 0,
                               episode_id=ep, step_index=idx, run_id=self.run_id,
-                              sim_epoch=self.epoch)
+                              sim_epoch=self.epoch, log_prob=log_prob)
         count = len(self._pending)
         self._pending.clear()
         try:   # the replay would reject it: never send what cannot be stored

@@ -19,6 +19,9 @@ ROLE_CRITIC_AND_ACTOR = 0
 ROLE_CRITIC_UNIFORM = 1
 ROLE_CRITIC_PRIORITISED = 2
 ROLE_ACTOR = 3
+# Rows stored since the last batch, sent for scoring only (RPE-PER's Algorithm 1 scores a
+# transition when it is stored; in the graph the learner, which has the critic, does it).
+ROLE_SCORE = 4
 
 
 @dataclass

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..delivery import Ledger, Ledgers
-from .api import TransitionBatch
+from .api import ROLE_SCORE, SampledBatch, TransitionBatch
 from .buffer import ReplayBuffer
 from .rate_limiter import SampleToInsertRatio
 
@@ -94,6 +94,10 @@ class ReplayServer:
         self.counters = Counters()
         self.staged: collections.deque = collections.deque()   # (TransitionBatch, log_prob)
         self.staged_count = 0
+        # Algorithm 1 in the graph: stored rows not yet scored ride along with the next
+        # batch (ROLE_SCORE), at most ``max_score_rows`` of them, for the learner to score.
+        self.scored_upto = 0
+        self.max_score_rows = 4 * 256
         if obs_dim > 0 and act_dim > 0:
             self.ensure_buffer(obs_dim, act_dim)
         # Validate the strategy name and options now, not on the first message.
@@ -206,7 +210,34 @@ class ReplayServer:
         self.counters.batches_served += 1
         self.counters.sampled_rows += batch_size
         self.store_staged()
+        if getattr(self.buffer.strategy, 'score_on_insert', False):
+            batch = self._with_rows_to_score(batch)
         return SampleResult(OK, batch=batch)
+
+    def _with_rows_to_score(self, batch: SampledBatch) -> SampledBatch:
+        """Append the rows stored since the last batch (the newest ``max_score_rows`` when
+        more are waiting: older ones keep the running max priority they got)."""
+        inserts, capacity = self.buffer.inserts, self.buffer.capacity
+        # As rpe-train: the random warm-up's rows are not scored.
+        first = max(self.scored_upto, self.limiter.min_size_to_sample,
+                    inserts - min(self.max_score_rows, capacity))
+        self.scored_upto = inserts
+        if first >= inserts:
+            return batch
+        idx = np.arange(first, inserts, dtype=np.int64) % capacity
+        new = self.buffer.storage.get(idx)
+        data = batch.data
+
+        def cat(a, b):
+            return None if a is None or b is None else np.concatenate([a, b])
+        merged = TransitionBatch(*(np.concatenate([getattr(data, f), getattr(new, f)])
+                                   for f in _FIELDS),
+                                 log_prob=cat(data.log_prob, new.log_prob))
+        return SampledBatch(
+            data=merged, indices=np.concatenate([batch.indices, idx]),
+            weights=np.concatenate([batch.weights, np.ones(len(idx), np.float32)]),
+            roles=np.concatenate([batch.roles, np.full(len(idx), ROLE_SCORE, np.uint8)]),
+            generation=batch.generation)
 
     def update_priorities(self, indices: np.ndarray, priorities: np.ndarray,
                           generation: int) -> int:
@@ -290,6 +321,7 @@ class ReplayServer:
             batch = TransitionBatch(*(state[f'staged/{f}'] for f in _FIELDS))
             self.staged.append((batch, None))
             self.staged_count = len(batch)
+        self.scored_upto = self.buffer.inserts
 
     def counters_dict(self) -> dict:
         return dataclasses.asdict(self.counters)
