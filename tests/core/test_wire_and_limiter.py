@@ -141,3 +141,27 @@ def test_limiter_edges():
         SampleToInsertRatio(1.0, min_size_to_sample=0)
     with pytest.raises(ValueError):
         SampleToInsertRatio(4.0, min_size_to_sample=1, error_buffer=2)
+
+
+def test_a_sealed_transitions_message_detects_any_flipped_bit():
+    """The checksum: every single-bit flip of a sealed message is caught; the delivery
+    fields are read back without decoding the arrays."""
+    from rclpy.serialization import serialize_message
+    from rpe_interfaces.msg import Transitions
+
+    batch = TransitionBatch(np.ones((2, 3), np.float32), np.zeros((2, 1), np.float32),
+                            np.ones(2, np.float32), np.ones((2, 3), np.float32),
+                            np.zeros(2, np.float32), np.zeros(2, np.float32))
+    msg = wire.fill_transitions(Transitions(), batch, env_id='X-v0', sim_id='/ns/sim',
+                                policy_version=1, episode_id=[0, 0], step_index=[0, 1],
+                                run_id='r1', seq=40, sim_epoch=9, declared_lost=2)
+    raw = serialize_message(msg)
+    assert wire.transitions_checksum_ok(raw) is None          # not sealed
+    sealed = wire.seal_transitions(raw)
+    assert wire.transitions_checksum_ok(sealed) is True
+    assert wire.peek_transitions_delivery(sealed) == ('r1', '/ns/sim', 40, 2, 9, 2)
+    for i in range(4, len(sealed) - 4):
+        for bit in range(8):
+            flipped = bytearray(sealed)
+            flipped[i] ^= 1 << bit
+            assert wire.transitions_checksum_ok(bytes(flipped)) is False, (i, bit)

@@ -216,7 +216,8 @@ def test_rejected_messages_are_trusted_for_nothing(spawn, tmp_path, ros_context)
             assert time.monotonic() < deadline and proc.alive(), f'{what}; {proc.log()[-2000:]}'
             executor.spin_once(timeout_sec=0.05)
 
-    spin_until(lambda: 'stats' in latest and latest['stats'].inserts > 0, 180, 'inserts')
+    spin_until(lambda: 'stats' in latest and latest['stats'].inserts > 0 and 'flow' in latest,
+               180, 'inserts and the replay flow')
     sim_id = f'{ns}/sim'
     config = yaml.safe_load((out / 'config.yaml').read_text())
     run_id = config['meta']['run_id']
@@ -233,7 +234,7 @@ def test_rejected_messages_are_trusted_for_nothing(spawn, tmp_path, ros_context)
                                      sim_epoch=epoch)
 
     rng = np.random.default_rng(0)
-    good = serialize_message(message())
+    good = wire.seal_transitions(serialize_message(message()))   # as a sim sends it
     payloads = []
     for i in range(200):
         kind = i % 4
@@ -271,10 +272,13 @@ def test_rejected_messages_are_trusted_for_nothing(spawn, tmp_path, ros_context)
             s.rejected_transitions - before.rejected_transitions >= len(bad) + 1
     spin_until(counted, 60, 'the rejections to be counted')
     stats = latest['stats']
-    # Counted per message: no claimed count is ever added.
-    rejected = stats.rejected_transitions - before.rejected_transitions
-    assert len(bad) + 1 <= rejected <= len(payloads) + len(bad) + 2, rejected
-    assert stats.rejected_transitions < 10_000
+    # Counted per message, each once: no claimed count is ever added. Every fuzzed payload
+    # is caught (a flipped bit by the checksum), plus the three bad messages.
+    spin_until(lambda: latest['stats'].rejected_transitions - before.rejected_transitions
+               >= len(payloads) + len(bad) + 2, 60, 'every payload to be rejected')
+    executor.spin_once(timeout_sec=1.0)
+    rejected = latest['stats'].rejected_transitions - before.rejected_transitions
+    assert rejected == len(payloads) + len(bad) + 2, rejected
     spin_until(lambda: 'rejected[transitions:out_of_bounds]' in latest.get('diagnostics', {}),
                30, 'the absurd value to be rejected as out of bounds')
     assert int(latest['diagnostics']['rejected[transitions:other_run]']) >= 1
@@ -283,7 +287,7 @@ def test_rejected_messages_are_trusted_for_nothing(spawn, tmp_path, ros_context)
     receipts = dict(zip(flow.sim_ids, flow.sim_inserts))
     assert receipts.get(sim_id, 0) >= receipts_before.get(sim_id, 0)
     assert receipts[sim_id] <= 2500
-    assert 'bad_sim' not in receipts and not any(k != sim_id for k in receipts), receipts
+    assert all(k == sim_id for k in receipts), receipts     # no phantom sim appeared
     assert proc.popen.wait(400) == 0, proc.log()[-3000:]
     executor.shutdown()
     node.destroy_node()

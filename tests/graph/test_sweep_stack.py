@@ -31,7 +31,7 @@ def test_two_stacks_run_side_by_side_on_their_own_domains(tmp_path, monkeypatch,
         assert (d / 'bag' / 'metadata.yaml').is_file()        # its own bag, in its run
         log = (d / 'sweep.log').read_text()
         assert 'ros2 run rpe_learner_node train' in log
-        domains += [int(x) for x in re.findall(r'ROS_DOMAIN_ID=(\d+)', log)]
+        domains += sorted({int(x) for x in re.findall(r'ROS_DOMAIN_ID=(\d+)', log)})
     assert len(domains) == 2 and len(set(domains)) == 2       # both ran, never on one domain
     assert all(1 <= x <= 100 for x in domains)
     assert '(n=1)' in (out / 'report' / 'report.md').read_text()

@@ -316,6 +316,39 @@ def peek_transitions_delivery(raw: bytes) -> tuple[str, str, int, int, int, int]
         c.skip_sequence(item)
     run_id = c.string()
     seq, epoch, lost = c.scalar('Q', 8), c.scalar('Q', 8), c.scalar('Q', 8)
+    c.skip_sequence(4)                       # log_prob
+    c.scalar('I', 4)                         # checksum
+    if c.pos != len(raw):
+        raise WireError('bad_cdr', f'{len(raw) - c.pos} bytes past the last field')
     if count == 0:
         raise WireError('empty', 'count=0')
     return run_id, sim_id, seq, count, epoch, lost
+
+
+# ------------------------------------------------------------------------ checksum
+# The last field of ``Transitions`` is ``uint32 checksum``: the CRC-32 of every serialized
+# byte before it. A sim seals each message; consumers check it before they trust any
+# field, so a corrupted message (a flipped bit that still parses, in a sim id say) is
+# rejected rather than stored.
+def seal_transitions(raw: bytes) -> bytes:
+    """``raw`` (a serialized Transitions) with its checksum field set."""
+    import zlib
+
+    if len(raw) < 8:
+        raise WireError('bad_cdr', 'too short to seal')
+    crc = zlib.crc32(memoryview(raw)[:-4]) or 1   # 0 means "not sealed"
+    order = 'little' if raw[1] == 1 else 'big'
+    return bytes(raw[:-4]) + crc.to_bytes(4, order)
+
+
+def transitions_checksum_ok(raw: bytes) -> bool | None:
+    """True/False for a sealed message, None for one that carries no checksum."""
+    import zlib
+
+    if len(raw) < 8:
+        return False
+    order = 'little' if raw[1] == 1 else 'big'
+    stored = int.from_bytes(raw[-4:], order)
+    if stored == 0:
+        return None
+    return (zlib.crc32(memoryview(raw)[:-4]) or 1) == stored

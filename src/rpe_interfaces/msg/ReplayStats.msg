@@ -27,3 +27,4 @@ uint64 lost_transitions        # declared lost by their sim (never sendable); lo
 uint64 foreign_messages        # belonged to another run
 uint64 staged                  # received, held back by the rate limiter, not yet sampleable
 string run_id
+uint64 epoch                   # changes each time the replay process starts

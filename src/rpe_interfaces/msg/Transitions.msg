@@ -22,3 +22,4 @@ uint64 seq                 # index of this message's first step in the sim's str
 uint64 sim_epoch           # changes each time the sim process starts
 uint64 declared_lost       # steps before seq the sim could not send (counted lost, ERROR)
 float32[] log_prob         # (K or 0) log-probability of each action under the acting policy
+uint32 checksum            # CRC-32 of the serialized message before this field (0 = none)

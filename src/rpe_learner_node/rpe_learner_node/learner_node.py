@@ -38,7 +38,7 @@ from rpe_core.config import AgentConfig, TrainConfig
 from rpe_core.envs import get_env_spec
 from rpe_core.replay.api import ROLE_SCORE, SampledBatch, TransitionBatch
 from rpe_core.replay.strategies import make_strategy
-from rpe_interfaces.msg import PolicyParameters, PriorityUpdate, TrainingStats
+from rpe_interfaces.msg import PolicyParameters, PriorityUpdate, ReplayStats, TrainingStats
 from rpe_interfaces.srv import SampleBatch
 from rpe_graph import graph
 
@@ -77,7 +77,7 @@ class LearnerNode(Node):
             'resume': False,            # load checkpoint_dir/learner.pt if present
             'torch_threads': 1,
             'run_id': '',               # stamped on policies and priority updates
-            'request_timeout': 10.0,    # s before an unanswered sample request is dropped
+            'request_timeout': 60.0,    # s before an unanswered sample request is dropped
         }
         p = {q.name: q.value for q in self.declare_parameters('', list(defaults.items()))}
         self.p = p
@@ -124,6 +124,11 @@ class LearnerNode(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, graph.DIAGNOSTICS,
                                               graph.STATS_QOS)
         self.create_timer(p['stats_period'], self.publish_stats)
+        # A restarted replay never answers what its previous process was asked: its
+        # statistics (a few a second, cheap) say when the process changed.
+        self.replay_epoch = None
+        self.create_subscription(ReplayStats, graph.REPLAY_STATS, self.on_replay_stats,
+                                 graph.STATS_QOS)
         self.publish_policy()
         self.get_logger().info(
             f'{self.config.algo} + {self.config.buffer} on {self.config.env} '
@@ -162,6 +167,15 @@ class LearnerNode(Node):
                          env_id=self.config.env, updates=self.agent.updates,
                          run_id=self.run_id)
         self.policy_pub.publish(msg)
+
+    def on_replay_stats(self, msg: ReplayStats) -> None:
+        if self.replay_epoch is not None and msg.epoch != self.replay_epoch and self.inflight:
+            self.get_logger().warning(f'the replay restarted: {len(self.inflight)} requests '
+                                      'to its previous process dropped')
+            while self.inflight:
+                self.client.remove_pending_request(self.inflight.popleft()[0])
+                self.failed['replay_restarted'] += 1
+        self.replay_epoch = msg.epoch
 
     def request(self) -> None:
         req = SampleBatch.Request()
@@ -268,6 +282,10 @@ class LearnerNode(Node):
                 break
             now = time.monotonic()
             if not self.client.service_is_ready():
+                # The replay is gone: what it was asked will never be answered.
+                while self.inflight:
+                    self.client.remove_pending_request(self.inflight.popleft()[0])
+                    self.failed['replay_gone'] += 1
                 self._wait(f'the {graph.SAMPLE_BATCH} service (no replay node answers)')
                 executor.spin_once(timeout_sec=0.05)
                 continue
@@ -286,8 +304,8 @@ class LearnerNode(Node):
             executor.spin_once(timeout_sec=timeout)
             if self.inflight and not self.inflight[0][0].done() and \
                     time.monotonic() - self.inflight[0][1] > timeout_s:
-                # A replay that died never answers: drop the request (a restarted one
-                # gets a new request); a stopped one that answers later is ignored.
+                # A replay that died and came back before it was seen gone never answers
+                # this: drop the request (a stopped one that answers later is ignored).
                 future, _ = self.inflight.popleft()
                 self.client.remove_pending_request(future)
                 self.failed['timeout'] += 1

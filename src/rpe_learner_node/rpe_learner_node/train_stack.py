@@ -249,7 +249,7 @@ class Stack:
             # A restarted learner continues from its checkpoint.
             'resume': resume or self.restarts.get('learner', 0) > 0,
             'requests_in_flight': a.requests_in_flight, 'policy_period': a.policy_period,
-            'torch_threads': a.threads or 0, 'run_id': self.run_id})
+            'torch_threads': a.threads or 0, 'run_id': self.run_id, 'stats_period': 0.5})
 
         def split(n):
             return [n // a.sims + (1 if i < n % a.sims else 0) for i in range(a.sims)]
@@ -442,6 +442,8 @@ def run_stack(args, config, out: Path, resume: bool) -> int:
                 print(f'\ntrain: ERROR: {reason}', file=sys.stderr)
                 status = 3
                 break
+        if status == 0:
+            _let_the_learner_finish(executor, monitor, args.requests_in_flight)
     except KeyboardInterrupt:
         print('\ntrain: interrupted; stopping the stack (the learner checkpoints)',
               file=sys.stderr)
@@ -477,6 +479,18 @@ def run_stack(args, config, out: Path, resume: bool) -> int:
               f'{summary["updates"]} updates, {summary["evaluations"]} evaluations, final '
               f'return {summary["final_return_mean"]} -> {out}')
     return status
+
+
+def _let_the_learner_finish(executor, monitor, in_flight: int, timeout: float = 10.0) -> None:
+    """Before stopping: let the learner train on the batches the replay has served (but
+    for those in flight), so the summary counts every update of the run."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        r, l_ = monitor.replay, monitor.learner
+        if r is not None and l_ is not None and \
+                int(l_.updates) >= int(r.batches_served) - in_flight:
+            return
+        executor.spin_once(timeout_sec=0.1)
 
 
 def log_train_row(run: RunDir, monitor: Monitor, steps: int, t0: float,

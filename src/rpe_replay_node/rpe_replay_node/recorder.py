@@ -23,7 +23,7 @@ Parameters
 
 Transitions are recorded exactly once per step (``rpe_core.delivery``): a resent or
 duplicated message is not written twice, a message after a gap is left for the sim to
-resend in order. The recorder publishes its receipts (and what is flushed, i.e.
+resend in order; a corrupt (checksum) or malformed one is counted, not recorded. The recorder publishes its receipts (and what is flushed, i.e.
 durable) on ``recorder/flow``, so sims never run further ahead of the bag than the QoS
 history holds, and keep what is not yet on disk. Its ledger is saved beside the bag
 (``recorder_ledger.json``) at every flush. In a namespace it records only that
@@ -147,7 +147,7 @@ class Recorder(Node):
                     self.ledgers = Ledgers.from_dict(json.load(fh)['ledgers'])
             except (OSError, ValueError, KeyError, TypeError) as exc:
                 raise ValueError(f'ledger_file {ledger_file!r} not readable: {exc}')
-        self.delivery = {'duplicates': 0, 'out_of_order': 0, 'foreign': 0, 'malformed': 0,
+        self.delivery = {'corrupt': 0, 'duplicates': 0, 'out_of_order': 0, 'foreign': 0, 'malformed': 0,
                          'lost': 0, 'orphaned': 0}
         self._since_flow = 0
         self._msgtypes = {}
@@ -280,11 +280,15 @@ class Recorder(Node):
         counters, ledgers, log = self.delivery, self.ledgers, self.get_logger()
 
         def deliver(conn, stamp, data):
+            if wire.transitions_checksum_ok(data) is False:
+                counters['corrupt'] += 1     # never recorded: it would load as experience
+                return
             try:
                 run_id, sim, seq, count, epoch, lost = wire.peek_transitions_delivery(data)
             except ValueError:
-                counters['malformed'] += 1   # recorded: the bag keeps what was on the wire
-                write(conn, stamp, data)
+                # Not recorded: the bag holds the experience the replay can store, and
+                # the replay rejects this too.
+                counters['malformed'] += 1
                 return
             if self.run_id and run_id != self.run_id:
                 counters['foreign'] += 1

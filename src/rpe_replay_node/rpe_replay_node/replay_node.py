@@ -28,6 +28,7 @@ import numpy as np
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from rpe_core import wire
 from rpe_core.envs import get_env_spec
 from rpe_core.replay import server as core
@@ -84,8 +85,9 @@ class ReplayNode(Node):
         self.flow_pub = self.create_publisher(FlowControl, graph.FLOW, graph.LATCHED_QOS)
         self.stats_pub = self.create_publisher(ReplayStats, graph.REPLAY_STATS, graph.STATS_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, graph.DIAGNOSTICS, graph.STATS_QOS)
-        self.create_subscription(Transitions, graph.TRANSITIONS, self.on_transitions,
-                                 graph.TRANSITIONS_QOS)
+        # Raw: the checksum is verified on the bytes before anything is deserialized.
+        self.create_subscription(Transitions, graph.TRANSITIONS, self.on_transitions_raw,
+                                 graph.TRANSITIONS_QOS, raw=True)
         self.create_subscription(PriorityUpdate, graph.PRIORITY_UPDATES,
                                  self.on_priority_update, graph.PRIORITY_QOS)
         self.create_service(SampleBatch, graph.SAMPLE_BATCH, self.on_sample)
@@ -201,6 +203,18 @@ class ReplayNode(Node):
         return True
 
     # ------------------------------------------------------------------ callbacks
+    def on_transitions_raw(self, raw: bytes) -> None:
+        if wire.transitions_checksum_ok(raw) is False:
+            self._reject('bad_checksum', 'the message is corrupt (CRC-32 mismatch)',
+                         'transitions')
+            return
+        try:
+            msg = deserialize_message(raw, Transitions)
+        except Exception as exc:   # noqa: BLE001 - any decode failure is a bad message
+            self._reject('bad_cdr', f'not a Transitions message ({exc})'[:200], 'transitions')
+            return
+        self.on_transitions(msg)
+
     def on_transitions(self, msg: Transitions) -> None:
         dims = self.server.dims
         try:
@@ -312,6 +326,7 @@ class ReplayNode(Node):
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.strategy = self.strategy_name
         msg.run_id = self.run_id
+        msg.epoch = self.server.epoch
         msg.size = self.buffer.size if self.buffer else 0
         msg.capacity = self.capacity
         msg.inserts = inserts

@@ -28,6 +28,7 @@ import time
 import numpy as np
 import rclpy
 from rclpy.node import Node
+from rclpy.serialization import serialize_message
 from rpe_core import wire
 from rpe_core.delivery import Outbox
 from rpe_core.envs import EVAL_SEED_OFFSET, env_spec, evaluate, make_env
@@ -310,7 +311,7 @@ class SimNode(Node):
                                     f'transition ({exc})')
             return
         self.outbox.add(msg, count)
-        self.transitions_pub.publish(msg)
+        self._publish(msg)
         self.sent += count
 
     # ------------------------------------------------------------------ outputs
@@ -376,6 +377,12 @@ class SimNode(Node):
         msg.lost = self.outbox.lost
         self.stats_pub.publish(msg)
 
+    def _publish(self, msg: Transitions) -> None:
+        """Serialize, seal with the checksum, publish the bytes (a resend is sealed anew:
+        its ``declared_lost`` may have changed)."""
+        msg.checksum = 0
+        self.transitions_pub.publish(wire.seal_transitions(serialize_message(msg)))
+
     def _resend(self) -> bool:
         """Send retained messages from the cursor while the window allows; True while a
         resend is under way (no new steps until it has caught up)."""
@@ -389,7 +396,7 @@ class SimNode(Node):
             msg = outbox.next_resend()
             if msg is None:
                 break
-            self.transitions_pub.publish(msg)
+            self._publish(msg)
         return outbox.cursor < outbox.next_seq
 
     # ------------------------------------------------------------------ main loop
