@@ -141,8 +141,7 @@ class SeedBatchedTD3:
             if ag.strategy.name == 'la3p':
                 raise ValueError('seed-batched training does not support la3p (its actor '
                                  'rows are sampled apart from the critic rows)')
-            mine = {k: v for k, v in ag.cfg.to_dict().items()}
-            if (mine != a0.cfg.to_dict() or ag.obs_dim != a0.obs_dim
+            if (ag.cfg.to_dict() != a0.cfg.to_dict() or ag.obs_dim != a0.obs_dim
                     or ag.act_dim != a0.act_dim or ag.strategy.name != a0.strategy.name
                     or ag.updates != a0.updates):
                 raise ValueError('seed-batched agents must share config, dimensions, strategy '

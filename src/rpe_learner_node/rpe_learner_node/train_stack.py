@@ -28,7 +28,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rpe_core.envs import EVAL_SEED_OFFSET, get_env_spec
 from rpe_core.run_dir import RunDir
-from rpe_core.trainer import build_parser, config_from_args
+from rpe_core.trainer import build_parser, config_from_args, default_threads
 from rpe_interfaces.msg import EvaluationResult, ReplayStats, TrainingStats
 from rpe_replay_node import graph
 
@@ -177,7 +177,8 @@ class Stack:
             'checkpoint_dir': str(self.out / 'checkpoints' / 'learner'),
             'checkpoint_every': 5000, 'resume': resume,
             'requests_in_flight': a.requests_in_flight, 'policy_period': a.policy_period,
-            'torch_threads': a.threads}))
+            # --threads unset: rpe-train's default (one thread per core)
+            'torch_threads': a.threads if a.threads is not None else default_threads()}))
         def split(n):
             return [n // a.sims + (1 if i < n % a.sims else 0) for i in range(a.sims)]
         per_sim, done_per_sim = split(c.steps), split(resume_steps or 0)
@@ -326,6 +327,9 @@ def main(argv=None) -> int:
     config, out, resume = config_from_args(args)
     if args.sims < 1:
         raise SystemExit('train: --sims must be >= 1')
+    if args.seeds:
+        raise SystemExit('train: --seeds is supported by rpe-train only; start one stack '
+                         'per seed')
     if config.replay.get('score_on_insert') and not args.offline_bag:
         # The replay node has no critic to score with; the learner sees only samples.
         raise SystemExit('train: replay.score_on_insert is supported by rpe-train only, '
