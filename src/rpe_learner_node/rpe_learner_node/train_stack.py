@@ -42,7 +42,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rpe_core.envs import EVAL_SEED_OFFSET, get_env_spec
 from rpe_core.run_dir import RunDir
-from rpe_core.trainer import build_parser, config_from_args
+from rpe_core.trainer import build_parser, config_from_args, default_threads
 from rpe_interfaces.msg import EvaluationResult, ReplayStats, SimStats, TrainingStats
 from rpe_graph import graph
 
@@ -249,7 +249,9 @@ class Stack:
             # A restarted learner continues from its checkpoint.
             'resume': resume or self.restarts.get('learner', 0) > 0,
             'requests_in_flight': a.requests_in_flight, 'policy_period': a.policy_period,
-            'torch_threads': a.threads or 0, 'run_id': self.run_id, 'stats_period': 0.5})
+            # --threads unset: rpe-train's default (one thread per core)
+            'torch_threads': a.threads if a.threads is not None else default_threads(),
+            'run_id': self.run_id, 'stats_period': 0.5})
 
         def split(n):
             return [n // a.sims + (1 if i < n % a.sims else 0) for i in range(a.sims)]
@@ -513,6 +515,9 @@ def main(argv=None) -> int:
     config, out, resume = config_from_args(args)
     if args.sims < 1:
         raise SystemExit('train: --sims must be >= 1')
+    if args.seeds:
+        raise SystemExit('train: --seeds is supported by rpe-train only; start one stack '
+                         'per seed')
     if args.offline_bag:
         from rpe_learner_node.offline import train_offline
         try:
