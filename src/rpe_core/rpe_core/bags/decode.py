@@ -11,9 +11,8 @@ import numpy as np
 
 
 def gather_u32(buf, pos):
-    b = buf
-    return (b[pos].astype(np.int64) | (b[pos + 1].astype(np.int64) << 8)
-            | (b[pos + 2].astype(np.int64) << 16) | (b[pos + 3].astype(np.int64) << 24))
+    """The little-endian uint32 at each byte offset ``pos`` (as int64)."""
+    return gather_elems(buf, pos, 1, np.uint32).reshape(-1).astype(np.int64)
 
 
 ROW_COPY_MIN = 64   # elements per row from which one slice copy per row beats an index
@@ -37,11 +36,15 @@ def gather_elems(buf: np.ndarray, pos: np.ndarray, n: int, dtype) -> np.ndarray:
         return out
     ar = np.arange(n, dtype=np.int64)
     block = max(1, (1 << 22) // n)
+    residue = pos % size
     for r in range(size):
-        sel = np.nonzero(pos % size == r)[0]
+        sel = np.nonzero(residue == r)[0]
         if sel.size == 0:
             continue
         view = buf[r:r + ((buf.size - r) // size) * size].view(dtype)
+        if n == 1:
+            out[sel, 0] = view[(pos[sel] - r) // size]
+            continue
         for s in range(0, sel.size, block):
             rows = sel[s:s + block]
             idx = (pos[rows] - r) // size

@@ -202,12 +202,15 @@ def load_transitions(bag_path, obs_dim: int | None = None, act_dim: int | None =
         gidx = np.zeros(0, np.int64)
     else:
         gidx = np.concatenate([g for _, g in parts])
-        order = np.argsort(gidx, kind='stable')
-        gidx = gidx[order]
+        # one group of equal K in bag order needs neither a concatenation nor a reorder
+        order = None if np.all(gidx[1:] > gidx[:-1]) else np.argsort(gidx, kind='stable')
+        if order is not None:
+            gidx = gidx[order]
 
         def cat(name):
-            a = np.concatenate([getattr(p, name) for p, _ in parts])
-            return a[order]
+            arrays = [getattr(p, name) for p, _ in parts]
+            a = arrays[0] if len(arrays) == 1 else np.concatenate(arrays)
+            return a if order is None else a[order]
         out = TransitionBatch(cat('obs'), cat('action'), cat('reward'), cat('next_obs'),
                               cat('terminated'), cat('truncated'))
         # drop transitions with non-finite values: never feed NaN/inf silently
