@@ -7,9 +7,8 @@ The bag's Transitions fill an rpe_core ReplayBuffer (capacity: the config's buff
 at least the bag's transitions); when the bag also holds PriorityUpdate messages, the
 last recorded priority of each transition is restored (see
 rpe_core.bags.restore_priorities) so a prioritised strategy resumes from the recorded
-priorities, not from max-priority. Then
-``steps`` agent updates (sample -> update -> new priorities) run exactly as in the online
-trainer. The run directory (rpe_core.run_dir) gets config.yaml (with the bag and its load
+priorities, not from max-priority. Then ``steps`` agent updates (sample -> update -> new
+priorities) run exactly as in the online trainer. The run directory (rpe_core.run_dir) gets config.yaml (with the bag and its load
 report), train.csv (losses every ``log_every`` updates; ``step`` = updates) and
 summary.json.
 """
