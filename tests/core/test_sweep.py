@@ -192,3 +192,46 @@ def test_stack_tasks_each_hold_their_own_ros_domain(tmp_path, monkeypatch):
     held.close()
     missing = sweep.execute(['/nonexistent/ros2'], str(tmp_path / 'run3'), stack=False)
     assert missing['rc'] == 127 and 'cannot start' in (tmp_path / 'run3' / 'sweep.log').read_text()
+
+
+def _processes_mentioning(text: str) -> list[int]:
+    pids = []
+    for pid in os.listdir('/proc'):
+        if not pid.isdigit() or int(pid) == os.getpid():
+            continue
+        try:
+            with open(f'/proc/{pid}/cmdline', 'rb') as fh:
+                if text.encode() in fh.read():
+                    pids.append(int(pid))
+        except OSError:
+            pass
+    return pids
+
+
+def test_sigterm_stops_the_grid_cleanly_and_leaves_it_resumable(tmp_path):
+    import signal
+    import subprocess
+    import time
+    out = tmp_path / 'grid'
+    argv = [sys.executable, '-m', 'rpe_core.sweep'] + _sweep_argv(
+        out, buffers=('uniform',), seeds=('0',))
+    argv[argv.index(str(STEPS))] = '20000'          # far more than the test waits for
+    proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            start_new_session=True)
+    run_dir = sweep.Run('Pendulum-v1', 'td3', 'uniform', 0).path(out)
+    try:
+        deadline = time.monotonic() + 120
+        while not sweep.has_checkpoint(run_dir):     # a run is going and can be resumed
+            assert proc.poll() is None and time.monotonic() < deadline
+            time.sleep(0.5)
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130 and b'run the same command again' in err, err[-3000:]
+    time.sleep(2)
+    assert _processes_mentioning(str(run_dir)) == []   # no run outlives the sweep
+    assert sweep.run_state(run_dir, 20000) == 'resume'
+    status = json.loads((out / 'sweep.json').read_text())
+    assert [e['state'] for e in status['runs']] == ['stopped']

@@ -336,6 +336,8 @@ def sweep(runs: list[Run], out: Path, steps: int, extra: list[str], *, stack: bo
     write_status(out, runs, state, attempts, results, steps)
     if todo:
         ray = start_ray(address, num_cpus)
+        # after ray.init, which installs its own SIGTERM handler (it aborts the driver)
+        previous = signal.signal(signal.SIGTERM, _interrupt)
         try:
             task = ray.remote(num_cpus=cpus_per_run, max_retries=0)(execute)
             slots = max(1, int(ray.cluster_resources().get('CPU', 1) // cpus_per_run))
@@ -371,12 +373,23 @@ def sweep(runs: list[Run], out: Path, steps: int, extra: list[str], *, stack: bo
                     else:
                         state[r] = 'FAIL'
                     write_status(out, runs, state, attempts, results, steps)
+        except KeyboardInterrupt:
+            for r in runs:
+                if state.get(r) in ('running', 'retry'):
+                    state[r] = 'stopped'
+            write_status(out, runs, state, attempts, results, steps)
+            raise
         finally:
+            signal.signal(signal.SIGTERM, previous)
             ray.shutdown()
     progress.show(force=True)
     write_status(out, runs, state, attempts, results, steps)
     return {'state': dict(state), 'results': results,
             'failures': [r for r in runs if state.get(r) == 'FAIL']}
+
+
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -427,9 +440,16 @@ def main(argv=None) -> int:
             return 2
     out = Path(args.out)
     runs = grid(args.envs, args.algos, args.buffers, seeds)
-    res = sweep(runs, out, args.steps, extra, stack=args.stack, address=args.address,
-                num_cpus=args.num_cpus, cpus_per_run=args.cpus_per_run, retries=args.retries,
-                refresh=args.refresh)
+    # Ctrl-C or SIGTERM stop the grid cleanly (a background job ignores Ctrl-C: use kill):
+    # Ray shuts down, the runs get SIGTERM, and the same command resumes them later.
+    try:
+        res = sweep(runs, out, args.steps, extra, stack=args.stack, address=args.address,
+                    num_cpus=args.num_cpus, cpus_per_run=args.cpus_per_run,
+                    retries=args.retries, refresh=args.refresh)
+    except KeyboardInterrupt:
+        print(f'\nrpe-sweep: interrupted; run the same command again to resume the grid '
+              f'(states in {out / STATUS})', file=sys.stderr)
+        return 130
     for r in res['failures']:
         print(f'rpe-sweep: FAILED {r.group} seed {r.seed} '
               f'(rc {res["results"].get(r, {}).get("rc")}): see {r.path(out) / LOG}',
