@@ -91,6 +91,8 @@ def executable(package: str, name: str) -> str:
 def ros_args(node_name: str, params: dict) -> list[str]:
     args = ['--ros-args', '-r', f'__node:={node_name}']
     for key, value in params.items():
+        if value is None:   # not given: the node's own default
+            continue
         if isinstance(value, bool):
             value = 'true' if value else 'false'
         elif isinstance(value, str):
