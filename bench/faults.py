@@ -1,0 +1,623 @@
+"""The fault campaign: what the ROS 2 stack survives, fault by fault, measured.
+
+Each fault runs a short training (``ros2 run rpe_learner_node train``, TD3 + RPE-PER on
+Hopper-v5, small nets) in its own ``--out`` under a temp dir and on its own
+ROS_DOMAIN_ID, injects the fault once training is under way, and reports:
+
+- sent: the sims' steps (their last ``sim/stats``); stored: the replay's final snapshot
+  (``checkpoints/replay.npz``: buffer inserts plus staged); bag: transitions read back
+  from every bag part (OUT/bag, OUT/bag-1, ...) by ``rpe_core.bags.load_transitions``;
+- lost = sent - stored (must be 0) and bag_lost = sent - bag; dup: rows of the saved
+  buffer stored twice (same obs and action);
+- upd_lost: updates the learner did and then lost (its counter dropped: a restarted
+  learner continues from its last checkpoint, so at most one checkpoint interval);
+  served_minus_updates (JSON only): batches the replay served minus the learner's final
+  updates (negative after a replay restart: its counter continues from its snapshot);
+- recover_s: from the end of the fault until inserts and updates move again;
+- finished: train exited 0 and wrote summary.json; restarts: children restarted.
+
+Faults: SIGSTOP/SIGCONT of the replay, learner, recorder and a sim for 1, 5 and 30 s;
+kill -9 of each (train restarts it); a 30 s link cut of one of two sims in network
+namespaces (root only; no train: replay, learner and sims as nodes, see
+tests/netns_util.py); 10,000 fuzzed raw payloads on each subscribed topic plus 10,000
+random SampleBatch requests; two concurrent runs on one domain; 8 sims into one replay.
+
+    scripts/with-env python bench/faults.py --quick          # a subset (~10 min)
+    scripts/with-env python bench/faults.py --fault kill-replay --fault fuzz
+    scripts/with-env python bench/faults.py                  # everything
+
+The LAST line is one JSON object: per fault its row, plus totals (lost, duplicates, runs
+not finished).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / 'tests'))
+
+from conftest import acquire_domain  # noqa: E402  (the lock-based domain picker)
+
+OBS, ACT = 11, 3   # Hopper-v5
+SMALL = ['--set', 'agent.hidden=[64,64]', '--set', 'agent.batch_size=64']
+NODES = ('replay', 'learner', 'recorder', 'sim')
+STALLS = (1, 5, 30)
+FAULTS = ([f'stall-{n}-{s}s' for n in NODES for s in STALLS] + [f'kill-{n}' for n in NODES]
+          + ['linkcut', 'fuzz', 'two-runs', 'sims8'])
+QUICK = ['stall-replay-5s', 'stall-sim-5s', 'kill-replay', 'kill-learner', 'fuzz',
+         'two-runs']
+
+
+# --------------------------------------------------------------------------- monitor
+class Monitor:
+    """An rclpy node on a run's domain, following its stats (and keeping one raw message
+    per topic, the fuzzer's seeds)."""
+
+    def __init__(self, domain: int, namespace: str):
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from rpe_graph import graph
+        from rpe_interfaces.msg import ReplayStats, SimStats, TrainingStats
+
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain)
+        self.node = rclpy.create_node('fault_monitor', namespace=namespace,
+                                      context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.replay = self.learner = None
+        self.sims: dict[str, int] = {}
+        self.samples: list[tuple[float, int, int]] = []   # (t, inserts, updates)
+        self.node.create_subscription(ReplayStats, graph.REPLAY_STATS, self._replay,
+                                      graph.STATS_QOS)
+        self.node.create_subscription(TrainingStats, graph.LEARNER_STATS, self._learner,
+                                      graph.STATS_QOS)
+        self.node.create_subscription(SimStats, graph.SIM_STATS, self._sim, graph.STATS_QOS)
+
+    def _replay(self, msg):
+        self.replay = msg
+        self._sample()
+
+    def _learner(self, msg):
+        self.learner = msg
+        self._sample()
+
+    def _sim(self, msg):
+        self.sims[msg.sim_id] = max(self.sims.get(msg.sim_id, 0), int(msg.env_steps))
+
+    @property
+    def inserts(self) -> int:
+        return int(self.replay.inserts) if self.replay else 0
+
+    @property
+    def updates(self) -> int:
+        return int(self.learner.updates) if self.learner else 0
+
+    def _sample(self):
+        self.samples.append((time.monotonic(), self.inserts, self.updates))
+
+    def spin(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def until(self, predicate, timeout: float) -> bool:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if predicate():
+                return True
+            self.executor.spin_once(timeout_sec=0.05)
+        return False
+
+    def recovery(self, since: float) -> float | None:
+        """Seconds from ``since`` until inserts and updates both moved past their values
+        at ``since`` (updates: moved at all, a restarted learner may count from lower)."""
+        before = [s for s in self.samples if s[0] <= since]
+        if not before:
+            return None
+        _, ins0, upd0 = before[-1]
+        moved_ins = moved_upd = None
+        last_upd = upd0
+        for t, ins, upd in self.samples:
+            if t <= since:
+                continue
+            if moved_ins is None and ins > ins0:
+                moved_ins = t
+            if moved_upd is None and upd != last_upd and upd > 0 and (upd > upd0 or
+                                                                       last_upd != upd0):
+                moved_upd = t
+            last_upd = upd
+        if moved_ins is None or moved_upd is None:
+            return None
+        return max(moved_ins, moved_upd) - since
+
+    def updates_redone(self) -> int:
+        """Updates done and then undone: the drops of the learner's counter (a restarted
+        learner continues from its last checkpoint)."""
+        ups = [u for _, _, u in self.samples]
+        return sum(max(0, a - b) for a, b in zip(ups, ups[1:]) if b > 0)
+
+    def close(self):
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.context.try_shutdown()
+
+
+# --------------------------------------------------------------------------- one run
+class TrainRun:
+    def __init__(self, root: Path, name: str, domain: int, steps: int, extra=()):
+        self.name, self.domain, self.steps = name, domain, steps
+        self.out = root / name
+        self.namespace = '/rpe/' + name.replace('-', '_')
+        self.log_path = root / f'{name}.train.log'
+        cmd = ['nice', '-n', '10', str(REPO / 'scripts' / 'with-env'), 'ros2', 'run',
+               'rpe_learner_node', 'train', '--algo', 'td3', '--buffer', 'rpe', '--env',
+               'Hopper-v5', '--steps', str(steps), '--start-steps', '1000', '--eval-every',
+               str(steps), '--eval-episodes', '1', '--seed', '1', '--out', str(self.out),
+               '--namespace', self.namespace, '--no-progress', '--checkpoint-every', '500',
+               '--snapshot-period', '5', '--stall-timeout', '30', '--stall-exit', '180',
+               *SMALL, *extra]
+        env = {**os.environ, 'ROS_DOMAIN_ID': str(domain),
+               'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
+        self.t0 = time.monotonic()
+        with open(self.log_path, 'wb') as log:
+            self.proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env,
+                                         cwd=REPO, start_new_session=True)
+        self.run_id = None
+
+    def child(self, node: str) -> int | None:
+        """The pid of this run's child ``node`` (its own process group)."""
+        if self.run_id is None:
+            try:
+                meta = yaml.safe_load((self.out / 'config.yaml').read_text())['meta']
+                self.run_id = meta['run_id']
+            except (OSError, KeyError, TypeError):
+                return None
+        want = {f'__node:={node}', f"run_id:='{self.run_id}'"}
+        for proc in Path('/proc').iterdir():
+            if not proc.name.isdigit():
+                continue
+            try:
+                args = set((proc / 'cmdline').read_bytes().split(b'\0'))
+            except OSError:
+                continue
+            if all(w.encode() in args for w in want):
+                return int(proc.name)
+        return None
+
+    def signal(self, node: str, sig) -> bool:
+        pid = self.child(node)
+        if pid is None:
+            return False
+        try:
+            os.killpg(pid, sig)
+        except ProcessLookupError:
+            return False
+        return True
+
+    def wait(self, timeout: float) -> int | None:
+        try:
+            return self.proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            os.killpg(self.proc.pid, signal.SIGINT)
+            try:
+                return self.proc.wait(60)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+                self.proc.wait()
+                return None
+
+    def log_tail(self, n: int = 1500) -> str:
+        return self.log_path.read_text(errors='replace')[-n:]
+
+
+def stored_rows(snapshot: Path) -> dict:
+    """Counts from a replay snapshot: stored (+ staged), duplicates, ledgers, batches."""
+    with np.load(snapshot, allow_pickle=False) as f:
+        state = {k: f[k] for k in f.files}
+    size = int(state['storage/size'])
+    rows = np.concatenate([state['storage/obs'][:size], state['storage/action'][:size]], 1)
+    staged = len(state['staged/reward']) if 'staged/reward' in state else 0
+    ledgers = dict(zip(state['ledger_ids'].tolist(), map(int, state['ledger_next'].tolist()))) \
+        if 'ledger_ids' in state else {}
+    return {'stored': int(state['storage/inserts']) + staged, 'size': size,
+            'dup': size - len(np.unique(rows, axis=0)), 'ledgers': ledgers,
+            'batches': int(state['batches_served'])}
+
+
+def bag_count(out: Path) -> int | None:
+    from rpe_core.bags import load_transitions
+
+    parts = sorted(p for p in out.glob('bag*') if p.is_dir())
+    if not parts:
+        return None
+    total = 0
+    for part in parts:
+        try:
+            arrays, _, _ = load_transitions(part, obs_dim=OBS, act_dim=ACT,
+                                            with_priorities=False)
+        except Exception as exc:   # an unreadable part is a finding, not a crash
+            print(f'faults: bag part {part} unreadable: {exc}', file=sys.stderr)
+            continue
+        total += len(arrays.reward)
+    return total
+
+
+def result(run: TrainRun, monitor: Monitor, code, recover_s, fault: str, **extra) -> dict:
+    row = {'fault': fault, 'sent': sum(monitor.sims.values()) or None, 'stored': None,
+           'bag': None, 'lost': None, 'bag_lost': None, 'dup': None, 'upd_lost': None,
+           'recover_s': None if recover_s is None else round(recover_s, 1),
+           'finished': False, 'restarts': {}, 'exit': code,
+           'wall_s': round(time.monotonic() - run.t0, 1)}
+    snapshot = run.out / 'checkpoints' / 'replay.npz'
+    summary_path = run.out / 'summary.json'
+    summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
+    if snapshot.exists():
+        rows = stored_rows(snapshot)
+        row.update(stored=rows['stored'], dup=rows['dup'])
+        if row['sent'] is None or sum(rows['ledgers'].values()) > row['sent']:
+            row['sent'] = sum(rows['ledgers'].values())   # stats missed the last steps
+        row['lost'] = row['sent'] - rows['stored'] + int(summary.get('lost_transitions') or 0)
+        if summary.get('updates') is not None:
+            row['served_minus_updates'] = rows['batches'] - int(summary['updates'])
+    row['upd_lost'] = monitor.updates_redone()
+    row['bag'] = bag_count(run.out)
+    if row['bag'] is not None and row['sent'] is not None:
+        row['bag_lost'] = row['sent'] - row['bag']
+    row['finished'] = code == 0 and bool(summary) and not summary.get('interrupted', True)
+    row['restarts'] = summary.get('restarts', {})
+    row.update(extra)
+    if not row['finished'] or row['lost'] or row['dup'] or row['bag_lost']:
+        row['log_tail'] = run.log_tail()
+    return row
+
+
+def training(monitor: Monitor, updates: int = 300, timeout: float = 300) -> bool:
+    return monitor.until(lambda: monitor.updates >= updates, timeout)
+
+
+# --------------------------------------------------------------------------- faults
+def train_fault(root: Path, fault: str, steps: int, inject, extra=()) -> list[dict]:
+    domain, lock = acquire_domain()
+    run = TrainRun(root, fault, domain, steps, extra)
+    monitor = Monitor(domain, run.namespace)
+    try:
+        ended, notes = None, {}
+        if training(monitor):
+            ended, notes = inject(run, monitor)
+        else:
+            notes = {'note': 'training never started'}
+        while run.proc.poll() is None and time.monotonic() - run.t0 < 600:
+            monitor.spin(0.5)
+        code = run.wait(1)
+        monitor.spin(0.5)
+        recover = monitor.recovery(ended) if ended is not None else None
+        return [result(run, monitor, code, recover, fault, **notes)]
+    finally:
+        monitor.close()
+        lock.close()
+
+
+def stall(node: str, seconds: float):
+    def inject(run: TrainRun, monitor: Monitor):
+        name = 'sim' if node == 'sim' else node
+        if not run.signal(name, signal.SIGSTOP):
+            return None, {'note': f'{name} not found'}
+        try:
+            monitor.spin(seconds)
+        finally:
+            run.signal(name, signal.SIGCONT)
+        return time.monotonic(), {}
+    return inject
+
+
+def kill(node: str):
+    def inject(run: TrainRun, monitor: Monitor):
+        if not run.signal(node, signal.SIGKILL):
+            return None, {'note': f'{node} not found'}
+        return time.monotonic(), {}
+    return inject
+
+
+def _mutations(seed: bytes, n: int, rng: random.Random):
+    """n payloads: random bytes, bit flips and truncations of a valid message, and a
+    huge length prefix written into one."""
+    for i in range(n):
+        base = bytearray(seed)
+        kind = i % 4
+        if kind == 0 or len(base) < 8:
+            yield bytes(rng.getrandbits(8) for _ in range(rng.randrange(0, 512)))
+        elif kind == 1:
+            for _ in range(rng.randrange(1, 9)):
+                bit = rng.randrange(32, len(base) * 8)   # keep the CDR header
+                base[bit // 8] ^= 1 << (bit % 8)
+            yield bytes(base)
+        elif kind == 2:
+            yield bytes(base[:rng.randrange(0, len(base))])
+        else:
+            at = rng.randrange(4, len(base) - 3) & ~3
+            base[at:at + 4] = rng.choice([0xFFFFFFFF, 0x7FFFFFFF, 0x10000000]).to_bytes(4, 'little')
+            yield bytes(base)
+
+
+def fuzz_inject(per_topic: int, requests: int):
+    def inject(run: TrainRun, monitor: Monitor):
+        from rclpy.serialization import serialize_message
+        from rpe_graph import graph
+        from rpe_interfaces.msg import FlowControl, PolicyParameters, PriorityUpdate, Transitions
+        from rpe_interfaces.srv import SampleBatch
+
+        node, rng = monitor.node, random.Random(0)
+        topics = {graph.TRANSITIONS: (Transitions, graph.TRANSITIONS_QOS),
+                  graph.PRIORITY_UPDATES: (PriorityUpdate, graph.PRIORITY_QOS),
+                  graph.POLICY: (PolicyParameters, graph.LATCHED_QOS),
+                  graph.FLOW: (FlowControl, graph.LATCHED_QOS),
+                  graph.RECORDER_FLOW: (FlowControl, graph.LATCHED_QOS)}
+        # Seeds: the run's own latest message per topic (valid, this run's id).
+        seeds = {}
+        subs = [node.create_subscription(cls, t, (lambda m, t=t: seeds.__setitem__(t, m)),
+                                         qos, raw=True) for t, (cls, qos) in topics.items()]
+        monitor.until(lambda: len(seeds) == len(topics), 20)
+        for s in subs:
+            node.destroy_subscription(s)
+        sent = {}
+        t_start = time.monotonic()
+        for topic, (cls, qos) in topics.items():
+            seed = seeds.get(topic) or serialize_message(cls())
+            pub = node.create_publisher(cls, topic, qos)
+            monitor.spin(0.5)
+            count = 0
+            for i, payload in enumerate(_mutations(seed, per_topic, rng)):
+                pub.publish(payload)
+                count += 1
+                if i % 200 == 0:
+                    monitor.spin(0.02)   # let the stats through; do not starve the run
+            sent[topic] = count
+            monitor.spin(0.5)
+            node.destroy_publisher(pub)
+        # Random service requests: sizes anywhere in uint32, a third of them plausible.
+        client = node.create_client(SampleBatch, graph.SAMPLE_BATCH)
+        answered = 0
+        if client.wait_for_service(timeout_sec=20):
+            pending = []
+            for i in range(requests):
+                if i % 3 == 0:
+                    size, actor = rng.randrange(1, 65), rng.choice([0, rng.randrange(1, 65)])
+                else:
+                    size, actor = rng.randrange(0, 2**32), rng.randrange(0, 2**32)
+                pending.append(client.call_async(SampleBatch.Request(batch_size=size,
+                                                                     actor_batch_size=actor)))
+                if len(pending) >= 50:
+                    monitor.until(lambda: all(f.done() for f in pending), 30)
+                    answered += sum(f.done() for f in pending)
+                    pending = []
+            monitor.until(lambda: all(f.done() for f in pending), 30)
+            answered += sum(f.done() for f in pending)
+        replay = monitor.replay
+        return time.monotonic(), {
+            'fuzz_payloads': sum(sent.values()), 'requests': requests,
+            'answered': answered, 'fuzz_s': round(time.monotonic() - t_start, 1),
+            'rejected_transitions': int(replay.rejected_transitions) if replay else None,
+            'rejected_priority_updates': int(replay.rejected_priority_updates)
+            if replay else None}
+    return inject
+
+
+def two_runs(root: Path, steps: int) -> list[dict]:
+    """Two trainings at once on one domain: each must train as it would alone."""
+    domain, lock = acquire_domain()
+    runs = [TrainRun(root, f'two-runs-{k}', domain, steps) for k in 'ab']
+    monitors = [Monitor(domain, r.namespace) for r in runs]
+    try:
+        while any(r.proc.poll() is None for r in runs) and \
+                time.monotonic() - runs[0].t0 < 600:
+            for m in monitors:
+                m.spin(0.25)
+        rows = []
+        for r, m in zip(runs, monitors):
+            code = r.wait(1)
+            row = result(r, m, code, None, r.name)
+            summary = json.loads((r.out / 'summary.json').read_text()) \
+                if (r.out / 'summary.json').exists() else {}
+            # Alone, a run makes one update per step after the warm-up.
+            row['updates'] = summary.get('updates')
+            row['evaluations'] = summary.get('evaluations')
+            rows.append(row)
+        return rows
+    finally:
+        for m in monitors:
+            m.close()
+        lock.close()
+
+
+def linkcut(root: Path, steps: int, cut_s: float = 30.0) -> list[dict]:
+    """Replay + learner in one network namespace, two sims each in their own; sim 0's
+    link is cut for ``cut_s`` s, then restored."""
+    import netns_util
+
+    why = netns_util.available()
+    if why:
+        return [{'fault': 'linkcut', 'note': f'not run: {why}'}]
+    domain, lock = acquire_domain()
+    out = root / 'linkcut'
+    out.mkdir(parents=True)
+    ns, run_id = '/rpe/linkcut', 'linkcut0'
+    config = out / 'config.yaml'
+    config.write_text(yaml.safe_dump({'algo': 'td3', 'buffer': 'rpe', 'env': 'Hopper-v5',
+                                      'seed': 0, 'start_steps': 1000,
+                                      'agent': {'batch_size': 64, 'hidden': [64, 64]}}))
+    snapshot = out / 'replay.npz'
+    topo = netns_util.Topology(2, tag=f'f{os.getpid()}')
+    procs = []
+    t0 = time.monotonic()
+
+    def start(where, cmd, name, params):
+        args = [a for k, v in params.items() for a in ('-p', f'{k}:={v}')]
+        env = {**os.environ, 'ROS_DOMAIN_ID': str(domain), **topo.dds_env(where)}
+        log = open(out / f'{name}.log', 'wb')
+        procs.append((name, subprocess.Popen(
+            topo.prefix(where) + ['nice', '-n', '10', str(REPO / 'scripts' / 'with-env'),
+                                  'ros2', 'run', *cmd, '--ros-args', '-r', f'__ns:={ns}',
+                                  '-r', f'__node:={name}'] + args,
+            stdout=log, stderr=subprocess.STDOUT, env=env, cwd=REPO, start_new_session=True)))
+
+    row = {'fault': 'linkcut', 'sent': 2 * steps, 'finished': False}
+    try:
+        c0 = netns_util.root_counters()
+        start(topo.replay, ['rpe_replay_node', 'replay'], 'replay', {
+            'env_id': 'Hopper-v5', 'run_id': run_id, 'capacity': 4 * steps,
+            'min_size_to_sample': 1000, 'buffer_file': str(snapshot), 'snapshot_period': 0.0})
+        start(topo.replay, ['rpe_learner_node', 'learner'], 'learner', {
+            'config_file': str(config), 'run_id': run_id})
+        for i, where in enumerate(topo.sims):
+            start(where, ['rpe_sim_node', 'sim'], f'sim_{i}', {
+                'env_id': 'Hopper-v5', 'seed': i, 'run_id': run_id, 'max_steps': steps,
+                'start_steps': 500, 'eval_every': 0})
+        watch = subprocess.Popen(topo.prefix(topo.replay) + [
+            str(REPO / 'scripts' / 'with-env'), 'python', str(REPO / 'tests' / 'netns_util.py'),
+            'watch', ns], stdout=subprocess.PIPE, text=True, env={
+                **os.environ, 'ROS_DOMAIN_ID': str(domain), **topo.dds_env(topo.replay)},
+            start_new_session=True)
+        procs.append(('watch', watch))
+        receipts, sims = {}, [f'{ns}/sim_{i}' for i in range(2)]
+
+        def reader():
+            for line in watch.stdout:
+                try:
+                    msg = json.loads(line)
+                except ValueError:
+                    continue
+                if 'receipts' in msg:
+                    receipts.clear()
+                    receipts.update(msg['receipts'])
+        threading.Thread(target=reader, daemon=True).start()
+
+        def wait_for(pred, timeout):
+            end = time.monotonic() + timeout
+            while time.monotonic() < end and not pred():
+                time.sleep(0.25)
+            return pred()
+
+        if not wait_for(lambda: all(receipts.get(s, 0) >= steps // 4 for s in sims), 180):
+            row['note'] = f'sims did not start: {dict(receipts)}'
+            return [row]
+        topo.set_link(0, up=False)
+        time.sleep(2.0)
+        at_cut = dict(receipts)
+        time.sleep(cut_s - 2.0)
+        before = dict(receipts)
+        topo.set_link(0, up=True)
+        restored = time.monotonic()
+        done = wait_for(lambda: receipts.get(sims[0], 0) > before.get(sims[0], 0), 120)
+        row['recover_s'] = round(time.monotonic() - restored, 1) if done else None
+        wait_for(lambda: all(receipts.get(s, 0) >= steps for s in sims), 300)
+        row['cut_sim_frozen'] = before.get(sims[0]) == at_cut.get(sims[0])
+        row['other_sim_during_cut'] = before.get(sims[1], 0) - at_cut.get(sims[1], 0)
+    finally:
+        codes = {}
+        for name, p in reversed(procs):
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGINT)
+            try:
+                codes[name] = p.wait(30)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+                codes[name] = p.wait()
+        traffic = netns_util.counter_delta(c0, netns_util.root_counters())
+        topo.close()
+        lock.close()
+    if snapshot.exists():
+        rows = stored_rows(snapshot)
+        row.update(stored=rows['stored'], dup=rows['dup'], lost=2 * steps - rows['stored'],
+                   ledgers=rows['ledgers'])
+    row['finished'] = all(codes.get(n) == 0 for n in ('replay', 'sim_0', 'sim_1')) \
+        and row.get('lost') == 0
+    row['root_tx_packets'] = sum(d['tx_packets'] for d in traffic.values())
+    row['wall_s'] = round(time.monotonic() - t0, 1)
+    if not row['finished']:
+        row['log_tail'] = (out / 'replay.log').read_text(errors='replace')[-1500:]
+    return [row]
+
+
+def run_fault(root: Path, fault: str, steps: int) -> list[dict]:
+    if fault.startswith('stall-'):
+        _, node, secs = fault.split('-')
+        return train_fault(root, fault, steps, stall(node, float(secs[:-1])))
+    if fault.startswith('kill-'):
+        return train_fault(root, fault, steps, kill(fault.split('-')[1]))
+    if fault == 'fuzz':
+        return train_fault(root, fault, steps, fuzz_inject(10_000, 10_000))
+    if fault == 'two-runs':
+        return two_runs(root, steps)
+    if fault == 'sims8':
+        return train_fault(root, fault, steps, lambda run, mon: (None, {}), ['--sims', '8'])
+    if fault == 'linkcut':
+        return linkcut(root, steps // 2)
+    raise ValueError(f'unknown fault {fault!r}; choose from {FAULTS}')
+
+
+COLUMNS = ('fault', 'sent', 'stored', 'bag', 'lost', 'bag_lost', 'dup', 'upd_lost',
+           'recover_s', 'finished', 'restarts')
+
+
+def table(rows: list[dict]) -> str:
+    cells = [[str(r.get(c, '')) if r.get(c) is not None else '-' for c in COLUMNS]
+             for r in rows]
+    widths = [max(len(c), *(len(row[i]) for row in cells)) for i, c in enumerate(COLUMNS)]
+    line = lambda vals: '| ' + ' | '.join(v.ljust(w) for v, w in zip(vals, widths)) + ' |'
+    return '\n'.join([line(COLUMNS), '|' + '|'.join('-' * (w + 2) for w in widths) + '|']
+                     + [line(c) for c in cells])
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    ap.add_argument('--fault', action='append', choices=FAULTS, help='run only these')
+    ap.add_argument('--quick', action='store_true', help=f'the subset {QUICK}')
+    ap.add_argument('--steps', type=int, default=3000, help='env steps per run (3000)')
+    ap.add_argument('--keep', action='store_true', help='keep the run directories')
+    args = ap.parse_args(argv)
+    faults = args.fault or (QUICK if args.quick else FAULTS)
+    root = Path(tempfile.mkdtemp(prefix='rpe-faults-'))
+    print(f'faults: runs under {root}', file=sys.stderr)
+    rows = []
+    for fault in faults:
+        t = time.monotonic()
+        got = run_fault(root, fault, args.steps)
+        for r in got:
+            print(f'faults: {r["fault"]}: ' + json.dumps({k: v for k, v in r.items()
+                                                         if k != 'log_tail'}),
+                  file=sys.stderr, flush=True)
+            if 'log_tail' in r:
+                print(f'faults: {r["fault"]}: log tail:\n{r["log_tail"]}', file=sys.stderr)
+        rows += got
+        print(f'faults: {fault} took {time.monotonic() - t:.0f} s', file=sys.stderr)
+    print(table(rows))
+    if not args.keep:
+        import shutil
+        shutil.rmtree(root, ignore_errors=True)
+    totals = {'lost': sum(r.get('lost') or 0 for r in rows),
+              'bag_lost': sum(r.get('bag_lost') or 0 for r in rows),
+              'dup': sum(r.get('dup') or 0 for r in rows),
+              'not_finished': [r['fault'] for r in rows if not r.get('finished')]}
+    print(json.dumps({'bench': 'faults', 'totals': totals,
+                      'rows': [{k: v for k, v in r.items() if k != 'log_tail'}
+                               for r in rows]}))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
