@@ -169,7 +169,7 @@ class TrainRun:
                'Hopper-v5', '--steps', str(steps), '--start-steps', '1000', '--eval-every',
                str(steps), '--eval-episodes', '1', '--seed', '1', '--out', str(self.out),
                '--namespace', self.namespace, '--no-progress', '--checkpoint-every', '500',
-               '--snapshot-period', '5', '--stall-timeout', '30', '--stall-exit', '180',
+               '--snapshot-period', '5', '--stall-timeout', '30', '--stall-exit', '90',
                *SMALL, *extra]
         env = {**os.environ, 'ROS_DOMAIN_ID': str(domain),
                'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
@@ -269,8 +269,9 @@ def result(run: TrainRun, monitor: Monitor, code, recover_s, fault: str, **extra
     if snapshot.exists():
         rows = stored_rows(snapshot)
         row.update(stored=rows['stored'], dup=rows['dup'])
-        if row['sent'] is None or sum(rows['ledgers'].values()) > row['sent']:
-            row['sent'] = sum(rows['ledgers'].values())   # stats missed the last steps
+        if row['sent'] is None:   # no sim statistics heard: the replay's receipts
+            row['sent'] = sum(rows['ledgers'].values())
+        row['ledger_total'] = sum(rows['ledgers'].values())   # != sent: a ledger was moved
         row['lost'] = row['sent'] - rows['stored'] + int(summary.get('lost_transitions') or 0)
         if summary.get('updates') is not None:
             row['served_minus_updates'] = rows['batches'] - int(summary['updates'])
@@ -401,11 +402,13 @@ def fuzz_inject(per_topic: int, requests: int):
                     size, actor = rng.randrange(0, 2**32), rng.randrange(0, 2**32)
                 pending.append(client.call_async(SampleBatch.Request(batch_size=size,
                                                                      actor_batch_size=actor)))
-                if len(pending) >= 50:
-                    monitor.until(lambda: all(f.done() for f in pending), 30)
+                # A few in flight, as a learner keeps: the service's request queue (depth
+                # 10, KEEP_LAST) drops what a flood pushes past it, unanswered.
+                if len(pending) >= 4:
+                    monitor.until(lambda: all(f.done() for f in pending), 5)
                     answered += sum(f.done() for f in pending)
                     pending = []
-            monitor.until(lambda: all(f.done() for f in pending), 30)
+            monitor.until(lambda: all(f.done() for f in pending), 5)
             answered += sum(f.done() for f in pending)
         replay = monitor.replay
         return time.monotonic(), {
