@@ -21,7 +21,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'rpe-train = rpe_core.trainer:main',
+            'rpe-train = rpe_core.training.cli:main',
             'rpe-report = rpe_core.report:main',
             'rpe-eval = rpe_core.eval_cli:main',
             'rpe-sweep = rpe_core.sweep:main',

@@ -19,13 +19,20 @@ next to the values (``from_dict`` ignores that derived ``sources`` key when read
 
 ``TrainConfig.to_dict()`` / ``from_dict()`` round-trip through plain dicts (and YAML via
 ``yaml.safe_dump`` / ``yaml.safe_load``); unknown keys are rejected with a clear error.
+
+``load_config(path, overrides)`` is the one way a configuration is loaded (rpe-train, the
+stack, the learner node, offline training): a YAML file (rpe-train's config.yaml works;
+its ``meta`` is ignored) and then flat overrides by dotted key (``agent.batch_size``).
+``config_fields()`` lists every settable field with its help text (``FIELD_HELP``) and
+default; rpe-train's flags are derived from it, so a new field gets its flag by itself.
 """
 from __future__ import annotations
 
 import dataclasses
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from pathlib import Path
+from typing import Any, NamedTuple
 
 ALGORITHMS = ('td3', 'sac')
 BUFFERS = ('uniform', 'per', 'lap', 'la3p', 'maper', 'rpe', 'signed_rpe', 'entropy_rpe')
@@ -368,3 +375,121 @@ _FIELD_SOURCES = {
     'buffer_size': '[paper][TD3] 1M transitions',
     'updates_per_step': '[paper] one gradient update per environment step',
 }
+
+
+# One help line per settable field: rpe-train's flags (and their --help) come from here;
+# the default shown next to it is read from the dataclass.
+FIELD_HELP = {
+    'algo': 'the agent',
+    'buffer': 'the replay strategy',
+    'preset': "paper: the paper's stated choices; reference: the authors' code's "
+              '(see config.PRESET_CHOICES)',
+    'env': 'Gymnasium id with a Box action space, e.g. Hopper-v5',
+    'steps': 'environment steps',
+    'seed': 'seed of the run (the evaluation env uses seed + 100)',
+    'start_steps': 'random warm-up steps before learning',
+    'eval_every': 'environment steps between evaluations',
+    'eval_episodes': 'deterministic episodes per evaluation',
+    'buffer_size': 'replay capacity, in transitions',
+    'updates_per_step': 'gradient updates per environment step',
+    'checkpoint_every': 'environment steps between checkpoints (taken at the next episode '
+                        'end, and at the end of the run; 0 = none)',
+    'agent.batch_size': 'mini-batch size',
+    'agent.actor_lr': 'Adam learning rate of the actor',
+    'agent.critic_lr': 'Adam learning rate of the critic',
+    'agent.hidden': 'hidden layer widths of the actor and the critic',
+    'agent.gamma': 'discount',
+    'agent.tau': 'Polyak rate of the target networks',
+    'agent.policy_noise': 'TD3: std of the target policy smoothing noise',
+    'agent.noise_clip': 'TD3: the smoothing noise is clipped to +-this',
+    'agent.policy_delay': 'TD3: critic updates per actor and target update',
+    'agent.exploration_noise': 'TD3: std of the Gaussian exploration noise',
+    'agent.autotune_alpha': 'SAC: tune the entropy coefficient automatically',
+    'agent.target_entropy': 'SAC: target entropy (null = -|A|)',
+    'agent.alpha_init': 'SAC: initial entropy coefficient',
+    'agent.alpha_lr': 'SAC: Adam learning rate of log alpha',
+    'agent.log_std_min': 'SAC: lower clamp of the log-std',
+    'agent.log_std_max': 'SAC: upper clamp of the log-std',
+    'agent.xi_mode': 'EMCN loss scales xi2, xi3: fixed, or calibrate after the first update',
+    'agent.xi': 'EMCN loss scales xi1 xi2 xi3',
+    'agent.device': 'cpu | cuda | cuda:N | auto (cuda when available)',
+    'agent.precision': 'fp32 | bf16 (autocast matmuls; see precision.py)',
+}
+
+# Fields whose value is one of a fixed set (argparse choices).
+FIELD_CHOICES = {'algo': ALGORITHMS, 'buffer': BUFFERS, 'preset': PRESETS,
+                 'agent.xi_mode': XI_MODES, 'agent.precision': PRECISIONS}
+
+
+class ConfigField(NamedTuple):
+    """One settable scalar (or tuple) field of TrainConfig or its AgentConfig."""
+    key: str            # dotted key: 'steps', 'agent.batch_size'
+    name: str           # the dataclass field name: 'steps', 'batch_size'
+    type: Any           # the annotation, as a string (``from __future__ import annotations``)
+    default: Any
+    help: str
+    choices: tuple | None
+
+
+def config_fields() -> list[ConfigField]:
+    """Every field a flag can set: TrainConfig's own (not the ``replay`` mapping, set with
+    ``--set replay.NAME=V``), then AgentConfig's as ``agent.NAME``."""
+    out = []
+    for prefix, cls in (('', TrainConfig), ('agent.', AgentConfig)):
+        for f in dataclasses.fields(cls):
+            if f.name in ('replay', 'agent'):
+                continue
+            key = prefix + f.name
+            default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+            out.append(ConfigField(key, f.name, str(f.type), default,
+                                   FIELD_HELP.get(key, f'config key {key}'),
+                                   FIELD_CHOICES.get(key)))
+    return out
+
+
+def _set_dotted(d: dict, dotted: str, value) -> None:
+    keys = dotted.replace('-', '_').split('.')
+    cur = d
+    for i, k in enumerate(keys[:-1]):
+        if cur.get(k) is None:
+            cur[k] = {}
+        cur = cur[k]
+        if not isinstance(cur, dict):
+            raise ValueError(f'cannot set {dotted}: {".".join(keys[:i + 1])} is not a mapping')
+    cur[keys[-1]] = value
+
+
+def load_config(path=None, overrides: dict | None = None) -> TrainConfig:
+    """The TrainConfig of a YAML file (None: the defaults) with ``overrides`` applied.
+
+    ``path``: a TrainConfig YAML mapping; rpe-train's config.yaml works (its ``meta`` and
+    ``sources`` are ignored). ``overrides``: a flat {dotted key: value} dict, applied in
+    order, e.g. {'agent.batch_size': 64, 'replay.alpha': 0.6}; a value may be a mapping
+    ('agent': {...} replaces the whole agent section). Raises ValueError (unknown key,
+    bad value, not a mapping) or OSError (unreadable file), naming the problem.
+    """
+    import yaml
+    base: Any = {}
+    if path is not None and str(path) != '':
+        try:
+            with open(path, encoding='utf-8') as fh:
+                base = yaml.safe_load(fh)
+        except yaml.YAMLError as exc:
+            raise ValueError(f'{path}: not valid YAML: {exc}') from None
+        if base is None:
+            base = {}
+        if not isinstance(base, dict):
+            raise ValueError(f'{path}: expected a YAML mapping, got {type(base).__name__}')
+        base.pop('meta', None)
+    for key, value in (overrides or {}).items():
+        _set_dotted(base, str(key), value)
+    try:
+        return TrainConfig.from_dict(base)
+    except TypeError as exc:             # e.g. a mapping where a section was expected
+        raise ValueError(str(exc)) from None
+
+
+def config_from_run_dir(path) -> TrainConfig:
+    """The TrainConfig of a run directory (its config.yaml)."""
+    from .run_dir import RunDir
+    return load_config(Path(path) / RunDir.CONFIG)

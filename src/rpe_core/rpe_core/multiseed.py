@@ -32,7 +32,7 @@ import numpy as np
 
 from .config import TrainConfig
 from .run_dir import RunDir
-from .trainer import LOG_EVERY, Trainer
+from .training.loop import LOG_EVERY, Trainer
 
 SEED_DIR = 'seed_{}'
 
@@ -176,7 +176,7 @@ class MultiSeedTrainer:
                         tr.next_ckpt = (t // ckpt_every + 1) * ckpt_every
                     if terminated or truncated:
                         tr.episodes += 1
-                        tr.window.episode_returns.append(tr.ep_return)
+                        tr.window.end_episode(tr.ep_return, tr.ep_len)
                         tr.ep_return, tr.ep_len = 0.0, 0
                         if t >= c.steps:
                             tr.needs_reset = True

@@ -9,7 +9,10 @@ Layout of a run directory::
                            writes it: timesteps (n_evals,), results and ep_lengths
                            (n_evals, n_episodes); rewritten atomically after each evaluation
       train.csv            one row per logging interval (TRAIN_COLUMNS)
-      tb/                  TensorBoard scalars (only when tensorboard is importable)
+      tb/                  TensorBoard scalars (only when tensorboard is importable):
+                           eval/* and train/* named as the CSV columns, and next to them
+                           the tags Stable-Baselines3 users know (SB3_TRAIN_TAGS,
+                           eval/mean_reward, eval/mean_ep_length)
       checkpoints/         step_<N>/ + `latest` (see rpe_core.checkpoint)
       summary.json         written at the end of a run
 
@@ -32,10 +35,19 @@ import yaml
 
 EVAL_COLUMNS = ['step', 'return_mean', 'return_std', 'episodes', 'wall_time', 'updates',
                 'return_min', 'return_max']
-TRAIN_COLUMNS = ['step', 'updates', 'episodes', 'episode_return', 'critic_loss', 'actor_loss',
+TRAIN_COLUMNS = ['step', 'updates', 'episodes', 'episode_return', 'episode_length',
+                 'critic_loss', 'actor_loss',
                  'q_loss', 'q_mean', 'td_abs_mean', 'rpe_mean', 'reward_loss', 'state_loss',
                  'alpha', 'entropy', 'xi2', 'xi3', 'priority_mean', 'priority_max',
                  'buffer_size', 'updates_per_s', 'steps_per_s', 'wall_time']
+# train.csv column -> the Stable-Baselines3 tag written next to ``train/<column>``. SB3's
+# rollout/* average its last 100 episodes; these average the episodes that ended in the
+# logging interval. The losses already carry SB3's names (train/critic_loss, ...).
+SB3_TRAIN_TAGS = {'episode_return': 'rollout/ep_rew_mean',
+                  'episode_length': 'rollout/ep_len_mean',
+                  'steps_per_s': 'time/fps',
+                  'updates': 'train/n_updates',
+                  'alpha': 'train/ent_coef'}
 # Columns whose values legitimately differ between two identical runs (timing).
 TIMING_COLUMNS = ('wall_time', 'updates_per_s', 'steps_per_s')
 
@@ -132,7 +144,8 @@ class _TensorBoard:
         except Exception:
             self.writer = None
 
-    def scalars(self, prefix: str, row: dict, step: int) -> None:
+    def scalars(self, prefix: str, row: dict, step: int, aliases: dict | None = None) -> None:
+        """``prefix/key`` for each finite number in ``row``, and ``aliases[key]`` too."""
         if self.writer is None:
             return
         for k, v in row.items():
@@ -144,6 +157,8 @@ class _TensorBoard:
                 continue
             if math.isfinite(f):
                 self.writer.add_scalar(f'{prefix}/{k}', f, step)
+                if aliases and k in aliases:
+                    self.writer.add_scalar(aliases[k], f, step)
 
     def flush(self):
         if self.writer is not None:
@@ -227,8 +242,12 @@ class RunDir:
             self._append_evaluation(int(step), episode_returns, episode_lengths)
         self.eval_log.append(row)
         if self._tb is not None:
-            self._tb.scalars('eval', {'return_mean': row['return_mean'],
-                                      'return_std': row['return_std']}, int(step))
+            tb = {'return_mean': row['return_mean'], 'return_std': row['return_std']}
+            sb3 = {'return_mean': 'eval/mean_reward'}
+            if episode_lengths is not None and len(episode_lengths):
+                tb['ep_length_mean'] = float(np.mean(episode_lengths))
+                sb3['ep_length_mean'] = 'eval/mean_ep_length'
+            self._tb.scalars('eval', tb, int(step), aliases=sb3)
             self._tb.flush()
         return row
 
@@ -264,7 +283,7 @@ class RunDir:
         row.setdefault('wall_time', self.wall_time())
         self.train_log.append(row)
         if self._tb is not None:
-            self._tb.scalars('train', row, int(row['step']))
+            self._tb.scalars('train', row, int(row['step']), aliases=SB3_TRAIN_TAGS)
         return row
 
     def eval_rows(self) -> list[dict]:

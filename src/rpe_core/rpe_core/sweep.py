@@ -419,7 +419,7 @@ def main(argv=None) -> int:
               '--cpus-per-run > 0', file=sys.stderr)
         return 2
     if not args.stack:
-        from .trainer import build_parser as train_parser
+        from .training.cli import build_parser as train_parser
         try:                            # refuse a typo before any run starts
             train_parser().parse_args(extra)
         except SystemExit:

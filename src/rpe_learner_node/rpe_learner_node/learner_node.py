@@ -29,12 +29,11 @@ from pathlib import Path
 import numpy as np
 import rclpy
 import torch
-import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 from rpe_core import wire
 from rpe_core.agents import SACAgent, TD3Agent
-from rpe_core.config import AgentConfig, TrainConfig
+from rpe_core.config import AgentConfig, TrainConfig, load_config
 from rpe_core.envs import get_env_spec
 from rpe_core.replay.strategies import make_strategy
 from rpe_interfaces.msg import PolicyParameters, PriorityUpdate, TrainingStats
@@ -45,16 +44,8 @@ CHECKPOINT_FILE = 'learner.pt'
 
 
 def load_train_config(path: str, overrides: dict) -> TrainConfig:
-    """TrainConfig from an optional YAML file (rpe-train's config.yaml works) + overrides."""
-    base = TrainConfig().to_dict()
-    if path:
-        with open(path) as fh:
-            base = yaml.safe_load(fh) or {}
-        if not isinstance(base, dict):
-            raise ValueError(f'{path}: expected a YAML mapping')
-    base.pop('meta', None)
-    base.update({k: v for k, v in overrides.items() if v not in (None, '')})
-    return TrainConfig.from_dict(base)
+    """``load_config``; an override left unset ('' or None) keeps the file's value."""
+    return load_config(path or None, {k: v for k, v in overrides.items() if v not in (None, '')})
 
 
 class LearnerNode(Node):

@@ -21,7 +21,7 @@ It supervises the run:
         --steps 100000 --seed 0 --out runs/hopper-td3-rpe
 
 Children log to ``OUT/logs/<name>.log``. With ``--offline-bag BAG`` no simulator runs:
-the learner trains from recorded experience (see ``rpe_learner_node.offline``).
+the learner trains from recorded experience (see ``rpe_core.training.offline``).
 """
 from __future__ import annotations
 
@@ -513,7 +513,7 @@ def main(argv=None) -> int:
               '(replay.score_on_insert: false); scoring at insert needs rpe-train',
               file=sys.stderr)
     if args.offline_bag:
-        from rpe_learner_node.offline import train_offline
+        from rpe_core.training.offline import train_offline
         try:
             summary = train_offline(args.offline_bag, config.steps, out, config,
                                     threads=args.threads)

@@ -1,7 +1,7 @@
 """Offline training from a recorded bag: no simulator, no graph.
 
     ros2 run rpe_learner_node train --offline-bag BAG --steps N --out DIR
-    (the lead's ``train`` calls ``train_offline``)
+    python -m rpe_core.training.offline --offline-bag BAG --steps N --out DIR
 
 The bag's Transitions fill an rpe_core ReplayBuffer (capacity: the config's buffer_size,
 at least the bag's transitions); when the bag also holds PriorityUpdate messages, the
@@ -20,20 +20,23 @@ from pathlib import Path
 
 import numpy as np
 
+from ..config import load_config
+
 
 def _config(config, env_id: str):
-    from rpe_core.config import TrainConfig
+    """A TrainConfig as given, or from ``load_config`` (a dict: overrides; None: the
+    defaults with the bag's env)."""
     if config is None:
-        return TrainConfig(env=env_id or 'Hopper-v5')
+        return load_config(overrides={'env': env_id or 'Hopper-v5'})
     if isinstance(config, dict):
-        return TrainConfig.from_dict(config)
+        return load_config(overrides=config)
     return config
 
 
 def _env_dims(env_id: str):
     """(obs_dim, act_dim) of a Gymnasium env, or None when it cannot be made here."""
     try:
-        from rpe_core.envs import get_env_spec
+        from ..envs import get_env_spec
         spec = get_env_spec(env_id)
         return int(spec.obs_dim), int(spec.act_dim)
     except Exception:  # noqa: BLE001 - unknown env / no MuJoCo: trust the bag's dims
@@ -51,9 +54,11 @@ def train_offline(bag_path, steps: int, out_dir, config=None, log_every: int = 1
     """
     import torch
 
-    from rpe_core.run_dir import RunDir
-    from rpe_core.trainer import _Window, make_components, setup_determinism
-    from rpe_core.bags import load_transitions
+    from ..bags import load_transitions
+    from ..run_dir import RunDir
+    from .factory import make_components
+    from .rng import setup_determinism
+    from .stats import StatsWindow
 
     t0 = time.perf_counter()
     steps = int(steps)
@@ -99,7 +104,7 @@ def train_offline(bag_path, steps: int, out_dir, config=None, log_every: int = 1
                            'problems': list(report.problems),
                            'priorities_restored': int(restored)}
     run.write_config(cfg_dict)
-    window = _Window()
+    window = StatsWindow()
     rows = []
     t_win, upd_win = time.perf_counter(), 0
     try:
@@ -118,7 +123,7 @@ def train_offline(bag_path, steps: int, out_dir, config=None, log_every: int = 1
                 ps = buffer.priority_stats()
                 row.update(priority_mean=ps['mean'], priority_max=ps['max'])
                 rows.append(run.log_train(row))
-                window = _Window()
+                window = StatsWindow()
                 t_win, upd_win = now, u
     except KeyboardInterrupt:
         log(f'[offline] interrupted after {agent.updates} updates')
@@ -138,7 +143,7 @@ def train_offline(bag_path, steps: int, out_dir, config=None, log_every: int = 1
 
 
 def main(argv=None) -> int:
-    """``python -m rpe_learner_node.offline --offline-bag BAG --steps N --out DIR``."""
+    """``python -m rpe_core.training.offline --offline-bag BAG --steps N --out DIR``."""
     import argparse
     import sys
     ap = argparse.ArgumentParser(prog='train --offline-bag')
@@ -156,9 +161,8 @@ def main(argv=None) -> int:
         if getattr(args, k):
             cfg[k] = getattr(args, k)
     try:
-        from rpe_core.bags import load_transitions  # noqa: F401
+        from ..bags import BagError, load_transitions
         if 'env' not in cfg:
-            from rpe_core.bags import BagError
             try:
                 _, _, rep = load_transitions(args.offline_bag)
             except BagError as exc:

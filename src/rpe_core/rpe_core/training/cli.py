@@ -1,0 +1,185 @@
+"""``rpe-train``: the command line of the in-process trainer.
+
+Every TrainConfig and AgentConfig field is a flag, derived in ``add_config_flags`` from
+``config.config_fields()``: the field ``start_steps`` is ``--start-steps``, ``agent.NAME``
+is ``--NAME`` (``--batch-size``, ``--device``), its help is ``config.FIELD_HELP``'s line and
+the default shown is the dataclass's. A flag left out leaves the config file's value (or
+the default); ``--set KEY=VALUE`` reaches any key, including the ``replay.*`` options.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import yaml
+
+from ..config import (ConfigField, TrainConfig, config_fields, config_from_run_dir,
+                      load_config)
+from ..envs import make_env
+from ..run_dir import RunDir
+from .loop import RESUMABLE_OVERRIDES, train
+
+
+def _parse_value(text: str):
+    return yaml.safe_load(text)
+
+
+def _optional_float(text: str):
+    if text.strip().lower() in ('null', 'none', '~', ''):
+        return None
+    return float(text)
+
+
+def _flag_spec(f: ConfigField) -> dict:
+    """argparse keyword arguments for one config field, from its annotation."""
+    shown = f.default
+    if isinstance(shown, tuple):
+        shown = ' '.join(str(x) for x in shown)
+    elif isinstance(shown, bool):
+        shown = str(shown).lower()
+    elif shown is None:
+        shown = 'null'
+    help_text = f'{f.help} (default: {shown})'.replace('%', '%%')
+    spec: dict = {'dest': f.name, 'default': None, 'help': help_text}
+    t = f.type.replace(' ', '')
+    if f.choices is not None:
+        spec['choices'] = f.choices
+    elif t == 'bool':
+        spec['action'] = argparse.BooleanOptionalAction
+    elif t == 'int':
+        spec['type'] = int
+    elif t == 'float':
+        spec['type'] = float
+    elif t == 'str':
+        pass
+    elif t in ('float|None', 'Optional[float]'):
+        spec.update(type=_optional_float, metavar='FLOAT|null')
+    elif t.startswith('tuple['):
+        items = t[len('tuple['):-1].split(',')
+        spec['type'] = {'int': int, 'float': float}.get(items[0], _parse_value)
+        spec['nargs'] = '+' if items[-1] == '...' else len(items)
+    else:                                # anything else: a YAML value, as --set takes
+        spec['type'] = _parse_value
+    return spec
+
+
+def add_config_flags(ap: argparse.ArgumentParser) -> None:
+    """One flag per config field (see the module docstring)."""
+    run = ap.add_argument_group('run (TrainConfig)')
+    agent = ap.add_argument_group('agent (agent.* of TrainConfig)')
+    for f in config_fields():
+        group = agent if f.key.startswith('agent.') else run
+        group.add_argument('--' + f.name.replace('_', '-'), **_flag_spec(f))
+
+
+def flag_overrides(args) -> dict:
+    """{dotted key: value} of the config flags given on the command line."""
+    out = {}
+    for f in config_fields():
+        v = getattr(args, f.name, None)
+        if v is not None:
+            out[f.key] = tuple(v) if isinstance(v, list) else v
+    return out
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog='rpe-train',
+        description='Train TD3/SAC with a replay strategy on a Gymnasium continuous-control '
+                    'task; writes config.yaml, eval.csv, train.csv, checkpoints/ into --out.')
+    ap.add_argument('--out', help='run directory to create')
+    ap.add_argument('--resume', metavar='DIR', help='continue the run in DIR from its latest '
+                    'checkpoint (DIR/config.yaml is used; only --steps may change)')
+    ap.add_argument('--config', metavar='FILE', help='YAML TrainConfig (flags override it)')
+    ap.add_argument('--set', action='append', default=[], metavar='KEY=VALUE',
+                    help='override any config key, e.g. agent.batch_size=64, replay.alpha=0.6')
+    ap.add_argument('--seeds', nargs='+', metavar='SEED', help='train several seeds in one '
+                    'process with batched networks (TD3; not la3p), e.g. 0-3 or 0 1 2 3; '
+                    'each seed writes OUT/seed_<k>/ with the single-seed layout')
+    ap.add_argument('--threads', type=int, default=None,
+                    help='torch CPU threads, fixed for determinism (results are reproducible per '
+                         'seed, threads and device); default: the cores this process may use')
+    ap.add_argument('--no-progress', action='store_true', help='no progress bar')
+    add_config_flags(ap)
+    return ap
+
+
+def config_from_args(args) -> tuple[TrainConfig, Path, bool]:
+    """(config, run directory, resume) of parsed rpe-train arguments: the config file (or
+    the run's config.yaml with --resume), then the flags, then each --set, in order."""
+    overrides = flag_overrides(args)
+    for item in args.set:
+        if '=' not in item:
+            raise SystemExit(f'rpe-train: --set expects KEY=VALUE, got {item!r}')
+        k, v = item.split('=', 1)
+        overrides[k.strip().replace('-', '_')] = _parse_value(v)
+    try:
+        if args.resume:
+            out = Path(args.resume)
+            if args.out and Path(args.out).resolve() != out.resolve():
+                raise SystemExit('rpe-train: --resume DIR continues in DIR; do not pass '
+                                 'another --out')
+            if args.config:
+                raise SystemExit('rpe-train: --resume uses DIR/config.yaml; do not pass --config')
+            saved = config_from_run_dir(out).to_dict()
+            for key, v in overrides.items():
+                if key in RESUMABLE_OVERRIDES + ('agent.device',):
+                    continue
+                cur = saved
+                for part in key.split('.'):
+                    cur = cur.get(part) if isinstance(cur, dict) else None
+                if (list(v) if isinstance(v, tuple) else v) != cur:
+                    raise SystemExit(f'rpe-train: cannot change {key} when resuming '
+                                     f'(run has {cur!r})')
+            config = load_config(out / RunDir.CONFIG, overrides)
+            return config, out, True
+        if not args.out:
+            raise SystemExit('rpe-train: --out DIR is required (or --resume DIR)')
+        return load_config(args.config, overrides), Path(args.out), False
+    except OSError as exc:
+        raise SystemExit(f'rpe-train: {exc}')
+    except (ValueError, TypeError) as exc:
+        raise SystemExit(f'rpe-train: invalid configuration: {exc}')
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    config, out, resume = config_from_args(args)
+    seeds = None
+    if args.seeds:
+        from ..multiseed import parse_seeds
+        if args.seed is not None or resume:
+            raise SystemExit('rpe-train: --seeds does not combine with --seed or --resume '
+                             '(continue one seed with --resume OUT/seed_<k>)')
+        try:
+            seeds = parse_seeds(args.seeds)
+        except ValueError as exc:
+            raise SystemExit(f'rpe-train: {exc}')
+    try:
+        make_env(config.env).close()   # fail early and clearly on a bad env id
+    except ValueError as exc:
+        print(f'rpe-train: {exc}', file=sys.stderr)
+        return 2
+    if seeds is not None:
+        from ..multiseed import main_seeds
+        return main_seeds(config, seeds, out, progress=not args.no_progress,
+                          threads=args.threads)
+    try:
+        summary = train(config, out, resume=resume, progress=not args.no_progress,
+                        threads=args.threads)
+    except (FileExistsError, ValueError) as exc:
+        print(f'rpe-train: {exc}', file=sys.stderr)
+        return 2
+    if summary['interrupted']:
+        return 130
+    fr = summary['final_return_mean']
+    print(f"rpe-train: {config.algo}/{config.buffer} on {config.env} seed {config.seed}: "
+          f"{summary['steps']} steps, {summary['updates']} updates, {summary['evaluations']} "
+          f"evaluations, final return {fr:.2f}, last-10 mean "
+          f"{summary['last10_return_mean']:.2f}, {summary['wall_time']:.0f} s -> {out}")
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
