@@ -50,6 +50,12 @@ def test_offline_restores_recorded_priorities(tmp_path):
                             log_every=10, log=seen.append)
     assert summary['priorities_restored'] == 300
     assert any('restored priorities: 300' in s for s in seen)
+    # the run's config.yaml loads back like any run's; the bag's report is in meta
+    from rpe_core.config import config_from_run_dir
+    from rpe_core.run_dir import read_config
+    c = config_from_run_dir(tmp_path / 'run')
+    assert (c.buffer, c.seed, c.steps, c.agent.batch_size) == ('per', 1, 20, 64)
+    assert read_config(tmp_path / 'run')['meta']['offline']['priorities_restored'] == 300
 
 
 def test_offline_bad_bags_clear_errors(tmp_path):

@@ -8,8 +8,8 @@ at least the bag's transitions); when the bag also holds PriorityUpdate messages
 last recorded priority of each transition is restored (see rpe_core.bags.restore_priorities) so a
 prioritised strategy resumes from the recorded priorities, not from max-priority. Then
 ``steps`` agent updates (sample -> update -> new priorities) run exactly as in the online
-trainer. The run directory (rpe_core.run_dir) gets config.yaml (with the bag and its load
-report), train.csv (losses every ``log_every`` updates; ``step`` = updates) and
+trainer. The run directory (rpe_core.run_dir) gets config.yaml (``meta.offline``: the bag
+and its load report), train.csv (losses every ``log_every`` updates; ``step`` = updates) and
 summary.json.
 """
 from __future__ import annotations
@@ -99,10 +99,11 @@ def train_offline(bag_path, steps: int, out_dir, config=None, log_every: int = 1
     run = RunDir(Path(out_dir))
     cfg_dict = cfg.to_dict()
     cfg_dict['steps'] = steps
-    cfg_dict['offline'] = {'bag': str(bag_path), 'transitions': n,
-                           'skipped': report.skipped, 'reasons': dict(report.reasons),
-                           'problems': list(report.problems),
-                           'priorities_restored': int(restored)}
+    # under meta, which load_config ignores: the run's config.yaml loads back as a config
+    cfg_dict['meta'] = {'offline': {'bag': str(bag_path), 'transitions': n,
+                                    'skipped': report.skipped, 'reasons': dict(report.reasons),
+                                    'problems': list(report.problems),
+                                    'priorities_restored': int(restored)}}
     run.write_config(cfg_dict)
     window = StatsWindow()
     rows = []
