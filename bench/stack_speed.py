@@ -107,9 +107,9 @@ def service(env_id: str, batches: int, in_flight: int, batch_size: int = 256) ->
 
     spec = get_env_spec(env_id)
     replay = subprocess.Popen(
-        ['ros2', 'run', 'rpe_replay_node', 'replay', '--ros-args', '-p', f'env_id:={env_id}',
-         '-p', 'capacity:=100000', '-p', 'samples_per_insert:=0.0',
-         '-p', 'min_size_to_sample:=1000'],
+        ['ros2', 'run', 'rpe_replay_node', 'replay', '--ros-args', '-p', f'env:={env_id}',
+         '-p', 'buffer_size:=100000', '-p', 'updates_per_step:=0.0',
+         '-p', 'start_steps:=1000'],
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     rclpy.init()
     node = rclpy.create_node('service_bench')

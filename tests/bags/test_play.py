@@ -71,9 +71,9 @@ def test_play_into_live_replay_node_fills_buffer_exactly(ros_context, spawn):
     data, _, rep = bags.load_transitions(SAMPLE)
     n = rep.loaded
     replay = spawn([ENV, 'ros2', 'run', 'rpe_replay_node', 'replay', '--ros-args',
-                    '-r', f'__ns:={NS}', '-p', 'strategy:=uniform', '-p', 'capacity:=20000',
-                    '-p', 'min_size_to_sample:=1', '-p', 'samples_per_insert:=0.0',
-                    '-p', 'env_id:=Hopper-v5', '-p', 'stats_period:=0.2'], name='replay')
+                    '-r', f'__ns:={NS}', '-p', 'buffer:=uniform', '-p', 'buffer_size:=20000',
+                    '-p', 'start_steps:=1', '-p', 'updates_per_step:=0.0',
+                    '-p', 'env:=Hopper-v5', '-p', 'stats_period:=0.2'], name='replay')
     wait_for(lambda: 'replay ready' in replay.log() or not replay.alive(), 60,
              what='replay node ready')
     assert replay.alive(), replay.log()
@@ -114,8 +114,8 @@ def test_replay_node_preload_bag_parameter(ros_context, spawn):
     import rclpy
     from rpe_interfaces.msg import ReplayStats
     replay = spawn([ENV, 'ros2', 'run', 'rpe_replay_node', 'replay', '--ros-args',
-                    '-r', f'__ns:={NS}', '-p', f'preload_bag:={SAMPLE}', '-p', 'env_id:=Hopper-v5',
-                    '-p', 'capacity:=20000', '-p', 'stats_period:=0.2'], name='replay')
+                    '-r', f'__ns:={NS}', '-p', f'preload_bag:={SAMPLE}', '-p', 'env:=Hopper-v5',
+                    '-p', 'buffer_size:=20000', '-p', 'stats_period:=0.2'], name='replay')
     node = rclpy.create_node('preload_check', context=ros_context)
     stats = []
     node.create_subscription(ReplayStats, f'{NS}/replay/stats', stats.append, 10)

@@ -1,8 +1,9 @@
 """rpe-eval on real short runs of both layouts, rendering, errors, and the TorchScript export.
 
 The rpe-train runs are real (tiny nets, 600 Hopper steps). The stack run is built the way
-the learner node checkpoints: its agent's ``state_dict()`` and config in
-``checkpoints/learner/learner.pt`` via ``torch.save``, beside the run's config.yaml.
+the learner node checkpoints: ``rpe_core.checkpoint.save_checkpoint`` with its agent's
+``state_dict()``, no buffer and ``mode: ros2-stack`` (tests/graph/test_run_dir.py reads a
+real stack run).
 """
 import contextlib
 import ctypes.util
@@ -137,7 +138,8 @@ def test_device(runs, capsys):
 # --- the stack's layout ------------------------------------------------------------------
 
 def stack_run(path, with_config_in_file=True):
-    """A run directory as the ROS stack writes it (config.yaml + learner.pt), and its agent."""
+    """A run directory as the ROS stack writes it (config.yaml + step_<N>/ without a
+    buffer), and its agent."""
     from rpe_core.agents import TD3Agent
     config = tiny_config('td3', seed=3)
     run = RunDir(path, tensorboard=False)
@@ -151,12 +153,10 @@ def stack_run(path, with_config_in_file=True):
         for p in agent.actor.parameters():
             p.add_(0.3 * torch.randn(p.shape, generator=gen))
     agent.updates = 1234
-    saved = {'agent': agent.state_dict(), 'policy_version': 7}
+    state = {'mode': 'ros2-stack', 'policy_version': 7, 'updates': 1234}
     if with_config_in_file:
-        saved['config'] = config.to_dict()
-    ckpt = path / eval_cli.STACK_CHECKPOINT
-    ckpt.parent.mkdir(parents=True)
-    torch.save(saved, ckpt)
+        state['config'] = config.to_dict()
+    save_checkpoint(path, 2000, agent.state_dict(), None, state)
     return config, agent
 
 
@@ -166,31 +166,26 @@ def test_stack_layout(tmp_path, capsys, with_config_in_file):
     code, out, err = rpe_eval(capsys, tmp_path, '--episodes', 3, '--json')
     assert code == 0, err
     report = json.loads(out)
-    assert report['layout'] == 'stack' and report['step'] is None
+    assert report['layout'] == 'stack' and report['step'] == 2000
     assert report['updates'] == 1234 and report['seed'] == 3 + EVAL_SEED_OFFSET
-    assert report['checkpoint'] == str(tmp_path / 'checkpoints' / 'learner' / 'learner.pt')
+    assert report['checkpoint'] == str(tmp_path / 'checkpoints' / 'step_2000')
     assert report['returns'] == returns_of(agent, config.env, 3 + EVAL_SEED_OFFSET, 3)
-    # the file itself is accepted too
-    code, out, _ = rpe_eval(capsys, tmp_path / eval_cli.STACK_CHECKPOINT, '--episodes', 3,
-                            '--json')
+    # the checkpoint's agent.pt itself is accepted too
+    code, out, _ = rpe_eval(capsys, tmp_path / 'checkpoints' / 'step_2000' / 'agent.pt',
+                            '--episodes', 3, '--json')
     assert code == 0 and json.loads(out)['returns'] == report['returns']
 
 
-def test_stack_in_rpe_train_layout_wins_over_the_old_file(tmp_path, capsys):
-    """The stack moving to step_<N>/ (no buffer, maybe no config in state.json)."""
-    config, old_agent = stack_run(tmp_path)
-    from rpe_core.agents import TD3Agent
-    spec = get_env_spec(config.env)
-    agent = TD3Agent(spec.obs_dim, spec.act_dim, make_strategy(config.buffer, 1),
-                     config.agent, seed=99)
-    save_checkpoint(tmp_path, 4000, agent.state_dict(), None, {})
-    code, out, err = rpe_eval(capsys, tmp_path, '--episodes', 2, '--json')
-    assert code == 0, err
-    report = json.loads(out)
-    assert report['layout'] == 'rpe-train' and report['step'] == 4000
-    seed = config.seed + EVAL_SEED_OFFSET
-    assert report['returns'] == returns_of(agent, config.env, seed, 2)
-    assert report['returns'] != returns_of(old_agent, config.env, seed, 2)
+def test_the_old_stack_file_alone_is_no_checkpoint(tmp_path, capsys):
+    """checkpoints/learner/learner.pt, which the stack no longer writes, is not read."""
+    config, agent = stack_run(tmp_path / 'new')
+    old = tmp_path / 'old'
+    RunDir(old, tensorboard=False).write_config(config.to_dict())
+    (old / 'checkpoints' / 'learner').mkdir(parents=True)
+    torch.save({'agent': agent.state_dict(), 'config': config.to_dict()},
+               old / 'checkpoints' / 'learner' / 'learner.pt')
+    code, out, err = rpe_eval(capsys, old, '--episodes', 1)
+    assert code == 2 and 'no checkpoint (expected' in err and out == ''
 
 
 # --- bad input ----------------------------------------------------------------------------
@@ -210,18 +205,16 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys, runs):
     cases['missing'] = [tmp_path / 'nope']
     (tmp_path / 'empty').mkdir()
     cases['empty'] = [tmp_path / 'empty']
-    garbage = tmp_path / 'garbage.pt'
+    garbage = save_checkpoint(tmp_path / 'garbage', 1, {}, None, {}) / 'agent.pt'
     garbage.write_bytes(b'not a checkpoint')
     cases['garbage'] = [garbage]
-    pickled = tmp_path / 'pickle.pt'
+    pickled = save_checkpoint(tmp_path / 'pickle', 1, {}, None, {}) / 'agent.pt'
     torch.save({'agent': NotWeights(tmp_path / 'unpickled')}, pickled)
-    cases['pickle'] = [pickled]
-    wrong_env = tmp_path / 'wrong_env' / eval_cli.STACK_CHECKPOINT
-    wrong_env.parent.mkdir(parents=True)
+    cases['pickle'] = [pickled.parent]
     state = load_checkpoint(runs['td3']).agent_state
-    torch.save({'agent': state, 'config': tiny_config('td3', env='Walker2d-v5').to_dict()},
-               wrong_env)
-    cases['wrong_env'] = [wrong_env]
+    cases['wrong_env'] = [save_checkpoint(
+        tmp_path / 'wrong_env', 1, state, None,
+        {'config': tiny_config('td3', env='Walker2d-v5').to_dict()})]
     cases['episodes'] = [runs['td3'], '--episodes', 0]
     cases['render_name'] = [runs['td3'], '--render', tmp_path / 'video.avi']
     expected = {'missing': 'no such run directory', 'empty': 'no checkpoint (expected',

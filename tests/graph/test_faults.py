@@ -116,7 +116,7 @@ def test_crashed_replay_and_learner_are_restarted_and_the_run_finishes(spawn, tm
     while child_pid(ns, 'replay') == replay:
         assert time.monotonic() < deadline, proc.log()[-3000:]
         time.sleep(0.5)
-    learner_ckpt = out / 'checkpoints' / 'learner' / 'learner.pt'
+    learner_ckpt = out / 'checkpoints' / 'latest'   # --checkpoint-every 200 env steps
     while not learner_ckpt.exists():
         assert time.monotonic() < deadline and proc.alive(), proc.log()[-3000:]
         time.sleep(0.5)

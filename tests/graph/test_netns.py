@@ -101,16 +101,16 @@ def test_sims_in_network_namespaces_survive_a_link_cut(topology, spawn, tmp_path
     snapshot = tmp_path / 'replay.npz'
     replay = start(topo.replay, ['ros2', 'run', 'rpe_replay_node', 'replay', '--ros-args',
                                  '-r', f'__ns:={RUN_NS}'] + _params({
-                                     'env_id': 'Hopper-v5', 'run_id': RUN_ID, 'capacity': CAPACITY,
-                                     'min_size_to_sample': 64, 'samples_per_insert': 0.0,
+                                     'env': 'Hopper-v5', 'run_id': RUN_ID, 'buffer_size': CAPACITY,
+                                     'start_steps': 64, 'updates_per_step': 0.0,
                                      'stats_period': 0.25, 'buffer_file': str(snapshot),
                                      'snapshot_period': 0.0}), 'replay')
     watch = Watch(start(topo.replay, ['python', 'tests/netns_util.py', 'watch', RUN_NS],
                         'watch'))
     sim_procs = [start(ns, ['ros2', 'run', 'rpe_sim_node', 'sim', '--ros-args',
                             '-r', f'__ns:={RUN_NS}', '-r', f'__node:=sim_{i}'] + _params({
-                                'env_id': 'Hopper-v5', 'seed': i, 'run_id': RUN_ID,
-                                'max_steps': STEPS[i], 'start_steps': STEPS[i],
+                                'env': 'Hopper-v5', 'seed': i, 'run_id': RUN_ID,
+                                'steps': STEPS[i], 'start_steps': STEPS[i],
                                 'eval_every': 0, 'stats_period': 0.5}), f'sim_{i}')
                  for i, ns in enumerate(topo.sims)]
 

@@ -21,21 +21,21 @@ def read_csv(path):
 
 
 def replay_cmd(**params):
-    base = {'env_id': 'Hopper-v5', 'capacity': 50_000, 'min_size_to_sample': 300,
+    base = {'env': 'Hopper-v5', 'buffer_size': 50_000, 'start_steps': 300,
             'stats_period': 0.25}
     base.update(params)
     return ['ros2', 'run', 'rpe_replay_node', 'replay', '--ros-args'] + _params(base)
 
 
 def sim_cmd(name='sim', **params):
-    base = {'env_id': 'Hopper-v5', 'start_steps': 300, 'eval_every': 0, 'stats_period': 0.25}
+    base = {'env': 'Hopper-v5', 'start_steps': 300, 'eval_every': 0, 'stats_period': 0.25}
     base.update(params)
     return ['ros2', 'run', 'rpe_sim_node', 'sim', '--ros-args', '-r', f'__node:={name}'] + \
         _params(base)
 
 
 def learner_cmd(config_file, **params):
-    base = {'config_file': str(config_file), 'stats_period': 0.25}
+    base = {'config': str(config_file), 'stats_period': 0.25}
     base.update(params)
     return ['ros2', 'run', 'rpe_learner_node', 'learner', '--ros-args'] + _params(base)
 
@@ -96,7 +96,7 @@ def test_train_command_end_to_end(spawn, tmp_path, listener):
     assert int(evals[-1]['updates']) > 0
     train = read_csv(out / 'train.csv')
     assert train and all(math.isfinite(float(r['critic_loss'])) for r in train)
-    assert (out / 'checkpoints' / 'learner' / 'learner.pt').exists()
+    assert (out / 'checkpoints' / 'latest').read_text().strip() == 'step_2000'
     summary = yaml.safe_load((out / 'summary.json').read_text())
     assert summary['steps'] == 2000 and summary['evaluations'] == 2
 
@@ -172,14 +172,16 @@ def test_two_sims_feed_one_replay_and_ratio_holds(spawn, small_config, listener)
 
 def test_learner_restart_resumes_with_buffer_intact(spawn, small_config, listener, tmp_path):
     """Kill the learner mid-run (SIGKILL), restart it with resume:=true: it continues from
-    its checkpoint and the replay buffer keeps everything it had."""
+    its checkpoint (rpe-train's layout, every checkpoint_every env steps) and the replay
+    buffer keeps everything it had."""
+    from rpe_core.checkpoint import list_checkpoints, load_checkpoint
     from rpe_interfaces.msg import ReplayStats, TrainingStats
     from rpe_graph import graph
 
-    ckpt = tmp_path / 'ckpt'
+    out = tmp_path / 'run'
     spawn(replay_cmd(), name='replay')
     spawn(sim_cmd(), name='sim')
-    learner = spawn(learner_cmd(small_config, checkpoint_dir=str(ckpt), checkpoint_every=100),
+    learner = spawn(learner_cmd(small_config, out=str(out), checkpoint_every=100),
                     name='learner')
     listener.watch(ReplayStats, graph.REPLAY_STATS)
     listener.watch(TrainingStats, graph.LEARNER_STATS)
@@ -187,18 +189,21 @@ def test_learner_restart_resumes_with_buffer_intact(spawn, small_config, listene
                         listener.latest[graph.LEARNER_STATS].updates >= 250, 240,
                         '250 learner updates')
     learner.stop(signal.SIGKILL)
-    assert (ckpt / 'learner.pt').exists()
-    import torch
-    saved = torch.load(ckpt / 'learner.pt', weights_only=True)
-    saved_updates = int(saved['agent']['updates'])
-    assert saved_updates >= 200 and saved_updates % 100 == 0
+    saved = load_checkpoint(out)
+    saved_updates = int(saved.agent_state['updates'])
+    assert saved_updates >= 100 and saved.state['mode'] == 'ros2-stack'
+    # Every 100 env steps (replay inserts), from the first batch drawn at or after each
+    # multiple: the limiter keeps those within error_buffer + in flight of it.
+    steps = [s for s, _ in list_checkpoints(out)]
+    assert len(steps) == 2 and all(0 <= s % 100 <= 20 for s in steps), steps
+    assert steps[1] // 100 == steps[0] // 100 + 1, steps
     listener.spin_for(1.0)
     size_before = listener.latest[graph.REPLAY_STATS].size
     assert size_before >= 300
 
     listener.latest.pop(graph.LEARNER_STATS)
     seen_before = len(listener.history[graph.LEARNER_STATS])
-    spawn(learner_cmd(small_config, checkpoint_dir=str(ckpt), checkpoint_every=100,
+    spawn(learner_cmd(small_config, out=str(out), checkpoint_every=100,
                       resume=True), name='learner2')
     listener.spin_until(lambda: graph.LEARNER_STATS in listener.latest and
                         listener.latest[graph.LEARNER_STATS].updates > saved_updates + 50, 240,
@@ -285,7 +290,7 @@ def test_parameters_file_configures_the_nodes(spawn, listener, tmp_path):
     share = get_package_share_directory('rpe_learner_node')
     py_compile.compile(f'{share}/launch/train.launch.py', doraise=True)
     params = yaml.safe_load(open(f'{share}/config/stack.yaml'))
-    params['replay']['ros__parameters'].update(strategy='lap', capacity=1000)
+    params['replay']['ros__parameters'].update(buffer='lap', buffer_size=1000)
     path = tmp_path / 'stack.yaml'
     path.write_text(yaml.safe_dump(params))
     spawn(['ros2', 'run', 'rpe_replay_node', 'replay', '--ros-args', '--params-file', str(path),
@@ -319,7 +324,7 @@ def test_ctrl_c_stops_the_stack_cleanly_and_resume_continues(spawn, tmp_path, li
     assert proc.popen.wait(60) == 130, proc.log()[-2000:]
     leftovers = subprocess.run(['pgrep', '-f', str(out)], capture_output=True, text=True)
     assert leftovers.stdout.strip() == '', 'children outlived the launcher'
-    assert (out / 'checkpoints' / 'learner' / 'learner.pt').exists()
+    assert (out / 'checkpoints' / 'latest').is_file()
     with np.load(out / 'checkpoints' / 'replay.npz', allow_pickle=False) as saved:
         stored = int(saved['storage/inserts'])
     assert stored >= 600

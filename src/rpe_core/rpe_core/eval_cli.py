@@ -3,14 +3,9 @@
     rpe-eval RUN [--episodes N] [--seed S] [--render out.mp4] [--device D] [--json]
     rpe-eval RUN --export actor.pt
 
-RUN is a run directory of either kind, or one checkpoint inside it:
-
-- rpe-train's layout, ``RUN/checkpoints/step_<N>/agent.pt`` + ``latest`` (rpe_core.checkpoint),
-  which the ROS stack writes too;
-- the ROS stack's older layout, ``RUN/checkpoints/learner/learner.pt`` (the learner node's
-  ``{'agent', 'policy_version', 'config'}``).
-
-When both are present the rpe-train layout wins. Files are read with
+RUN is a run directory of either kind, rpe-train's or the ROS stack's, or one checkpoint
+inside it: both write ``RUN/checkpoints/step_<N>/agent.pt`` + ``state.json`` + ``latest``
+(rpe_core.checkpoint; the stack's ``state.json`` says ``mode: ros2-stack``). Files are read with
 ``torch.load(weights_only=True)`` only. The actor is rebuilt from the checkpoint's own config
 (else ``RUN/config.yaml``) and acts deterministically (TD3: mu(s); SAC: tanh(mean)) on a
 fresh env made by :func:`rpe_core.envs.make_env`. By default the first reset is seeded
@@ -43,7 +38,6 @@ import numpy as np
 from .checkpoint import latest_checkpoint
 from .envs import EVAL_SEED_OFFSET, DEFAULT_EVAL_EPISODES
 
-STACK_CHECKPOINT = Path('checkpoints') / 'learner' / 'learner.pt'
 RENDER_BACKEND = 'egl'      # MUJOCO_GL when unset: headless, no display needed
 RENDER_SIZE = 480
 EXIT_BAD_INPUT, EXIT_NO_RENDERER = 2, 3
@@ -85,21 +79,18 @@ def _torch_load(path: Path) -> dict:
     return data
 
 
-def _find_checkpoint(path: Path) -> tuple[str, Path]:
-    """(layout, checkpoint path) for a run directory, a step_<N>/ directory or a .pt file."""
+def _find_checkpoint(path: Path) -> Path:
+    """The checkpoint directory for a run directory, a step_<N>/ directory or a file in one."""
     if path.is_file():
-        return 'stack', path
+        path = path.parent
     if (path / 'state.json').is_file() and (path / 'agent.pt').is_file():
-        return 'rpe-train', path
+        return path
     if not path.is_dir():
         raise EvalError(f'{path}: no such run directory')
     found = latest_checkpoint(path)
     if found is not None:
-        return 'rpe-train', found
-    if (path / STACK_CHECKPOINT).is_file():
-        return 'stack', path / STACK_CHECKPOINT
-    raise EvalError(f'{path}: no checkpoint (expected {path}/checkpoints/step_<N>/ or '
-                    f'{path / STACK_CHECKPOINT})')
+        return found
+    raise EvalError(f'{path}: no checkpoint (expected {path}/checkpoints/step_<N>/)')
 
 
 def _run_dir_config(run_dir: Path) -> dict | None:
@@ -116,19 +107,17 @@ def load_policy(path, device: str = 'cpu') -> LoadedPolicy:
     from .config import TrainConfig
 
     path = Path(path)
-    layout, ckpt = _find_checkpoint(path)
-    if layout == 'rpe-train':
+    ckpt = _find_checkpoint(path)
+    try:
         with open(ckpt / 'state.json') as fh:
             state = json.load(fh)
-        agent_state = _torch_load(ckpt / 'agent.pt')
-        config_dict = state.get('config')
-        run_dir, step = ckpt.parent.parent, int(state['step'])
-    else:
-        saved = _torch_load(ckpt)
-        if 'agent' not in saved:
-            raise EvalError(f'{ckpt}: not a learner checkpoint (no "agent" entry)')
-        agent_state, config_dict = saved['agent'], saved.get('config')
-        run_dir, step = ckpt.parent.parent.parent, None
+        step = int(state['step'])
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise EvalError(f'{ckpt}/state.json: unreadable ({exc})') from None
+    agent_state = _torch_load(ckpt / 'agent.pt')
+    config_dict = state.get('config')
+    run_dir = ckpt.parent.parent
+    layout = 'stack' if state.get('mode') == 'ros2-stack' else 'rpe-train'
     if config_dict is None:
         config_dict = _run_dir_config(run_dir)
     if config_dict is None:

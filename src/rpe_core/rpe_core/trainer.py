@@ -173,6 +173,10 @@ class Trainer:
                 ckpt = load_checkpoint(self.out)
             except FileNotFoundError:
                 warnings.warn(f'--resume: no checkpoint in {self.out}; starting from step 0')
+            if ckpt is not None and ckpt.state.get('mode') == 'ros2-stack':
+                raise ValueError(f'{self.out} is a ROS stack run (its buffer is the replay '
+                                 f'node\'s checkpoints/replay.npz); continue it with ros2 run '
+                                 f'rpe_learner_node train --resume {self.out}')
         elif (self.out / RunDir.EVAL).exists() or (self.out / 'checkpoints').exists():
             raise FileExistsError(f'{self.out} already holds a run; use --resume {self.out} to '
                                   f'continue it, or choose another --out')

@@ -42,8 +42,8 @@ EVALUATION_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
 def run_node(label: str, node_class, run=None, on_exit=None, args=None) -> int:
     """The lifecycle every rpe-ros node shares; returns the process exit code.
 
-    Builds ``node_class()`` (a ValueError there is a bad parameter: one clear line, exit
-    2), then ``run(node, executor)`` or spins, until SIGINT/SIGTERM (rclpy's handlers shut
+    Builds ``node_class()`` (a ValueError there is a bad parameter: one clear line that
+    names it, exit 2; so is an argument rcl cannot parse), then ``run(node, executor)`` or spins, until SIGINT/SIGTERM (rclpy's handlers shut
     the context down; a publish that a signal interrupts is not an error), and always
     calls ``on_exit(node)`` (checkpoints, buffer files) before destroying the node.
     """
@@ -54,7 +54,11 @@ def run_node(label: str, node_class, run=None, on_exit=None, args=None) -> int:
     from rclpy.exceptions import ParameterException
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
-    rclpy.init(args=args)
+    try:
+        rclpy.init(args=args)
+    except RCLError as exc:   # e.g. a -p value rcl cannot parse: one line
+        print(f'{label}: {exc}', file=sys.stderr)
+        return 2
     node = None
     try:
         try:

@@ -1,10 +1,11 @@
 """Launch the rpe-ros training graph on a full ROS 2 Jazzy install.
 
-    ros2 launch rpe_learner_node train.launch.py env_id:=Hopper-v5 strategy:=rpe algo:=td3
+    ros2 launch rpe_learner_node train.launch.py env:=Hopper-v5 buffer:=rpe algo:=td3
 
 The same graph as ``ros2 run rpe_learner_node train`` (which also writes the run
 directory and works without ``ros2 launch``); parameters come from config/stack.yaml,
-with the launch arguments below overriding the common ones.
+with the launch arguments below overriding the common ones. Their defaults are the
+config's (``TrainConfig()``), as the nodes' are.
 """
 import os
 
@@ -14,25 +15,27 @@ from launch.actions import DeclareLaunchArgument
 from launch.conditions import IfCondition
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
+from rpe_core.config import TrainConfig
 
 
 def generate_launch_description():
     params = os.path.join(get_package_share_directory('rpe_learner_node'), 'config',
                           'stack.yaml')
-    env_id = LaunchConfiguration('env_id')
-    strategy = LaunchConfiguration('strategy')
+    defaults = TrainConfig()
+    env = LaunchConfiguration('env')
+    buffer = LaunchConfiguration('buffer')
     seed = LaunchConfiguration('seed')
-    common = {'env_id': env_id, 'seed': seed}
+    common = {'env': env, 'seed': seed}
     return LaunchDescription([
-        DeclareLaunchArgument('env_id', default_value='Hopper-v5'),
-        DeclareLaunchArgument('strategy', default_value='rpe'),
-        DeclareLaunchArgument('algo', default_value='td3'),
-        DeclareLaunchArgument('seed', default_value='0'),
+        DeclareLaunchArgument('env', default_value=defaults.env),
+        DeclareLaunchArgument('buffer', default_value=defaults.buffer),
+        DeclareLaunchArgument('algo', default_value=defaults.algo),
+        DeclareLaunchArgument('seed', default_value=str(defaults.seed)),
         DeclareLaunchArgument('record', default_value='true'),
         Node(package='rpe_replay_node', executable='replay', name='replay',
-             parameters=[params, common, {'strategy': strategy}]),
+             parameters=[params, common, {'buffer': buffer}]),
         Node(package='rpe_learner_node', executable='learner', name='learner',
-             parameters=[params, common, {'strategy': strategy,
+             parameters=[params, common, {'buffer': buffer,
                                           'algo': LaunchConfiguration('algo')}]),
         Node(package='rpe_sim_node', executable='sim', name='sim',
              parameters=[params, common]),

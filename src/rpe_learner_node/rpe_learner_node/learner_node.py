@@ -10,9 +10,17 @@ A thin adapter around ``rpe_core``'s agents:
   for MaPER; the replay node discards those of overwritten slots);
 - publishes the actor on ``policy`` every ``policy_period`` updates, and
   ``learner/stats`` + ``/diagnostics``;
-- checkpoints every ``checkpoint_every`` updates and on shutdown, and resumes from
-  ``checkpoint_dir`` (``resume:=true``); the buffer lives in the replay node, so a
-  learner restart loses no experience.
+- checkpoints every ``checkpoint_every`` env steps and on shutdown into ``out`` in
+  rpe-train's layout (``OUT/checkpoints/step_<N>/``), and resumes from the latest one
+  (``resume:=true``). The learner counts env steps by the replay's inserts: each batch
+  carries its ``generation``, the inserts when it was drawn, so a checkpoint is written by
+  the first update whose batch was drawn at or after each multiple of ``checkpoint_every``
+  and is named by that count (rpe-train: the first episode end at or after it). The buffer
+  lives in the replay node, so a learner restart loses no experience.
+
+Parameters: ``rpe_graph.params.LEARNER``; ``config`` (a TrainConfig YAML) gives the
+defaults of ``algo``, ``buffer``, ``env``, ``seed``, ``device`` and ``checkpoint_every``,
+and those parameters override it.
 
 Pipelining means a batch may be sampled before the priorities of the previous
 ``requests_in_flight - 1`` batches arrive: the price of never waiting on the service.
@@ -21,7 +29,6 @@ from __future__ import annotations
 
 import collections
 import math
-import os
 import sys
 import time
 from pathlib import Path
@@ -34,62 +41,65 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 from rpe_core import wire
 from rpe_core.agents import SACAgent, TD3Agent
-from rpe_core.config import AgentConfig, TrainConfig
+from rpe_core.checkpoint import load_checkpoint, save_checkpoint
+from rpe_core.config import TrainConfig
 from rpe_core.envs import get_env_spec
 from rpe_core.replay.strategies import make_strategy
 from rpe_interfaces.msg import PolicyParameters, PriorityUpdate, TrainingStats
 from rpe_interfaces.srv import SampleBatch
-from rpe_graph import graph
+from rpe_graph import graph, params
 
-CHECKPOINT_FILE = 'learner.pt'
+KEEP_CHECKPOINTS = 2   # as rpe-train
+# The config-backed parameters: parameter name -> key in TrainConfig.to_dict().
+CONFIG_KEYS = {'algo': ('algo',), 'buffer': ('buffer',), 'env': ('env',), 'seed': ('seed',),
+               'checkpoint_every': ('checkpoint_every',), 'device': ('agent', 'device')}
 
 
-def load_train_config(path: str, overrides: dict) -> TrainConfig:
-    """TrainConfig from an optional YAML file (rpe-train's config.yaml works) + overrides."""
+def load_train_config(path: str, overrides: dict | None = None) -> TrainConfig:
+    """TrainConfig from an optional YAML file (rpe-train's config.yaml works) + overrides
+    ({config key: value}, dotted keys for the agent)."""
     base = TrainConfig().to_dict()
     if path:
-        with open(path) as fh:
-            base = yaml.safe_load(fh) or {}
+        try:
+            with open(path) as fh:
+                base = yaml.safe_load(fh) or {}
+        except (OSError, yaml.YAMLError) as exc:
+            raise ValueError(f'parameter config: {path}: {exc}') from None
         if not isinstance(base, dict):
-            raise ValueError(f'{path}: expected a YAML mapping')
+            raise ValueError(f'parameter config: {path}: expected a YAML mapping')
     base.pop('meta', None)
-    base.update({k: v for k, v in overrides.items() if v not in (None, '')})
-    return TrainConfig.from_dict(base)
+    base.pop('sources', None)
+    for key, value in (overrides or {}).items():
+        where, _, name = key.rpartition('.')      # 'agent.device' -> agent, device
+        if where:
+            base[where] = dict(base.get(where) or {})
+        (base[where] if where else base)[name] = value
+    try:
+        return TrainConfig.from_dict(base)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f'{path or "config"}: {exc}') from None
 
 
 class LearnerNode(Node):
     def __init__(self, **kwargs):
         super().__init__('learner', **kwargs)
-        defaults = {
-            'config_file': '',          # TrainConfig YAML (algo, buffer, replay options, agent)
-            'algo': '',                 # td3 | sac (overrides the file)
-            'strategy': '',             # uniform | per | lap | la3p | maper | rpe
-            'env_id': '',               # Gymnasium id: dims of the networks
-            'seed': -1,                 # -1 = from the config file (default 0)
-            'device': '',               # cpu | cuda
-            'requests_in_flight': 4,
-            'policy_period': 10,        # updates between policy publications
-            'stats_period': 1.0,        # s between learner/stats messages
-            'max_updates': 0,           # stop after this many updates (0 = never)
-            'checkpoint_dir': '',       # '' = no checkpoints
-            'checkpoint_every': 5_000,  # updates between checkpoints (0 = only on shutdown)
-            'resume': False,            # load checkpoint_dir/learner.pt if present
-            'torch_threads': 1,
-            'run_id': '',               # stamped on policies and priority updates
-            'request_timeout': 10.0,    # s before an unanswered sample request is dropped
-        }
-        p = {q.name: q.value for q in self.declare_parameters('', list(defaults.items()))}
+        # ``config`` first: the config-backed parameters default to its values.
+        file_config = load_train_config(params.declare(self, (params.LEARNER_CONFIG,))['config'])
+        d = file_config.to_dict()
+        defaults = {name: (d[k[0]] if len(k) == 1 else d[k[0]][k[1]])
+                    for name, k in CONFIG_KEYS.items()}
+        p = params.declare(self, params.LEARNER[1:], defaults)
+        p['config'] = self.get_parameter('config').value
         self.p = p
-        overrides = {'algo': p['algo'], 'buffer': p['strategy'], 'env': p['env_id'],
-                     'seed': p['seed'] if p['seed'] >= 0 else None}
-        self.config = load_train_config(p['config_file'], overrides)
-        if p['device']:
-            self.config.agent = AgentConfig.from_dict(
-                {**self.config.agent.to_dict(), 'device': p['device']})
-        if p['torch_threads'] > 0:
-            torch.set_num_threads(int(p['torch_threads']))
+        self.config = load_train_config(p['config'], {
+            '.'.join(key): p[name] for name, key in CONFIG_KEYS.items()})
+        if p['threads'] > 0:
+            torch.set_num_threads(int(p['threads']))
         torch.manual_seed(self.config.seed)
-        spec = get_env_spec(self.config.env)
+        try:
+            spec = get_env_spec(self.config.env)
+        except ValueError as exc:
+            raise ValueError(f'parameter env: {exc}') from None
         self.spec = spec
         # The learner uses the learning half of the strategy only (priorities, losses);
         # its sampling state lives in the replay node.
@@ -104,12 +114,13 @@ class LearnerNode(Node):
         self.inflight: collections.deque = collections.deque()
         self.window: dict[str, list] = collections.defaultdict(list)
         self._rate_mark = (time.monotonic(), 0)
-        self.last_generation = 0
+        self.last_generation = 0     # replay inserts when the last batch was drawn
+        self.checkpoint_step = -1    # env steps of the last checkpoint written or loaded
         self.run_id = p['run_id']
         self.waiting_for = ''
         self._waiting_since: float | None = None
-        self.checkpoint_dir = Path(p['checkpoint_dir']) if p['checkpoint_dir'] else None
-        if p['resume'] and self.checkpoint_dir is not None:
+        self.out = Path(p['out']) if p['out'] else None
+        if p['resume'] and self.out is not None:
             self.load_checkpoint()
 
         self.client = self.create_client(SampleBatch, graph.SAMPLE_BATCH)
@@ -131,25 +142,28 @@ class LearnerNode(Node):
 
     # ------------------------------------------------------------------ checkpoints
     def save_checkpoint(self) -> None:
-        if self.checkpoint_dir is None:
+        """OUT/checkpoints/step_<N>/ in rpe-train's layout (``rpe_core.checkpoint``), N the
+        env steps: the replay inserts when the last batch was drawn. The buffer itself is
+        the replay node's (OUT/checkpoints/replay.npz), so step_<N>/ holds no buffer.npz."""
+        if self.out is None:
             return
-        self.checkpoint_dir.mkdir(parents=True, exist_ok=True)
-        path = self.checkpoint_dir / CHECKPOINT_FILE
-        tmp = path.with_suffix('.tmp')
-        torch.save({'agent': self.agent.state_dict(), 'policy_version': self.policy_version,
-                    'config': self.config.to_dict()}, tmp)
-        os.replace(tmp, path)  # atomic: a kill mid-write leaves the previous checkpoint
+        state = {'mode': 'ros2-stack', 'config': self.config.to_dict(),
+                 'updates': int(self.agent.updates), 'policy_version': self.policy_version}
+        save_checkpoint(self.out, self.last_generation, self.agent.state_dict(), None, state,
+                        keep=KEEP_CHECKPOINTS)
+        self.checkpoint_step = self.last_generation
 
     def load_checkpoint(self) -> None:
-        path = self.checkpoint_dir / CHECKPOINT_FILE
-        if not path.exists():
-            self.get_logger().info(f'no checkpoint at {path}: starting fresh')
+        try:
+            ckpt = load_checkpoint(self.out)
+        except FileNotFoundError:
+            self.get_logger().info(f'no checkpoint in {self.out}: starting fresh')
             return
-        state = torch.load(path, map_location='cpu', weights_only=True)
-        self.agent.load_state_dict(state['agent'])
-        self.policy_version = int(state['policy_version'])
-        self.get_logger().info(f'resumed from {path}: {self.agent.updates} updates, '
-                               f'policy v{self.policy_version}')
+        self.agent.load_state_dict(ckpt.agent_state)
+        self.policy_version = int(ckpt.state.get('policy_version', 0))
+        self.last_generation = self.checkpoint_step = ckpt.step
+        self.get_logger().info(f'resumed from {ckpt.path}: step {ckpt.step}, '
+                               f'{self.agent.updates} updates, policy v{self.policy_version}')
 
     # ------------------------------------------------------------------ graph I/O
     def publish_policy(self) -> None:
@@ -187,8 +201,8 @@ class LearnerNode(Node):
             self.window[key].append(float(value))
         if self.agent.updates % self.p['policy_period'] == 0:
             self.publish_policy()
-        every = self.p['checkpoint_every']
-        if every and self.agent.updates % every == 0:
+        every = self.p['checkpoint_every']   # env steps, as in rpe-train
+        if every and batch.generation // every > max(self.checkpoint_step, 0) // every:
             self.save_checkpoint()
 
     def publish_stats(self) -> None:

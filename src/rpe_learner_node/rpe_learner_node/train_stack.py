@@ -3,8 +3,11 @@
 Takes ``rpe-train``'s flags, starts replay, learner, sim(s) and the bag recorder as
 child processes on the current ROS domain, in the run's own namespace (``/rpe/<run>``
 unless ``--namespace``), stamped with the run's id, shows one progress bar, writes the
-same run directory as ``rpe-train`` (config.yaml, eval.csv, train.csv, checkpoints/) so
-``rpe-report`` reads both, and stops everything cleanly at the end or on Ctrl-C.
+same run directory as ``rpe-train`` (config.yaml, eval.csv and train.csv with the same
+columns, the learner's ``checkpoints/step_<N>/`` + ``latest``; the replay node's buffer
+snapshot is ``checkpoints/replay.npz``) so ``rpe-report`` and ``rpe-eval`` read both, and
+stops everything cleanly at the end or on Ctrl-C. ``--checkpoint-every`` counts env steps,
+as in rpe-train.
 
 It supervises the run:
 
@@ -44,8 +47,9 @@ from rpe_core.envs import EVAL_SEED_OFFSET, get_env_spec
 from rpe_core.replay.strategies import make_strategy
 from rpe_core.run_dir import RunDir
 from rpe_core.trainer import build_parser, config_from_args
-from rpe_interfaces.msg import EvaluationResult, ReplayStats, SimStats, TrainingStats
-from rpe_graph import graph
+from rpe_interfaces.msg import (EpisodeStats, EvaluationResult, ReplayStats, SimStats,
+                                TrainingStats)
+from rpe_graph import graph, params
 
 LOG_EVERY = 1000   # env steps between train.csv rows (as rpe-train)
 REPLAY_FILE = 'replay.npz'
@@ -108,13 +112,21 @@ def build_stack_parser():
                       'processes. Same flags and run directory as rpe-train.')
     g = ap.add_argument_group('stack')
     g.add_argument('--sims', type=int, default=1, help='sim nodes feeding the replay (1)')
-    g.add_argument('--requests-in-flight', type=int, default=4)
-    g.add_argument('--policy-period', type=int, default=10,
-                   help='learner updates between policy publications (10)')
-    g.add_argument('--transitions-per-message', type=int, default=1)
-    g.add_argument('--error-buffer', type=float, default=10.0,
-                   help='rate limiter tolerance, in batches (10): how far the sims may run '
-                        'ahead of the learner, so also the policy lag at evaluations')
+    # Defaults of the node parameters these set (rpe_graph.params), not restated.
+    requests = params.default(params.LEARNER, 'requests_in_flight')
+    period = params.default(params.LEARNER, 'policy_period')
+    k = params.default(params.SIM, 'transitions_per_message')
+    error_buffer = params.default(params.REPLAY, 'error_buffer')
+    g.add_argument('--requests-in-flight', type=int, default=requests,
+                   help=f'sample requests the learner keeps outstanding ({requests})')
+    g.add_argument('--policy-period', type=int, default=period,
+                   help=f'learner updates between policy publications ({period})')
+    g.add_argument('--transitions-per-message', type=int, default=k,
+                   help=f'env steps per transitions message ({k})')
+    g.add_argument('--error-buffer', type=float, default=error_buffer,
+                   help=f'rate limiter tolerance, in batches ({error_buffer:g}): how far the '
+                        'sims may run ahead of the learner, so also the policy lag at '
+                        'evaluations')
     g.add_argument('--no-record', action='store_true', help='do not record a bag')
     g.add_argument('--bag', help='bag directory (default OUT/bag); must not exist yet')
     g.add_argument('--namespace', help='ROS namespace of the run (default /rpe/<run name>)')
@@ -124,8 +136,9 @@ def build_stack_parser():
                    help='s without progress before the watchdog reports who waits (60)')
     g.add_argument('--stall-exit', type=float, default=600.0,
                    help='s without progress before the run stops with exit 3 (600)')
-    g.add_argument('--snapshot-period', type=float, default=30.0,
-                   help='s between replay snapshots (30)')
+    snapshot = params.default(params.REPLAY, 'snapshot_period')
+    g.add_argument('--snapshot-period', type=float, default=snapshot,
+                   help=f's between replay snapshots ({snapshot:g})')
     g.add_argument('--offline-bag', metavar='BAG',
                    help='train from a recorded bag with no simulator')
     return ap
@@ -134,10 +147,12 @@ def build_stack_parser():
 class Monitor(Node):
     """Collects evaluations and statistics from the graph for the run directory."""
 
-    def __init__(self, run: RunDir, sims: int, namespace: str):
+    def __init__(self, run: RunDir, sims: int, namespace: str, episodes: int = 0):
         super().__init__('train_monitor', namespace=namespace)
         self.run = run
         self.sims = sims
+        self.episodes = episodes                 # training episodes ended, all sims
+        self.episode_returns: list[float] = []   # their returns since the last train.csv row
         self.replay: ReplayStats | None = None
         self.learner: TrainingStats | None = None
         self.sim_stats: dict[str, SimStats] = {}
@@ -151,6 +166,12 @@ class Monitor(Node):
         self.create_subscription(TrainingStats, graph.LEARNER_STATS, self.on_learner,
                                  graph.STATS_QOS)
         self.create_subscription(SimStats, graph.SIM_STATS, self.on_sim, graph.STATS_QOS)
+        self.create_subscription(EpisodeStats, graph.EPISODES, self.on_episode,
+                                 graph.STATS_QOS)
+
+    def on_episode(self, msg: EpisodeStats) -> None:
+        self.episodes += 1
+        self.episode_returns.append(float(msg.episode_return))
 
     def on_replay(self, msg: ReplayStats) -> None:
         self.replay = msg
@@ -233,24 +254,25 @@ class Stack:
         resume = resume_steps is not None
         c, a = self.config, self.args
         replay_options = yaml.safe_dump(dict(c.replay), default_flow_style=True).strip()
+        # Parameters are named as the config keys (rpe_graph.params).
         self.commands['replay'] = lambda: self._node('rpe_replay_node', 'replay', 'replay', {
-            'env_id': c.env, 'strategy': c.buffer, 'strategy_options': replay_options,
-            'capacity': c.buffer_size, 'seed': c.seed, 'run_id': self.run_id,
-            'min_size_to_sample': max(c.start_steps, c.agent.batch_size), 'stats_period': 0.5,
-            'samples_per_insert': float(c.updates_per_step),
+            'env': c.env, 'buffer': c.buffer, 'replay': replay_options,
+            'buffer_size': c.buffer_size, 'seed': c.seed, 'run_id': self.run_id,
+            # rpe-train learns once t >= start_steps and the buffer holds a batch.
+            'start_steps': max(c.start_steps, c.agent.batch_size), 'stats_period': 0.5,
+            'updates_per_step': float(c.updates_per_step),
             'error_buffer': float(max(a.error_buffer, c.updates_per_step)),
             'snapshot_period': float(a.snapshot_period),
             'buffer_file': str(self.out / 'checkpoints' / REPLAY_FILE)})
         if self.bag is not None:
             self.commands['recorder'] = self._recorder_command
         self.commands['learner'] = lambda: self._node('rpe_learner_node', 'learner', 'learner', {
-            'config_file': str(self.out / RunDir.CONFIG),
-            'checkpoint_dir': str(self.out / 'checkpoints' / 'learner'),
-            'checkpoint_every': int(c.checkpoint_every),
+            'config': str(self.out / RunDir.CONFIG), 'out': str(self.out),
+            'checkpoint_every': int(c.checkpoint_every),   # env steps, as in rpe-train
             # A restarted learner continues from its checkpoint.
             'resume': resume or self.restarts.get('learner', 0) > 0,
             'requests_in_flight': a.requests_in_flight, 'policy_period': a.policy_period,
-            'torch_threads': a.threads or 0, 'run_id': self.run_id})
+            'threads': a.threads or 0, 'run_id': self.run_id})
 
         def split(n):
             return [n // a.sims + (1 if i < n % a.sims else 0) for i in range(a.sims)]
@@ -259,13 +281,13 @@ class Stack:
             name = 'sim' if a.sims == 1 else f'sim_{i}'
             self.commands[name] = (lambda name=name, i=i: self._node(
                 'rpe_sim_node', 'sim', name, {
-                    'env_id': c.env, 'seed': c.seed + 1000 * i + 7919 * self.restarts.get(name, 0),
+                    'env': c.env, 'seed': c.seed + 1000 * i + 7919 * self.restarts.get(name, 0),
                     'exploration_noise': c.agent.exploration_noise,
                     'start_steps': math.ceil(c.start_steps / a.sims),
                     'transitions_per_message': a.transitions_per_message,
                     # Sim 0 evaluates (the paper's protocol on its own eval env).
                     'eval_every': math.ceil(c.eval_every / a.sims) if i == 0 else 0,
-                    'eval_episodes': c.eval_episodes, 'max_steps': per_sim[i],
+                    'eval_episodes': c.eval_episodes, 'steps': per_sim[i],
                     'min_subscribers': 1 if self.bag is None else 2,
                     'require_recorder': self.bag is not None, 'run_id': self.run_id,
                     'initial_steps': done_per_sim[i]}))
@@ -352,11 +374,14 @@ def run_stack(args, config, out: Path, resume: bool) -> int:
     resume_steps = None
     previous = {}
     if resume:
+        with open(out / RunDir.CONFIG) as fh:
+            previous = (yaml.safe_load(fh) or {}).get('meta') or {}
+        if previous.get('mode') != 'ros2-stack':
+            raise ValueError(f'{out} is an rpe-train run (its buffer is in '
+                             f'checkpoints/step_<N>/); continue it with rpe-train --resume')
         resume_steps = saved_inserts(out)
         if resume_steps is None:
-            raise ValueError(f'{out}: no {REPLAY_FILE} checkpoint to resume from')
-        with open(out / RunDir.CONFIG) as fh:
-            previous = (yaml.safe_load(fh) or {}).get('meta', {})
+            raise ValueError(f'{out}: no checkpoints/{REPLAY_FILE} to resume from')
     namespace = _check_namespace(args.namespace or previous.get('namespace')
                                  or default_namespace(out))
     run_id = previous.get('run_id') or uuid.uuid4().hex[:16]
@@ -385,7 +410,11 @@ def run_stack(args, config, out: Path, resume: bool) -> int:
     signal.signal(signal.SIGINT, _interrupt)
     signal.signal(signal.SIGTERM, _interrupt)
     rclpy.init(signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-    monitor = Monitor(run, args.sims, namespace)
+    # A resumed run counts its episodes on from its last train.csv row.
+    rows = run.train_rows()
+    episodes = rows[-1].get('episodes', float('nan')) if rows else float('nan')
+    monitor = Monitor(run, args.sims, namespace,
+                      episodes=int(episodes) if math.isfinite(episodes) else 0)
     executor = SingleThreadedExecutor()
     executor.add_node(monitor)
     bar = None
@@ -484,8 +513,13 @@ def log_train_row(run: RunDir, monitor: Monitor, steps: int, t0: float,
                   steps0: int = 0) -> None:
     s, r = monitor.learner, monitor.replay
     elapsed = max(time.monotonic() - t0, 1e-6)
+    returns, monitor.episode_returns = monitor.episode_returns, []
     run.log_train({
-        'step': steps, 'updates': s.updates, 'critic_loss': s.critic_loss,
+        'step': steps, 'updates': s.updates, 'episodes': monitor.episodes,
+        # the mean return of the training episodes that ended since the last row, as
+        # rpe-train writes it
+        'episode_return': sum(returns) / len(returns) if returns else None,
+        'critic_loss': s.critic_loss,
         'actor_loss': s.actor_loss, 'q_loss': s.q_loss, 'q_mean': s.q_mean,
         'td_abs_mean': s.td_abs_mean, 'rpe_mean': s.rpe_mean, 'reward_loss': s.reward_loss,
         'state_loss': s.state_loss, 'alpha': s.entropy_alpha, 'xi2': s.xi2, 'xi3': s.xi3,

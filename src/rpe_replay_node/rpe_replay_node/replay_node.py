@@ -16,6 +16,8 @@ limiter, staging, per-sim delivery ledgers, snapshots):
 - a snapshot every ``snapshot_period`` seconds and at shutdown, restored at start.
 
 All callbacks run on one single-threaded executor, so the server needs no lock.
+Parameters: ``rpe_graph.params.REPLAY`` (named as rpe-train's flags: ``buffer``,
+``buffer_size``, ``start_steps``, ``updates_per_step``, ...).
 """
 from __future__ import annotations
 
@@ -32,10 +34,9 @@ from rpe_core import wire
 from rpe_core.envs import get_env_spec
 from rpe_core.replay import server as core
 from rpe_core.replay.server import ReplayServer
-from rpe_core.replay.strategies import STRATEGY_NAMES
 from rpe_interfaces.msg import FlowControl, PriorityUpdate, ReplayStats, Transitions
 from rpe_interfaces.srv import SampleBatch
-from rpe_graph import graph
+from rpe_graph import graph, params
 
 Response = SampleBatch.Response
 FLOW_EVERY = 4   # batches between flow messages in steady state
@@ -47,29 +48,37 @@ _STATUS = {core.NOT_READY: Response.NOT_READY, core.BAD_SIZE: Response.BAD_SIZE,
 class ReplayNode(Node):
     def __init__(self, **kwargs):
         super().__init__('replay', **kwargs)
-        p = self._declare_parameters()
-        self.env_id: str = p['env_id']
+        p = params.declare(self, params.REPLAY)
+        self.env_id: str = p['env']
         self.run_id: str = p['run_id']
-        self.strategy_name: str = p['strategy']
-        if self.strategy_name not in STRATEGY_NAMES:
-            raise ValueError(f'strategy must be one of {STRATEGY_NAMES}, got '
-                             f'{self.strategy_name!r}')
-        options = yaml.safe_load(p['strategy_options']) or {}
+        self.strategy_name: str = p['buffer']
+        try:
+            options = yaml.safe_load(p['replay']) or {}
+        except yaml.YAMLError as exc:
+            raise ValueError(f'parameter replay: not YAML ({str(exc).splitlines()[0]})') \
+                from None
         if not isinstance(options, dict):
-            raise ValueError(f'strategy_options must be a YAML mapping, got {options!r}')
-        if p['max_abs_value'] <= 0:
-            raise ValueError(f'max_abs_value must be > 0, got {p["max_abs_value"]}')
+            raise ValueError(f'parameter replay: expected a YAML mapping, got {options!r}')
         self.max_abs_value = float(p['max_abs_value'])
         obs_dim, act_dim = p['obs_dim'], p['act_dim']
         if (obs_dim <= 0 or act_dim <= 0) and self.env_id:
-            spec = get_env_spec(self.env_id)   # ValueError for unknown / discrete ids
+            try:
+                spec = get_env_spec(self.env_id)   # unknown / discrete ids
+            except ValueError as exc:
+                raise ValueError(f'parameter env: {exc}') from None
             obs_dim, act_dim = spec.obs_dim, spec.act_dim
-        self.server = ReplayServer(
-            p['capacity'], self.strategy_name, options, seed=p['seed'],
-            min_size_to_sample=p['min_size_to_sample'],
-            samples_per_insert=p['samples_per_insert'], error_buffer=p['error_buffer'],
-            max_batch_size=p['max_batch_size'], obs_dim=obs_dim, act_dim=act_dim)
-        self.capacity = p['capacity']
+        if p['error_buffer'] < max(1.0, p['updates_per_step']):
+            raise ValueError(f'parameter error_buffer: {p["error_buffer"]:g} must be >= '
+                             f'max(1, updates_per_step) = {max(1.0, p["updates_per_step"]):g}')
+        try:
+            self.server = ReplayServer(
+                p['buffer_size'], self.strategy_name, options, seed=p['seed'],
+                min_size_to_sample=p['start_steps'],
+                samples_per_insert=p['updates_per_step'], error_buffer=p['error_buffer'],
+                max_batch_size=p['max_batch_size'], obs_dim=obs_dim, act_dim=act_dim)
+        except (TypeError, ValueError) as exc:   # the strategy rejects an option
+            raise ValueError(f'parameter replay: {exc}') from None
+        self.capacity = p['buffer_size']
         self.limiter = self.server.limiter
 
         self.rejections: collections.Counter = collections.Counter()
@@ -101,36 +110,14 @@ class ReplayNode(Node):
             self._preload(p['preload_bag'])
         self.publish_flow(force=True)
         self.get_logger().info(
-            f'replay ready: strategy={self.strategy_name} capacity={self.capacity} '
-            f'samples_per_insert={self.limiter.samples_per_insert} '
-            f'min_size_to_sample={self.limiter.min_size_to_sample} '
+            f'replay ready: buffer={self.strategy_name} buffer_size={self.capacity} '
+            f'updates_per_step={self.limiter.samples_per_insert} '
+            f'start_steps={self.limiter.min_size_to_sample} '
             f'error_buffer={self.limiter.error_buffer} run_id={self.run_id!r}')
 
     @property
     def buffer(self):
         return self.server.buffer
-
-    def _declare_parameters(self) -> dict:
-        defaults = {
-            'env_id': '',                # '' = accept any env id (dims from first message)
-            'obs_dim': 0, 'act_dim': 0,  # 0 = from env_id, else from the first message
-            'capacity': 1_000_000,       # [paper][TD3] 1M transitions
-            'strategy': 'rpe',           # uniform | per | lap | la3p | maper | rpe
-            'strategy_options': '{}',    # YAML mapping passed to make_strategy
-            'seed': 0,
-            'min_size_to_sample': 10_000,  # = the random warm-up (TrainConfig.start_steps)
-            'samples_per_insert': 1.0,   # [paper] one update per env step; 0 = no limit
-            'error_buffer': 10.0,        # allowed |credit| of the limiter, in batches
-            'max_batch_size': 8192,
-            'max_abs_value': wire.MAX_ABS_VALUE,  # larger |x| in a transition: rejected
-            'run_id': '',                # '' = accept every run's messages
-            'stats_period': 1.0,
-            'flow_period': 0.5,          # s between flow heartbeats (sims detect restarts)
-            'snapshot_period': 30.0,     # s between snapshots to buffer_file (0 = at exit)
-            'preload_bag': '',           # rosbag2 directory to load before serving
-            'buffer_file': '',           # .npz snapshot: restored at start, saved periodically
-        }
-        return {q.name: q.value for q in self.declare_parameters('', list(defaults.items()))}
 
     def _preload(self, bag: str) -> None:
         from rpe_core.bags import load_transitions

@@ -18,7 +18,7 @@
   (or a resumed run) neither repeats nor skips steps.
 
 Several sims can feed one replay node: give each its own node name and seed
-(``--ros-args -r __node:=sim_1 -p seed:=1``).
+(``--ros-args -r __node:=sim_1 -p seed:=1``). Parameters: ``rpe_graph.params.SIM``.
 """
 from __future__ import annotations
 
@@ -35,45 +35,18 @@ from rpe_core.policy import NumpyPolicy
 from rpe_core.replay.api import TransitionBatch
 from rpe_interfaces.msg import (EpisodeStats, EvaluationResult, FlowControl, PolicyParameters,
                                 SimStats, Transitions)
-from rpe_graph import graph
+from rpe_graph import graph, params
 
 
 class SimNode(Node):
     def __init__(self, **kwargs):
         super().__init__('sim', **kwargs)
-        defaults = {
-            'env_id': 'Hopper-v5',
-            'seed': 0,
-            'exploration_noise': 0.1,     # [paper][TD3] N(0, 0.1) in the [-1, 1] action space
-            'start_steps': 10_000,        # random warm-up steps (TrainConfig.start_steps)
-            'transitions_per_message': 1,  # K steps per Transitions message
-            'eval_every': 10_000,         # [paper] env steps between evaluations (0 = never)
-            'eval_episodes': 10,          # [paper]
-            'max_steps': 0,               # stop stepping after this many steps (0 = never)
-            'initial_steps': 0,           # steps already done (resuming a run)
-            'wait_for_replay': True,      # do not step before a replay node listens
-            'min_subscribers': 1,         # ... and this many transitions subscribers (2 with
-                                          # a recorder: the bag then holds every transition)
-            'stats_period': 1.0,
-            'policy_wait_timeout': 30.0,  # s to wait for a first policy before an evaluation
-            'run_id': '',                 # '' = accept every run's policy and flow
-            'require_recorder': False,    # also pace by, and retain for, the recorder
-            'max_in_flight_messages': graph.MAX_IN_FLIGHT_MESSAGES,
-            'retain_limit': 100_000,      # steps kept for resending, at most
-            'resend_after': 5.0,          # s a live consumer's receipts may stall
-            'max_abs_value': wire.MAX_ABS_VALUE,
-        }
-        p = {q.name: q.value for q in self.declare_parameters('', list(defaults.items()))}
+        p = params.declare(self, params.SIM)
         self.p = p
-        self.env_id = p['env_id']
+        self.env_id = p['env']
         self.sim_id = self.get_fully_qualified_name()
         self.seed = int(p['seed'])
-        self.k = max(1, int(p['transitions_per_message']))
-        if not 0 < p['max_in_flight_messages'] <= graph.MAX_IN_FLIGHT_MESSAGES:
-            raise ValueError(f'max_in_flight_messages must be in 1..'
-                             f'{graph.MAX_IN_FLIGHT_MESSAGES} (the transitions QoS depth '
-                             f'{graph.TRANSITIONS_DEPTH} must hold them all), got '
-                             f'{p["max_in_flight_messages"]}')
+        self.k = int(p['transitions_per_message'])
         self.run_id = p['run_id']
         self.epoch = time.time_ns() & (2**63 - 1)
         self.outbox = Outbox(('replay', 'recorder') if p['require_recorder'] else ('replay',),
@@ -386,7 +359,7 @@ class SimNode(Node):
 
     # ------------------------------------------------------------------ main loop
     def run(self, executor) -> None:
-        max_steps, eval_every = int(self.p['max_steps']), int(self.p['eval_every'])
+        max_steps, eval_every = int(self.p['steps']), int(self.p['eval_every'])
         while rclpy.ok():
             if max_steps and self.steps >= max_steps:
                 break

@@ -1,0 +1,221 @@
+"""The ROS parameters of the rpe-ros nodes: one table per node, declared with descriptors.
+
+A parameter is named as ``rpe-train``'s flag or config key for the same thing (``env``,
+``buffer``, ``buffer_size``, ``start_steps``, ``updates_per_step``, ``exploration_noise``,
+``checkpoint_every``, ``threads``, ``out``, ...), and its default is read from
+``rpe_core.config`` (``TrainConfig()``, ``AgentConfig()``) or from the core class that
+owns it, never restated. ``ros2 run rpe_learner_node train`` passes its flags through
+these names, and README's parameter tables list them.
+
+``declare(node, table)`` declares each one with a ``ParameterDescriptor``: a description,
+an ``IntegerRange``/``FloatingPointRange`` where a range exists, the allowed values of a
+string in ``additional_constraints``, and ``read_only`` unless the node reads the value
+again while it runs (``live``). A bad value raises ValueError with one line that names
+the parameter; ``graph.run_node`` turns that into exit 2. An integer given for a float
+parameter (``-p updates_per_step:=1``) is taken as that float.
+"""
+from __future__ import annotations
+
+import inspect
+import sys
+from dataclasses import dataclass
+
+from rpe_core import wire
+from rpe_core.config import ALGORITHMS, BUFFERS, AgentConfig, TrainConfig
+from rpe_core.replay.server import ReplayServer
+
+from . import graph
+
+INT_MAX = 2**63 - 1
+FLOAT_MAX = sys.float_info.max
+_TRAIN, _AGENT = TrainConfig(), AgentConfig()
+_SERVER = {k: v.default for k, v in inspect.signature(ReplayServer).parameters.items()}
+
+
+@dataclass(frozen=True)
+class Param:
+    name: str
+    default: object
+    description: str
+    low: float | None = None          # inclusive range, numbers only
+    high: float | None = None
+    choices: tuple | None = None      # allowed values of a string
+    live: bool = False                # the node reads it again when it changes
+
+    def descriptor(self):
+        from rcl_interfaces.msg import (FloatingPointRange, IntegerRange,
+                                        ParameterDescriptor)
+        d = ParameterDescriptor(name=self.name, description=self.description,
+                                read_only=not self.live)
+        if self.choices:
+            d.additional_constraints = 'one of: ' + ', '.join(self.choices)
+        if self.low is not None:
+            if isinstance(self.default, bool):
+                pass
+            elif isinstance(self.default, int):
+                d.integer_range = [IntegerRange(from_value=int(self.low),
+                                                to_value=int(self.high), step=0)]
+            elif isinstance(self.default, float):
+                d.floating_point_range = [FloatingPointRange(
+                    from_value=float(self.low), to_value=float(self.high), step=0.0)]
+        return d
+
+    def range_text(self) -> str:
+        hi = 'inf' if self.high in (INT_MAX, FLOAT_MAX) else f'{self.high:g}'
+        return f'[{self.low:g}, {hi}]'
+
+
+def _seconds(name, default, what, low=0.001, live=False):
+    return Param(name, float(default), f's {what}', low, 86_400.0, live=live)
+
+
+# ---------------------------------------------------------------------------- sim
+SIM = (
+    Param('env', _TRAIN.env, 'Gymnasium id with a Box action space (config: env)'),
+    Param('seed', _TRAIN.seed, 'seed of the training env and the exploration noise; the '
+          'evaluation env uses seed + 100 (config: seed)', 0, INT_MAX),
+    Param('exploration_noise', _AGENT.exploration_noise, 'TD3: std of the Gaussian noise added '
+          'to actions in [-1, 1] (config: agent.exploration_noise)', 0.0, FLOAT_MAX, live=True),
+    Param('start_steps', _TRAIN.start_steps, 'random warm-up steps before acting with the '
+          'policy (config: start_steps)', 0, INT_MAX),
+    Param('eval_every', _TRAIN.eval_every, 'env steps between evaluations, 0 = never '
+          '(config: eval_every)', 0, INT_MAX),
+    Param('eval_episodes', _TRAIN.eval_episodes, 'deterministic episodes per evaluation '
+          '(config: eval_episodes)', 1, INT_MAX),
+    Param('steps', _TRAIN.steps, 'env steps this sim takes, then it stops stepping and stays '
+          'on the graph; 0 = never stops (config: steps)', 0, INT_MAX),
+    Param('transitions_per_message', 1, 'K: env steps per transitions message', 1, 100_000),
+    Param('initial_steps', 0, 'steps already taken (a resumed run); the replay\'s receipts, '
+          'when it has some, take precedence', 0, INT_MAX),
+    Param('wait_for_replay', True, 'step only once a replay node listens and sends flow'),
+    Param('min_subscribers', 1, 'transitions subscribers to wait for (2 with a recorder: the '
+          'bag then holds every transition)', 0, 1000),
+    _seconds('stats_period', 1.0, 'between sim/stats messages'),
+    _seconds('policy_wait_timeout', 30.0, 'to wait for a first policy before an evaluation',
+             low=0.0),
+    Param('run_id', '', 'accept policies and flow of this run only (\'\' = of every run)'),
+    Param('require_recorder', False, 'also pace by, and retain for, the recorder\'s receipts'),
+    Param('max_in_flight_messages', graph.MAX_IN_FLIGHT_MESSAGES, 'messages unreceived by a '
+          'consumer at most (the credit window; the transitions QoS depth '
+          f'{graph.TRANSITIONS_DEPTH} must hold them all)', 1, graph.MAX_IN_FLIGHT_MESSAGES),
+    Param('retain_limit', 100_000, 'steps kept for resending, at most', 1, INT_MAX),
+    _seconds('resend_after', 5.0, 'a live consumer\'s receipts may stall before a resend'),
+    Param('max_abs_value', float(wire.MAX_ABS_VALUE), 'larger |x| in a transition: not sent '
+          '(the replay would reject it)', 1.0, FLOAT_MAX),
+)
+
+# ---------------------------------------------------------------------------- replay
+REPLAY = (
+    Param('env', '', 'Gymnasium id the transitions must come from (config: env); \'\' = any, '
+          'dimensions from obs_dim/act_dim or the first message'),
+    Param('obs_dim', 0, 'observation size; 0 = from env, else from the first message',
+          0, 1_000_000),
+    Param('act_dim', 0, 'action size; 0 = from env, else from the first message', 0, 1_000_000),
+    Param('buffer', _TRAIN.buffer, 'replay strategy (config: buffer)', choices=BUFFERS),
+    Param('buffer_size', _TRAIN.buffer_size, 'capacity in transitions (config: buffer_size)',
+          1, INT_MAX),
+    Param('replay', '{}', 'YAML mapping of strategy options, e.g. \'{alpha: 0.7}\' '
+          '(config: replay)'),
+    Param('seed', _TRAIN.seed, 'seed of the sampling generator (config: seed)', 0, INT_MAX),
+    Param('start_steps', _TRAIN.start_steps, 'inserts before sampling starts: the random '
+          'warm-up (config: start_steps)', 1, INT_MAX),
+    Param('updates_per_step', float(_TRAIN.updates_per_step), 'batches served per insert after '
+          'the warm-up (the rate limiter\'s samples per insert); 0 = no limit '
+          '(config: updates_per_step)', 0.0, FLOAT_MAX),
+    Param('error_buffer', float(_SERVER['error_buffer']), 'the rate limiter\'s tolerance, in '
+          'batches: how far inserts may run ahead of sampling; >= max(1, updates_per_step)',
+          1.0, FLOAT_MAX),
+    Param('max_batch_size', int(_SERVER['max_batch_size']), 'largest batch a request may ask '
+          'for', 1, INT_MAX),
+    Param('max_abs_value', float(wire.MAX_ABS_VALUE), 'larger |x| in a transition: rejected',
+          1.0, FLOAT_MAX),
+    Param('run_id', '', 'accept messages of this run only (\'\' = of every run)'),
+    _seconds('stats_period', 1.0, 'between replay/stats messages'),
+    _seconds('flow_period', 0.5, 'between flow heartbeats (sims detect restarts by them)'),
+    _seconds('snapshot_period', 30.0, 'between snapshots to buffer_file; 0 = only at exit',
+             low=0.0),
+    Param('preload_bag', '', 'rosbag2 directory to load before serving (\'\' = none)'),
+    Param('buffer_file', '', '.npz snapshot: restored at start, saved every snapshot_period '
+          'and at exit (\'\' = none)'),
+)
+
+# ---------------------------------------------------------------------------- learner
+# Defaults of the config-backed parameters come from ``config`` (a TrainConfig YAML) when
+# given, else from TrainConfig(): the parameters then show the effective values.
+LEARNER_CONFIG = Param('config', '', 'TrainConfig YAML (rpe-train\'s --config; a run\'s '
+                       'config.yaml works); the parameters below override it')
+LEARNER = (
+    LEARNER_CONFIG,
+    Param('algo', _TRAIN.algo, 'td3 or sac (config: algo)', choices=ALGORITHMS),
+    Param('buffer', _TRAIN.buffer, 'replay strategy: the learning half, priorities and '
+          'losses (config: buffer)', choices=BUFFERS),
+    Param('env', _TRAIN.env, 'Gymnasium id: the dimensions of the networks (config: env)'),
+    Param('seed', _TRAIN.seed, 'seed of the networks\' initial weights (config: seed)',
+          0, INT_MAX),
+    Param('device', _AGENT.device, 'cpu, cuda, cuda:N or auto (config: agent.device)'),
+    Param('checkpoint_every', _TRAIN.checkpoint_every, 'env steps between checkpoints, counted '
+          'by the replay inserts the learner\'s batches were drawn at; 0 = only at exit '
+          '(config: checkpoint_every)', 0, INT_MAX, live=True),
+    Param('out', '', 'run directory: checkpoints go to OUT/checkpoints/step_<N>/ as rpe-train '
+          'writes them (\'\' = no checkpoints)'),
+    Param('resume', False, 'continue from the latest checkpoint in out'),
+    Param('threads', 1, 'torch CPU threads; 0 = torch\'s default', 0, 1024),
+    Param('requests_in_flight', 4, 'SampleBatch requests kept outstanding', 1, 256),
+    Param('policy_period', 10, 'updates between policy publications', 1, INT_MAX, live=True),
+    _seconds('stats_period', 1.0, 'between learner/stats messages'),
+    Param('max_updates', 0, 'stop after this many updates (0 = never)', 0, INT_MAX),
+    Param('run_id', '', 'stamped on policies and priority updates'),
+    _seconds('request_timeout', 10.0, 'before an unanswered sample request is dropped'),
+)
+
+
+def default(table, name: str):
+    """The default of parameter ``name`` in ``table`` (for launchers such as ``train``)."""
+    return next(p.default for p in table if p.name == name)
+
+
+def _type_name(value) -> str:
+    return {bool: 'a boolean', int: 'an integer', float: 'a number',
+            str: 'a string'}.get(type(value), type(value).__name__)
+
+
+def declare(node, table, defaults: dict | None = None) -> dict:
+    """Declare every parameter of ``table`` on ``node``; returns {name: value}, a dict that
+    follows later changes of the ``live`` ones. ``defaults`` replaces table defaults."""
+    from rclpy.exceptions import ParameterException
+    from rclpy.parameter import Parameter
+
+    values = {}
+    # Parameter overrides (-p, params files) as rclpy parsed them; an integer for a float
+    # parameter is taken as the float (rcl types `1` as INTEGER).
+    overrides = node._parameter_overrides
+    for p in table:
+        value = (defaults or {}).get(p.name, p.default)
+        given = overrides.get(p.name)
+        if given is not None and isinstance(value, float) and \
+                given.type_ == Parameter.Type.INTEGER:
+            overrides[p.name] = Parameter(p.name, value=float(given.value))
+            given = overrides[p.name]
+        try:
+            value = node.declare_parameter(p.name, value, p.descriptor()).value
+        except ParameterException:
+            got = given.value if given is not None else value
+            if given is not None and type(got) is not type(value):
+                raise ValueError(f'parameter {p.name}: expected {_type_name(value)}, got '
+                                 f'{got!r}') from None
+            raise ValueError(f'parameter {p.name}: {got!r} is out of range '
+                             f'{p.range_text()}') from None
+        if p.choices and value not in p.choices:
+            raise ValueError(f'parameter {p.name}: {value!r} is not one of '
+                             f'{", ".join(p.choices)}')
+        values[p.name] = value
+
+    live = {p.name for p in table if p.live}
+
+    def follow(changed):
+        for q in changed:
+            if q.name in live:
+                values[q.name] = q.value
+    if live:
+        node.add_post_set_parameters_callback(follow)
+    return values

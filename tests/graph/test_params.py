@@ -1,0 +1,133 @@
+"""Node parameters: named as rpe-train's flags, defaults from the config, descriptors that
+`ros2 param describe` shows, and a bad value exits 2 with one line that names it."""
+from __future__ import annotations
+
+import subprocess
+
+import pytest
+
+pytestmark = pytest.mark.graph
+
+NODES = {'sim': 'rpe_sim_node', 'replay': 'rpe_replay_node', 'learner': 'rpe_learner_node'}
+
+
+def _run(node, *params, timeout=120):
+    cmd = ['ros2', 'run', NODES[node], node, '--ros-args']
+    for p in params:
+        cmd += ['-p', p]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.mark.parametrize('node, param, value, says', [
+    ('replay', 'buffer_size', 'abc', "expected an integer, got 'abc'"),      # wrong type
+    ('replay', 'buffer_size', '0', 'out of range [1, inf]'),                 # out of range
+    ('replay', 'buffer', 'nope', "'nope' is not one of uniform, per"),       # not a choice
+    ('replay', 'error_buffer', '0.5', 'out of range [1, inf]'),
+    ('replay', 'replay', "'[1, 2]'", 'expected a YAML mapping'),
+    ('sim', 'exploration_noise', '-0.1', 'out of range [0, inf]'),
+    ('sim', 'steps', '1.5', 'expected an integer, got 1.5'),
+    ('sim', 'max_in_flight_messages', '100000', 'out of range [1, 500]'),
+    ('learner', 'algo', 'ddpg', "'ddpg' is not one of td3, sac"),
+    ('learner', 'seed', '-1', 'out of range [0, inf]'),
+    ('learner', 'checkpoint_every', 'often', "expected an integer, got 'often'"),
+])
+def test_a_bad_value_exits_2_with_one_line_naming_it(ros_domain, node, param, value, says):
+    result = _run(node, f'{param}:={value}')
+    assert result.returncode == 2, (result.stdout, result.stderr)
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith(f'{node}: parameter {param}: '), lines
+    assert says in lines[0], lines
+    assert 'Traceback' not in result.stderr + result.stdout
+
+
+def test_an_integer_for_a_float_parameter_is_that_float(ros_domain):
+    """`-p updates_per_step:=2` (rpe-train's flag is an int) works on the replay's float
+    parameter."""
+    proc = subprocess.Popen(['ros2', 'run', 'rpe_replay_node', 'replay', '--ros-args',
+                             '-p', 'updates_per_step:=2', '-p', 'error_buffer:=4'],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        for line in proc.stdout:
+            if 'replay ready' in line:
+                break
+        assert 'updates_per_step=2.0' in line and 'error_buffer=4.0' in line, line
+    finally:
+        proc.terminate()
+        proc.wait(30)
+
+
+def _describe(listener, node_name, timeout=60):
+    """{name: (ParameterDescriptor, value)} from the node's own parameter services."""
+    import rclpy
+    from rcl_interfaces.srv import DescribeParameters, GetParameters, ListParameters
+    from rclpy.parameter import parameter_value_to_python
+
+    node = listener.node
+
+    def call(srv, name, request):
+        client = node.create_client(srv, f'/{node_name}/{name}')
+        assert client.wait_for_service(timeout_sec=timeout), f'/{node_name}/{name}'
+        future = client.call_async(request)
+        rclpy.spin_until_future_complete(node, future, executor=listener.executor,
+                                         timeout_sec=timeout)
+        assert future.done(), f'/{node_name}/{name} did not answer'
+        return future.result()
+    names = list(call(ListParameters, 'list_parameters', ListParameters.Request()).result.names)
+    # rclpy's own: use_sim_time, start_type_description_service
+    names = [n for n in names if n not in ('use_sim_time', 'start_type_description_service')]
+    descriptors = call(DescribeParameters, 'describe_parameters',
+                       DescribeParameters.Request(names=names)).descriptors
+    values = call(GetParameters, 'get_parameters', GetParameters.Request(names=names)).values
+    return {d.name: (d, parameter_value_to_python(v)) for d, v in zip(descriptors, values)}
+
+
+def test_describe_parameters_shows_descriptions_ranges_and_config_defaults(
+        spawn, listener, tmp_path):
+    """What `ros2 param describe` shows, queried from the running nodes: every parameter
+    has a description; numbers have their range; names and defaults are the config's."""
+    import yaml
+    from rpe_core.config import AgentConfig, TrainConfig
+    from rpe_graph import params
+
+    config = tmp_path / 'config.yaml'      # the learner's config-backed defaults come from it
+    config.write_text(yaml.safe_dump({'algo': 'sac', 'buffer': 'per', 'seed': 5,
+                                      'agent': {'batch_size': 32, 'hidden': [16, 16]}}))
+    spawn(['ros2', 'run', 'rpe_replay_node', 'replay'], name='replay')
+    # Another run's id: the sim ignores this replay's flow and never steps.
+    spawn(['ros2', 'run', 'rpe_sim_node', 'sim', '--ros-args', '-p', 'run_id:=another'],
+          name='sim')
+    spawn(['ros2', 'run', 'rpe_learner_node', 'learner', '--ros-args', '-p', f'config:={config}',
+           '-p', 'seed:=6'], name='learner')
+    train, agent = TrainConfig(), AgentConfig()
+    for node, table in (('replay', params.REPLAY), ('sim', params.SIM),
+                        ('learner', params.LEARNER)):
+        described = _describe(listener, node)
+        assert set(described) == {p.name for p in table}, (node, sorted(described))
+        for p in table:
+            d, _ = described[p.name]
+            assert d.description, (node, p.name)
+            assert d.read_only == (not p.live), (node, p.name)
+            if p.low is not None and isinstance(p.default, int) and \
+                    not isinstance(p.default, bool):
+                r = d.integer_range[0]
+                assert (r.from_value, r.to_value) == (p.low, p.high), (node, p.name)
+            elif p.low is not None:
+                r = d.floating_point_range[0]
+                assert (r.from_value, r.to_value) == (p.low, p.high), (node, p.name)
+            if p.choices:
+                assert d.additional_constraints == 'one of: ' + ', '.join(p.choices)
+        values = {k: v for k, (_, v) in described.items()}
+        if node == 'replay':
+            assert values['buffer'] == train.buffer and values['buffer_size'] == train.buffer_size
+            assert values['start_steps'] == train.start_steps
+            assert values['updates_per_step'] == float(train.updates_per_step)
+            assert described['buffer_size'][0].integer_range[0].from_value == 1
+        elif node == 'sim':
+            assert values['env'] == train.env and values['steps'] == train.steps
+            assert values['exploration_noise'] == agent.exploration_noise
+            assert values['eval_every'] == train.eval_every
+            assert not described['exploration_noise'][0].read_only     # read while running
+        else:   # the file's values, overridden by a parameter
+            assert (values['algo'], values['buffer'], values['seed']) == ('sac', 'per', 6)
+            assert values['checkpoint_every'] == train.checkpoint_every
+            assert values['env'] == train.env
