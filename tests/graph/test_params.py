@@ -131,3 +131,18 @@ def test_describe_parameters_shows_descriptions_ranges_and_config_defaults(
             assert (values['algo'], values['buffer'], values['seed']) == ('sac', 'per', 6)
             assert values['checkpoint_every'] == train.checkpoint_every
             assert values['env'] == train.env
+
+
+def test_readme_lists_every_parameter():
+    """README's "Node parameters" tables name every parameter of every node."""
+    import pathlib
+
+    from rpe_graph import params
+
+    readme = (pathlib.Path(__file__).resolve().parents[2] / 'README.md').read_text()
+    section = readme.split('### Node parameters', 1)[1].split('\n## ', 1)[0]
+    for node, table in (('sim', params.SIM), ('replay', params.REPLAY),
+                        ('learner', params.LEARNER)):
+        part = section.split(f'`{node}`:', 1)[1].split('\n\n`', 1)[0]
+        missing = [p.name for p in table if f'| `{p.name}` |' not in part]
+        assert not missing, (node, missing)

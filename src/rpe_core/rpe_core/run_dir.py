@@ -10,7 +10,9 @@ Layout of a run directory::
                            (n_evals, n_episodes); rewritten atomically after each evaluation
       train.csv            one row per logging interval (TRAIN_COLUMNS)
       tb/                  TensorBoard scalars (only when tensorboard is importable)
-      checkpoints/         step_<N>/ + `latest` (see rpe_core.checkpoint)
+      checkpoints/         step_<N>/ + `latest` (see rpe_core.checkpoint), N in env steps;
+                           the ROS stack's step_<N>/ holds no buffer: its buffer is the
+                           replay node's snapshot, checkpoints/replay.npz
       summary.json         written at the end of a run
 
 CSV files are append-safe: opening an existing run keeps its rows; ``truncate_after(step)``

@@ -45,7 +45,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rpe_core.envs import EVAL_SEED_OFFSET, get_env_spec
 from rpe_core.replay.strategies import make_strategy
-from rpe_core.run_dir import RunDir
+from rpe_core.run_dir import RunDir, read_config
 from rpe_core.trainer import build_parser, config_from_args
 from rpe_interfaces.msg import (EpisodeStats, EvaluationResult, ReplayStats, SimStats,
                                 TrainingStats)
@@ -376,9 +376,6 @@ def run_stack(args, config, out: Path, resume: bool) -> int:
     if resume:
         with open(out / RunDir.CONFIG) as fh:
             previous = (yaml.safe_load(fh) or {}).get('meta') or {}
-        if previous.get('mode') != 'ros2-stack':
-            raise ValueError(f'{out} is an rpe-train run (its buffer is in '
-                             f'checkpoints/step_<N>/); continue it with rpe-train --resume')
         resume_steps = saved_inserts(out)
         if resume_steps is None:
             raise ValueError(f'{out}: no checkpoints/{REPLAY_FILE} to resume from')
@@ -532,6 +529,10 @@ def log_train_row(run: RunDir, monitor: Monitor, steps: int, t0: float,
 def main(argv=None) -> int:
     args = build_stack_parser().parse_args(argv)
     config, out, resume = config_from_args(args)
+    if resume and (read_config(out).get('meta') or {}).get('mode') != 'ros2-stack':
+        print(f'train: {out} is an rpe-train run (its buffer is in checkpoints/step_<N>/); '
+              f'continue it with rpe-train --resume {out}', file=sys.stderr)
+        return 2
     if args.sims < 1:
         raise SystemExit('train: --sims must be >= 1')
     if config.replay.get('score_on_insert') and not args.offline_bag:
