@@ -2,7 +2,7 @@
 
 The rpe-train runs are real (tiny nets, 600 Hopper steps). The stack run is built the way
 the learner node checkpoints: ``rpe_core.checkpoint.save_checkpoint`` with its agent's
-``state_dict()``, no buffer and ``mode: ros2-stack`` (tests/graph/test_run_dir.py reads a
+``state_dict()``, no buffer and ``mode: ros2-stack`` (tests/graph/test_stack_run_dir.py reads a
 real stack run).
 """
 import contextlib
