@@ -13,7 +13,9 @@ Layout of a run directory::
                            eval/* and train/* named as the CSV columns, and next to them
                            the tags Stable-Baselines3 users know (SB3_TRAIN_TAGS,
                            eval/mean_reward, eval/mean_ep_length)
-      checkpoints/         step_<N>/ + `latest` (see rpe_core.checkpoint)
+      checkpoints/         step_<N>/ + `latest` (see rpe_core.checkpoint), N in env steps;
+                           the ROS stack's step_<N>/ holds no buffer: its buffer is the
+                           replay node's snapshot, checkpoints/replay.npz
       summary.json         written at the end of a run
 
 CSV files are append-safe: opening an existing run keeps its rows; ``truncate_after(step)``
