@@ -31,6 +31,11 @@ def train_cmd(out, ns, steps, start, *extra):
             '--out', str(out), '--namespace', ns, *SMALL, *extra]
 
 
+def unique_ns(name: str) -> str:
+    """A namespace no other test session on this machine uses (children are found by it)."""
+    return f'/rpe_{name}_{os.getpid()}'
+
+
 def child_pid(ns: str, node: str) -> int:
     """The pid of the stack's child ``node`` in namespace ``ns``."""
     deadline = time.monotonic() + 60
@@ -81,7 +86,7 @@ def test_replay_stall_during_warmup_loses_nothing(spawn, tmp_path):
     """Fault 1: SIGSTOP of the replay for 3 s during the random warm-up (when the sim
     could otherwise run thousands of steps ahead): the sim stops within its credit
     window, nothing is lost, the run finishes."""
-    out, ns = tmp_path / 'run', '/rpe_stall'
+    out, ns = tmp_path / 'run', unique_ns('stall')
     proc = spawn(train_cmd(out, ns, 3000, 2500), name='train')
     replay = child_pid(ns, 'replay')
     deadline = time.monotonic() + 120
@@ -101,7 +106,7 @@ def test_crashed_replay_and_learner_are_restarted_and_the_run_finishes(spawn, tm
     """Fault 3: kill -9 of the replay, later of the learner: `train` restarts each; the
     replay restores its snapshot and the sim resends what it lacks; the learner resumes
     from its checkpoint; every step is stored once and is in the bag."""
-    out, ns = tmp_path / 'run', '/rpe_crash'
+    out, ns = tmp_path / 'run', unique_ns('crash')
     proc = spawn(train_cmd(out, ns, 3000, 500, '--snapshot-period', '2',
                            '--checkpoint-every', '200'), name='train')
     replay = child_pid(ns, 'replay')
@@ -130,7 +135,7 @@ def test_crashed_replay_and_learner_are_restarted_and_the_run_finishes(spawn, tm
 def test_resume_after_kill_9_of_train(spawn, tmp_path):
     """kill -9 of `train` itself: its children stop with it (and save), and `--resume`
     finishes the run with every step stored once."""
-    out, ns = tmp_path / 'run', '/rpe_kill_train'
+    out, ns = tmp_path / 'run', unique_ns('kill_train')
     proc = spawn(train_cmd(out, ns, 2500, 400, '--no-record'), name='train')
     deadline = time.monotonic() + 240
     while not (out / 'train.csv').exists() or len((out / 'train.csv').read_text().splitlines()) < 2:
@@ -190,7 +195,7 @@ def test_rejected_messages_are_trusted_for_nothing(spawn, tmp_path, ros_context)
     from rpe_core.replay.api import TransitionBatch
     from rpe_interfaces.msg import FlowControl, PriorityUpdate, ReplayStats, Transitions
 
-    out, ns = tmp_path / 'run', '/rpe_fuzz'
+    out, ns = tmp_path / 'run', unique_ns('fuzz')
     proc = spawn(train_cmd(out, ns, 2500, 500), name='train')
     node = rclpy.create_node('fuzzer', namespace=ns, context=ros_context)
     executor = SingleThreadedExecutor(context=ros_context)
