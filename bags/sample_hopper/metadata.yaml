@@ -4,44 +4,22 @@ rosbag2_bagfile_information:
   custom_data:
     recorder: rpe_replay_node/recorder
   duration:
-    nanoseconds: 6811965795
+    nanoseconds: 7189158378
   files:
   - duration:
-      nanoseconds: 6811965795
-    message_count: 782
+      nanoseconds: 7189158378
+    message_count: 799
     path: sample_hopper_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797297700832300719
-  message_count: 782
+      nanoseconds_since_epoch: 1797301735587210241
+  message_count: 799
   relative_file_paths:
   - sample_hopper_0.mcap
   ros_distro: jazzy
   starting_time:
-    nanoseconds_since_epoch: 1797297700832300719
+    nanoseconds_since_epoch: 1797301735587210241
   storage_identifier: mcap
   topics_with_message_count:
-  - message_count: 175
-    topic_metadata:
-      name: /episodes
-      offered_qos_profiles: "- avoid_ros_namespace_conventions: false\n  deadline:
-        {nsec: 4294967295, sec: 2147483647}\n  depth: 0\n  durability: 2\n  history:
-        3\n  lifespan: {nsec: 4294967295, sec: 2147483647}\n  liveliness: 1\n  liveliness_lease_duration:
-        {nsec: 4294967295, sec: 2147483647}\n  reliability: 1"
-      serialization_format: cdr
-      type: rpe_interfaces/msg/EpisodeStats
-      type_description_hash: 
-        RIHS01_e0db7c19c6df22ab521af3cb32355afae456f288809593f57d3dfeffb18ebf88
-  - message_count: 566
-    topic_metadata:
-      name: /transitions
-      offered_qos_profiles: "- avoid_ros_namespace_conventions: false\n  deadline:
-        {nsec: 4294967295, sec: 2147483647}\n  depth: 0\n  durability: 2\n  history:
-        3\n  lifespan: {nsec: 4294967295, sec: 2147483647}\n  liveliness: 1\n  liveliness_lease_duration:
-        {nsec: 4294967295, sec: 2147483647}\n  reliability: 1"
-      serialization_format: cdr
-      type: rpe_interfaces/msg/Transitions
-      type_description_hash: 
-        RIHS01_e9dfd4134605f054c63d6e83ec36e8f46716e55485643c95240ae1e7d9a57f77
   - message_count: 7
     topic_metadata:
       name: /diagnostics
@@ -53,18 +31,7 @@ rosbag2_bagfile_information:
       type: diagnostic_msgs/msg/DiagnosticArray
       type_description_hash: 
         RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
-  - message_count: 0
-    topic_metadata:
-      name: /evaluation
-      offered_qos_profiles: "- avoid_ros_namespace_conventions: false\n  deadline:
-        {nsec: 4294967295, sec: 2147483647}\n  depth: 0\n  durability: 1\n  history:
-        3\n  lifespan: {nsec: 4294967295, sec: 2147483647}\n  liveliness: 1\n  liveliness_lease_duration:
-        {nsec: 4294967295, sec: 2147483647}\n  reliability: 1"
-      serialization_format: cdr
-      type: rpe_interfaces/msg/EvaluationResult
-      type_description_hash: 
-        RIHS01_7b8e6c6eba7a1f6407d0d084cdbef22b23efab2b5c7dbdea3a80197834d1f070
-  - message_count: 20
+  - message_count: 21
     topic_metadata:
       name: /replay/flow
       offered_qos_profiles: "- avoid_ros_namespace_conventions: false\n  deadline:
@@ -85,8 +52,30 @@ rosbag2_bagfile_information:
       serialization_format: cdr
       type: rpe_interfaces/msg/ReplayStats
       type_description_hash: 
-        RIHS01_46065019faa53d3e74fa5457be46051111dadaf96c6d6e559537d6117a5be48c
-  - message_count: 7
+        RIHS01_ea8516542a76d9fb8bfe738cff6761d8686485170c8619e15a51315cb8ab5e3f
+  - message_count: 177
+    topic_metadata:
+      name: /episodes
+      offered_qos_profiles: "- avoid_ros_namespace_conventions: false\n  deadline:
+        {nsec: 4294967295, sec: 2147483647}\n  depth: 0\n  durability: 2\n  history:
+        3\n  lifespan: {nsec: 4294967295, sec: 2147483647}\n  liveliness: 1\n  liveliness_lease_duration:
+        {nsec: 4294967295, sec: 2147483647}\n  reliability: 1"
+      serialization_format: cdr
+      type: rpe_interfaces/msg/EpisodeStats
+      type_description_hash: 
+        RIHS01_e0db7c19c6df22ab521af3cb32355afae456f288809593f57d3dfeffb18ebf88
+  - message_count: 0
+    topic_metadata:
+      name: /evaluation
+      offered_qos_profiles: "- avoid_ros_namespace_conventions: false\n  deadline:
+        {nsec: 4294967295, sec: 2147483647}\n  depth: 0\n  durability: 1\n  history:
+        3\n  lifespan: {nsec: 4294967295, sec: 2147483647}\n  liveliness: 1\n  liveliness_lease_duration:
+        {nsec: 4294967295, sec: 2147483647}\n  reliability: 1"
+      serialization_format: cdr
+      type: rpe_interfaces/msg/EvaluationResult
+      type_description_hash: 
+        RIHS01_7b8e6c6eba7a1f6407d0d084cdbef22b23efab2b5c7dbdea3a80197834d1f070
+  - message_count: 5
     topic_metadata:
       name: /sim/stats
       offered_qos_profiles: "- avoid_ros_namespace_conventions: false\n  deadline:
@@ -97,4 +86,15 @@ rosbag2_bagfile_information:
       type: rpe_interfaces/msg/SimStats
       type_description_hash: 
         RIHS01_53b088e59772d8afd2f5aeef6c5e837be6efd9aa7ca8fb75b5e29c1c689bd5f5
+  - message_count: 582
+    topic_metadata:
+      name: /transitions
+      offered_qos_profiles: "- avoid_ros_namespace_conventions: false\n  deadline:
+        {nsec: 4294967295, sec: 2147483647}\n  depth: 0\n  durability: 2\n  history:
+        3\n  lifespan: {nsec: 4294967295, sec: 2147483647}\n  liveliness: 1\n  liveliness_lease_duration:
+        {nsec: 4294967295, sec: 2147483647}\n  reliability: 1"
+      serialization_format: cdr
+      type: rpe_interfaces/msg/Transitions
+      type_description_hash: 
+        RIHS01_eaed24f2fa06351fad89b5715f6ed0031381f1f0fbf4bb3629ab0b638bf06e35
   version: 8
