@@ -352,3 +352,9 @@ def transitions_checksum_ok(raw: bytes) -> bool | None:
     if stored == 0:
         return None
     return (zlib.crc32(memoryview(raw)[:-4]) or 1) == stored
+
+
+# Every delivery-critical message (Transitions, FlowControl, PriorityUpdate,
+# PolicyParameters) ends with ``uint32 checksum``: the same seal fits them all.
+seal = seal_transitions
+checksum_ok = transitions_checksum_ok

@@ -84,3 +84,33 @@ def run_node(label: str, node_class, run=None, on_exit=None, args=None) -> int:
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def publish_sealed(publisher, msg) -> None:
+    """Publish ``msg`` (a type whose last field is ``uint32 checksum``) serialized and
+    sealed with its CRC-32, so a subscriber can tell a corrupted copy from the real one."""
+    from rclpy.serialization import serialize_message
+    from rpe_core import wire
+
+    msg.checksum = 0
+    publisher.publish(wire.seal(serialize_message(msg)))
+
+
+def create_sealed_subscription(node, msg_type, topic, callback, qos, on_corrupt):
+    """A raw subscription that checks the checksum before deserializing: a corrupted
+    message goes to ``on_corrupt(reason, detail)`` and never reaches ``callback``.
+    Unsealed messages (checksum 0: hand-written tools) are passed through."""
+    from rclpy.serialization import deserialize_message
+    from rpe_core import wire
+
+    def on_raw(raw: bytes) -> None:
+        if wire.checksum_ok(raw) is False:
+            on_corrupt('bad_checksum', 'the message is corrupt (CRC-32 mismatch)')
+            return
+        try:
+            msg = deserialize_message(raw, msg_type)
+        except Exception as exc:   # noqa: BLE001 - any decode failure is a bad message
+            on_corrupt('bad_cdr', f'not a {msg_type.__name__} message ({exc})'[:200])
+            return
+        callback(msg)
+    return node.create_subscription(msg_type, topic, on_raw, qos, raw=True)

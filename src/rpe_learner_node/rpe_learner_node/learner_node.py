@@ -163,7 +163,7 @@ class LearnerNode(Node):
         wire.fill_policy(msg, self.agent.policy_parameters(self.policy_version),
                          env_id=self.config.env, updates=self.agent.updates,
                          run_id=self.run_id)
-        self.policy_pub.publish(msg)
+        graph.publish_sealed(self.policy_pub, msg)
 
     def on_replay_stats(self, msg: ReplayStats) -> None:
         if self.replay_epoch is not None and msg.epoch != self.replay_epoch and self.inflight:
@@ -207,7 +207,7 @@ class LearnerNode(Node):
             wire.fill_priority_update(msg, strategy=self.config.buffer,
                                       generation=result.generation, indices=indices,
                                       priorities=priorities, run_id=self.run_id)
-            self.priority_pub.publish(msg)
+            graph.publish_sealed(self.priority_pub, msg)
         for key, value in result.stats.items():
             self.window[key].append(float(value))
         if self.agent.updates % self.p['policy_period'] == 0:

@@ -336,7 +336,7 @@ class Recorder(Node):
         msg.run_id, msg.source, msg.epoch = self.run_id, 'recorder', self.epoch
         msg.sim_ids, msg.sim_inserts, msg.sim_durable = self.ledgers.receipts()
         self._since_flow = 0
-        self.flow_pub.publish(msg)
+        graph.publish_sealed(self.flow_pub, msg)
 
     def publish_status(self):
         if self.closed:

@@ -96,8 +96,9 @@ class ReplayNode(Node):
         # Raw: the checksum is verified on the bytes before anything is deserialized.
         self.create_subscription(Transitions, graph.TRANSITIONS, self.on_transitions_raw,
                                  graph.TRANSITIONS_QOS, raw=True)
-        self.create_subscription(PriorityUpdate, graph.PRIORITY_UPDATES,
-                                 self.on_priority_update, graph.PRIORITY_QOS)
+        graph.create_sealed_subscription(
+            self, PriorityUpdate, graph.PRIORITY_UPDATES, self.on_priority_update,
+            graph.PRIORITY_QOS, lambda reason, detail: self._reject(reason, detail, 'priorities'))
         self.create_service(SampleBatch, graph.SAMPLE_BATCH, self.on_sample)
         self.create_timer(p['stats_period'], self.publish_stats)
         self.create_timer(p['flow_period'], lambda: self.publish_flow(force=True))
@@ -299,7 +300,7 @@ class ReplayNode(Node):
         msg.sim_ids = flow.sim_ids
         msg.sim_inserts = flow.receipts
         msg.sim_durable = flow.durable if self.buffer_file else flow.receipts
-        self.flow_pub.publish(msg)
+        graph.publish_sealed(self.flow_pub, msg)
 
     def publish_stats(self) -> None:
         now = time.monotonic()

@@ -58,6 +58,7 @@ class SimNode(Node):
         self.waiting_for = ''
         self._waiting_since = None
         self.foreign = 0
+        self.corrupt = 0
 
         self.env = make_env(self.env_id, seed=self.seed)
         self.spec = env_spec(self.env)
@@ -89,17 +90,27 @@ class SimNode(Node):
         self.eval_pub = self.create_publisher(EvaluationResult, graph.EVALUATION,
                                               graph.EVALUATION_QOS)
         self.stats_pub = self.create_publisher(SimStats, graph.SIM_STATS, graph.STATS_QOS)
-        self.create_subscription(PolicyParameters, graph.POLICY, self.on_policy,
-                                 graph.LATCHED_QOS)
-        self.create_subscription(FlowControl, graph.FLOW, self.on_flow, graph.LATCHED_QOS)
-        self.create_subscription(FlowControl, graph.RECORDER_FLOW, self.on_flow,
-                                 graph.LATCHED_QOS)
+        # Sealed (CRC-32): a corrupted policy or flow copy is counted, never acted on.
+        graph.create_sealed_subscription(self, PolicyParameters, graph.POLICY, self.on_policy,
+                                         graph.LATCHED_QOS, self._corrupt('policy'))
+        for topic in (graph.FLOW, graph.RECORDER_FLOW):
+            graph.create_sealed_subscription(self, FlowControl, topic, self.on_flow,
+                                             graph.LATCHED_QOS, self._corrupt(topic))
         self.create_timer(p['stats_period'], self.publish_stats)
         self.get_logger().info(
             f'{self.env_id}: obs_dim={self.spec.obs_dim} act_dim={self.spec.act_dim} '
             f'seed={self.seed} warm-up={p["start_steps"]} K={self.k}')
 
     # ------------------------------------------------------------------ inputs
+    def _corrupt(self, what: str):
+        def on_corrupt(reason: str, detail: str) -> None:
+            self.rejected_policies += what == 'policy'
+            self.corrupt += 1
+            self.last_rejection = f'{what}: {reason}: {detail}'
+            self.get_logger().warning(f'{what} ignored: {reason}: {detail}',
+                                      throttle_duration_sec=5.0)
+        return on_corrupt
+
     def _foreign(self, run_id: str, what: str) -> bool:
         if not self.run_id or run_id == self.run_id:
             return False
