@@ -91,14 +91,17 @@ def test_train_command_end_to_end(spawn, tmp_path, listener):
     assert config['algo'] == 'td3' and config['buffer'] == 'rpe' and config['seed'] == 3
     assert config['agent']['batch_size'] == 64 and config['meta']['mode'] == 'ros2-stack'
     evals = read_csv(out / 'eval.csv')
-    assert [int(r['step']) for r in evals] == [1000, 2000], evals
+    assert [int(r['step']) for r in evals] == [0, 1000, 2000], evals
+    with np.load(out / 'evaluations.npz', allow_pickle=False) as every:   # SB3's layout
+        assert every['timesteps'].tolist() == [0, 1000, 2000]
+        assert every['results'].shape == (3, 2) and (every['ep_lengths'] > 0).all()
     assert all(math.isfinite(float(r['return_mean'])) for r in evals)
     assert int(evals[-1]['updates']) > 0
     train = read_csv(out / 'train.csv')
     assert train and all(math.isfinite(float(r['critic_loss'])) for r in train)
     assert (out / 'checkpoints' / 'latest').read_text().strip() == 'step_2000'
     summary = yaml.safe_load((out / 'summary.json').read_text())
-    assert summary['steps'] == 2000 and summary['evaluations'] == 2
+    assert summary['steps'] == 2000 and summary['evaluations'] == 3
 
     # The bag: every transition the replay stored, bit for bit (rosbags-based loader), and
     # the same message counts through the official mcap + mcap-ros2 reader.
@@ -125,7 +128,7 @@ def test_train_command_end_to_end(spawn, tmp_path, listener):
                 if channel.topic == f'{NS}/evaluation' and first_eval is None:
                     first_eval = decoded
     assert counts[f'{NS}/transitions'] == 2000
-    assert counts[f'{NS}/evaluation'] == 2 and first_eval.env_steps == 1000
+    assert counts[f'{NS}/evaluation'] == 3 and first_eval.env_steps == 0
     # The policy topic is throttled to one message per 10 s, plus the final one.
     assert 2 <= counts[f'{NS}/policy'] <= summary['wall_time'] / 10 + 2
     assert counts[f'{NS}/priority_updates'] > 100

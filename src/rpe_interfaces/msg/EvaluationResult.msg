@@ -9,3 +9,4 @@ uint32 episodes
 float32 return_mean
 float32 return_std
 float32[] returns
+uint32[] lengths           # each episode's length

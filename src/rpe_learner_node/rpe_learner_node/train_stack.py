@@ -221,7 +221,11 @@ class Monitor(Node):
         self.run.log_eval(step, msg.return_mean, msg.return_std, msg.episodes,
                           updates=int(msg.policy_updates),
                           return_min=min(msg.returns) if len(msg.returns) else None,
-                          return_max=max(msg.returns) if len(msg.returns) else None)
+                          return_max=max(msg.returns) if len(msg.returns) else None,
+                          # every episode, in evaluations.npz (as rpe-train)
+                          episode_returns=list(msg.returns) if len(msg.returns) else None,
+                          episode_lengths=list(msg.lengths) if len(msg.lengths) == len(
+                              msg.returns) and len(msg.returns) else None)
 
 
 class Stack:

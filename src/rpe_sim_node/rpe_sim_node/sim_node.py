@@ -31,7 +31,7 @@ from rclpy.node import Node
 from rclpy.serialization import serialize_message
 from rpe_core import wire
 from rpe_core.delivery import Outbox
-from rpe_core.envs import EVAL_SEED_OFFSET, env_spec, evaluate, make_env
+from rpe_core.envs import EVAL_SEED_OFFSET, env_spec, evaluate_with_lengths, make_env
 from rpe_core.policy import NumpyPolicy
 from rpe_core.replay.api import TransitionBatch
 from rpe_interfaces.msg import (EpisodeStats, EvaluationResult, FlowControl, PolicyParameters,
@@ -323,8 +323,9 @@ class SimNode(Node):
                                       'skipped')
             return
         policy = self.policy
-        mean, std, returns = evaluate(policy.act, self.env_id, self.seed,
-                                      self.p['eval_episodes'], env=self.eval_env)
+        returns, lengths = evaluate_with_lengths(policy.act, self.env_id, self.seed,
+                                                 self.p['eval_episodes'], env=self.eval_env)
+        mean, std = float(np.mean(returns)), float(np.std(returns))
         msg = EvaluationResult()
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.env_id, msg.sim_id = self.env_id, self.sim_id
@@ -334,6 +335,7 @@ class SimNode(Node):
         msg.episodes = len(returns)
         msg.return_mean, msg.return_std = mean, std
         msg.returns = [float(r) for r in returns]
+        msg.lengths = [int(n) for n in lengths]
         self.eval_pub.publish(msg)
         self.last_eval_step = self.steps
         self.get_logger().info(f'evaluation at step {self.steps}: {mean:.1f} ± {std:.1f} '
@@ -400,6 +402,8 @@ class SimNode(Node):
                 executor.spin_once(timeout_sec=0.05)
                 continue
             self.paused = False
+            if eval_every and self.steps == 0 and self.last_eval_step < 0:
+                self.evaluate(executor)   # the untrained policy, as rpe-train: curves start at 0
             self.step()
             if eval_every and self.steps % eval_every == 0:
                 self.flush()
