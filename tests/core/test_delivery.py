@@ -184,3 +184,17 @@ def test_server_sends_no_rows_to_score_for_strategies_that_do_not_score(strategy
     s = server(strategy=strategy)
     s.insert('a', 0, batch(8), epoch=1)
     assert not (s.sample(2).batch.roles == ROLE_SCORE).any()
+
+
+def test_outbox_a_message_added_during_a_resend_waits_its_turn():
+    box = Outbox(('replay',), max_in_flight=100)
+    box.on_receipts('replay', 1, 0, 0, now=0.0)
+    send(box, 4)
+    box.on_receipts('replay', 2, 1, 1, now=1.0)   # restarted with step 0 only
+    assert box.cursor == 1
+    late = send(box, 1)[0]                         # a step taken meanwhile
+    assert box.cursor == 1 and late.seq == 4
+    order = []
+    while (m := box.next_resend()) is not None:
+        order.append(m.seq)
+    assert order == [1, 2, 3, 4] and box.cursor == box.next_seq == 5

@@ -255,8 +255,9 @@ class Outbox:
             self.pending_lost = 0
         self.retained.append((seq, count, msg))
         self.retained_steps += count
+        if self.cursor == self.next_seq:   # not resending: the new message is sent now
+            self.cursor += count
         self.next_seq += count
-        self.cursor = self.next_seq
         while self.retained_steps > self.retain_limit and len(self.retained) > 1:
             self.retained_steps -= self.retained.pop(0)[1]
         return seq

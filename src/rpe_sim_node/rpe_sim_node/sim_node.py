@@ -295,7 +295,8 @@ class SimNode(Node):
                                     f'transition ({exc})')
             return
         self.outbox.add(msg, count)
-        self._publish(msg)
+        if self.outbox.cursor == self.outbox.next_seq:   # else a resend sends it, in order
+            self._publish(msg)
         self.sent += count
 
     # ------------------------------------------------------------------ outputs
