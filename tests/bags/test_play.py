@@ -17,7 +17,7 @@ REPO = pathlib.Path(__file__).resolve().parents[2]
 SAMPLE = REPO / 'bags' / 'sample_hopper'
 ENV = str(REPO / 'scripts' / 'with-env')
 pytestmark = pytest.mark.graph
-# Other engineers' stacks may share a domain id by chance: play into our own namespace.
+# Other stacks on this machine may share a domain id by chance: play into our own namespace.
 NS = f'/play{os.getpid()}'
 REMAP = ['--remap', f'/transitions:={NS}/transitions']
 

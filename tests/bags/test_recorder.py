@@ -25,7 +25,7 @@ ENV = str(REPO / 'scripts' / 'with-env')
 pytestmark = pytest.mark.graph
 
 
-# Other engineers' stacks may share a domain id by chance: every test uses its own
+# Other stacks on this machine may share a domain id by chance: every test uses its own
 # namespace and records only its topics.
 NS = f'/rec{os.getpid()}'
 TOPICS = f'topics:=[{NS}/transitions,{NS}/priority_updates]'
