@@ -86,7 +86,7 @@ def expected_contents() -> list:
          'act_dim': 0, 'updates': 0, 'names': ['l0.w', 'l0.b', "it's"],
          'shape_ranks': [2, 1, 0], 'shape_dims': [],
          'data': f32(np.linspace(-1, 1, 300, dtype=np.float32)), 'log_std_min': 0.0,
-         'log_std_max': 0.0, 'run_id': '', 'checksum': 0},
+         'log_std_max': 0.0, 'run_id': ''},
         {'header': HEADER, 'status': status},
         {'header': HEADER,
          'pose': {'pose': {'position': {'x': 0.0, 'y': 0.0, 'z': 0.0},

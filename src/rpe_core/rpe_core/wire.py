@@ -354,7 +354,6 @@ def transitions_checksum_ok(raw: bytes) -> bool | None:
     return (zlib.crc32(memoryview(raw)[:-4]) or 1) == stored
 
 
-# Every delivery-critical message (Transitions, FlowControl, PriorityUpdate,
-# PolicyParameters) ends with ``uint32 checksum``: the same seal fits them all.
+# Any message type that ends with ``uint32 checksum`` takes the same seal.
 seal = seal_transitions
 checksum_ok = transitions_checksum_ok

@@ -87,11 +87,17 @@ def run_node(label: str, node_class, run=None, on_exit=None, args=None) -> int:
 
 
 def publish_sealed(publisher, msg) -> None:
-    """Publish ``msg`` (a type whose last field is ``uint32 checksum``) serialized and
-    sealed with its CRC-32, so a subscriber can tell a corrupted copy from the real one."""
+    """Publish ``msg`` serialized and sealed with its CRC-32 when its type ends with
+    ``uint32 checksum`` (Transitions), so a subscriber can tell a corrupted copy from the
+    real one; other types are published as they are. (Only types whose serialized size
+    rmw computes exactly can be sealed: with an empty sequence of 8-byte elements, Fast
+    DDS may leave unwritten bytes after the last field.)"""
     from rclpy.serialization import serialize_message
     from rpe_core import wire
 
+    if not hasattr(msg, 'checksum'):
+        publisher.publish(msg)
+        return
     msg.checksum = 0
     publisher.publish(wire.seal(serialize_message(msg)))
 
@@ -102,6 +108,9 @@ def create_sealed_subscription(node, msg_type, topic, callback, qos, on_corrupt)
     Unsealed messages (checksum 0: hand-written tools) are passed through."""
     from rclpy.serialization import deserialize_message
     from rpe_core import wire
+
+    if 'checksum' not in msg_type.get_fields_and_field_types():
+        return node.create_subscription(msg_type, topic, callback, qos)
 
     def on_raw(raw: bytes) -> None:
         if wire.checksum_ok(raw) is False:

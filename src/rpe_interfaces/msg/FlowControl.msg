@@ -19,4 +19,3 @@ string run_id
 string source              # replay | recorder
 uint64 epoch               # changes each time the publishing process starts
 uint64[] sim_durable       # steps of sim_ids[i] that survive a crash of this consumer
-uint32 checksum            # CRC-32 of the serialized message before this field (0 = none)

@@ -15,4 +15,3 @@ float32[] data
 float32 log_std_min        # SAC: the actor's log-std clamp (ignored by td3)
 float32 log_std_max
 string run_id              # the run this belongs to; other runs' are rejected
-uint32 checksum            # CRC-32 of the serialized message before this field (0 = none)

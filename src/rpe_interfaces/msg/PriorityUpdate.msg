@@ -7,4 +7,3 @@ uint64 generation
 int64[] indices
 float32[] priorities
 string run_id              # the run this belongs to; other runs' are rejected
-uint32 checksum            # CRC-32 of the serialized message before this field (0 = none)
