@@ -72,8 +72,6 @@ class SimNode(Node):
         self.rejected_policies = 0
         self.last_rejection = ''
         self.flow: FlowControl | None = None
-        self.sent = 0            # transitions this sim has published
-        self.acknowledged = 0    # of those, received by the replay (from replay/flow)
         self._start_seq = int(p['initial_steps'])
         self._lost_reported = 0
         self.steps = int(p['initial_steps'])
@@ -155,7 +153,6 @@ class SimNode(Node):
             receipt = durable = self.outbox.next_seq if not self.started else self._start_seq
         if source == 'replay':
             self.flow = msg
-            self.acknowledged = receipt
             if not self.started:
                 # Continue the stream where the replay's receipts end (a restart or resume).
                 start = max(receipt, start)
@@ -297,7 +294,6 @@ class SimNode(Node):
         self.outbox.add(msg, count)
         if self.outbox.cursor == self.outbox.next_seq:   # else a resend sends it, in order
             self._publish(msg)
-        self.sent += count
 
     # ------------------------------------------------------------------ outputs
     def publish_episode(self, terminated: bool) -> None:
