@@ -13,6 +13,8 @@ from ros2_lite.common import (CliError, add_qos_arguments, add_spin_time, expand
 
 DEFAULT_TRUNCATE_LENGTH = 128
 DEFAULT_WINDOW_SIZE = 10000
+# rmw's node name for an endpoint whose participant's node list has not arrived yet
+UNKNOWN_NODE_NAME = '_NODE_NAME_UNKNOWN_'
 
 
 def _non_negative_int(text: str) -> int:
@@ -90,6 +92,11 @@ def do_info(args) -> int:
         types = topic_types(node, topic)
         if not types:
             raise CliError(f"Unknown topic '{args.topic_name}'")
+        if args.verbose:
+            # DDS can report an endpoint before its participant's node names arrive
+            # (rmw then says _NODE_NAME_UNKNOWN_): wait for the names too.
+            wait_for_discovery(node, named_wait(args),
+                               until=lambda: _endpoint_names_known(node, topic))
         end = '\n\n' if args.verbose else '\n'
         print('Type: %s' % (types[0] if len(types) == 1 else types), end=end)
         print('Publisher count: %d' % node.count_publishers(topic), end=end)
@@ -101,6 +108,12 @@ def do_info(args) -> int:
             for info in node.get_subscriptions_info_by_topic(topic):
                 print(info, end=end)
     return 0
+
+
+def _endpoint_names_known(node, topic: str) -> bool:
+    infos = (node.get_publishers_info_by_topic(topic)
+             + node.get_subscriptions_info_by_topic(topic))
+    return all(i.node_name != UNKNOWN_NODE_NAME for i in infos)
 
 
 def do_type(args) -> int:
