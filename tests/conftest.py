@@ -27,33 +27,19 @@ os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 # suite runs one thread per process (tests that need the default pass their own value).
 os.environ.setdefault('OMP_NUM_THREADS', '1')
 
-# Domain ids 1..100 are valid on Linux with the default port mapping. A test holds an
-# exclusive lock on its domain's file for as long as it runs, so pytest sessions running
-# at the same moment on one machine never share a domain.
-_DOMAIN_LOCK_DIR = pathlib.Path(os.environ.get('RPE_DOMAIN_LOCK_DIR', '/tmp/rpe-ros-domains'))
+# A test holds its domain's lock (rpe_core.domains) for as long as it runs, so pytest
+# sessions running at the same moment on one machine never share a domain.
 _DOMAIN_ORDER = random.Random(os.getpid() ^ int(time.time())).sample(range(1, 101), 100)
 
 
 def acquire_domain() -> tuple[int, object]:
     """A free ROS domain id and the open lock file that holds it (close it to release)."""
-    import fcntl
+    from rpe_core.domains import acquire_domain as acquire
 
-    _DOMAIN_LOCK_DIR.mkdir(parents=True, exist_ok=True)
-    deadline = time.monotonic() + 300
-    while True:
-        for domain in _DOMAIN_ORDER:
-            handle = open(_DOMAIN_LOCK_DIR / f'{domain}.lock', 'w')
-            try:
-                fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except OSError:
-                handle.close()
-                continue
-            _DOMAIN_ORDER.remove(domain)
-            _DOMAIN_ORDER.append(domain)   # the next test takes another one first
-            return domain, handle
-        if time.monotonic() > deadline:
-            raise RuntimeError(f'no free ROS domain id in 1..100 (locks in {_DOMAIN_LOCK_DIR})')
-        time.sleep(0.5)
+    domain, handle = acquire(_DOMAIN_ORDER, timeout=300)
+    _DOMAIN_ORDER.remove(domain)
+    _DOMAIN_ORDER.append(domain)   # the next test takes another one first
+    return domain, handle
 
 
 @pytest.fixture

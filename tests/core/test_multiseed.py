@@ -25,7 +25,7 @@ from rpe_core import checkpoint as ckpt_mod
 from rpe_core.agents import SACAgent, TD3Agent
 from rpe_core.batched import SeedBatchedTD3
 from rpe_core.config import AgentConfig, TrainConfig
-from rpe_core.multiseed import parse_seeds, seed_dir, train_seeds
+from rpe_core.multiseed import seed_dir, train_seeds
 from rpe_core.replay.buffer import ReplayBuffer
 from rpe_core.replay.strategies import make_strategy
 from rpe_core.trainer import main, train
@@ -121,15 +121,6 @@ def test_unsupported_agents_are_refused():
     with pytest.raises(ValueError, match='share config'):
         SeedBatchedTD3([TD3Agent(OBS, ACT, make_strategy('uniform', 64), cfg, seed=0),
                         TD3Agent(OBS, ACT, make_strategy('per', 64), cfg, seed=1)])
-
-
-def test_parse_seeds():
-    assert parse_seeds('0-3') == [0, 1, 2, 3]
-    assert parse_seeds(['0', '1', '5-6']) == [0, 1, 5, 6]
-    assert parse_seeds(['2,4']) == [2, 4]
-    for bad in (['3-1'], ['a'], ['1', '1'], []):
-        with pytest.raises(ValueError):
-            parse_seeds(bad)
 
 
 # --- end to end --------------------------------------------------------------------------

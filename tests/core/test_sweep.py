@@ -25,20 +25,12 @@ def _sweep_argv(out, buffers=('uniform', 'rpe'), seeds=('0-1',)):
             '--refresh', '0.5', *TRAIN_FLAGS]
 
 
-def test_parse_seeds_ranges_and_lists():
-    assert sweep.parse_seeds(['0-9']) == list(range(10))
-    assert sweep.parse_seeds(['0-2', '7', '9,11', '1']) == [0, 1, 2, 7, 9, 11]
-    for bad in (['x'], ['5-2'], ['-1'], [''], ['1-']):
-        with pytest.raises(ValueError):
-            sweep.parse_seeds(bad)
-
-
 def test_grid_order_and_commands(tmp_path):
     runs = sweep.grid(['A-v4', 'B-v4'], ['td3'], ['uniform', 'rpe'], [0, 1])
     assert len(runs) == 8
     assert [r.seed for r in runs[:4]] == [0] * 4          # seed-major
     r = runs[0]
-    assert r.path(tmp_path) == tmp_path / 'A-v4' / 'td3-uniform' / 'seed0'
+    assert r.path(tmp_path) == tmp_path / 'A-v4' / 'td3-uniform' / 'seed_0'
     fresh = sweep.command(r, tmp_path, 500, ['--eval-every', '100'], False, 'new')
     assert fresh[:3] == [sys.executable, '-m', 'rpe_core.trainer']
     assert fresh[3:] == ['--algo', 'td3', '--buffer', 'uniform', '--env', 'A-v4',
@@ -49,6 +41,26 @@ def test_grid_order_and_commands(tmp_path):
                       str(r.path(tmp_path)), '--steps', '500',
                       '--bag', str(r.path(tmp_path) / 'bag'), '--no-progress']
     assert '--bag' not in sweep.command(r, tmp_path, 500, ['--no-record'], True, 'new')
+    # a task's threads follow its CPUs, unless passed through
+    assert sweep.command(r, tmp_path, 500, [], False, 'new', threads=2)[-3:] \
+        == ['--threads', '2', '--no-progress']
+    assert sweep.command(r, tmp_path, 500, ['--threads=1'], False, 'new', threads=2)[-2:] \
+        == ['--threads=1', '--no-progress']
+    # several new seeds of one group: one rpe-train --seeds process over the group directory
+    r1 = sweep.Run('A-v4', 'td3', 'uniform', 1)
+    both = sweep.command([r, r1], tmp_path, 500, [], False, 'new', threads=1)
+    assert both[3:] == ['--algo', 'td3', '--buffer', 'uniform', '--env', 'A-v4',
+                        '--seeds', '0', '1', '--steps', '500',
+                        '--out', str(tmp_path / 'A-v4' / 'td3-uniform'),
+                        '--threads', '1', '--no-progress']
+    assert sweep.task_log([r, r1], tmp_path) == tmp_path / 'A-v4' / 'td3-uniform' \
+        / 'sweep-seeds_0-1.log'
+    assert sweep.task_log(r, tmp_path) == r.path(tmp_path) / 'sweep.log'
+    for bad in (dict(stack=True, state='new'), dict(stack=False, state='resume')):
+        with pytest.raises(ValueError):
+            sweep.command([r, r1], tmp_path, 500, [], **bad)
+    with pytest.raises(ValueError):
+        sweep.command([r, runs[1]], tmp_path, 500, [], False, 'new')   # two groups
 
 
 def test_bad_arguments_are_refused_before_anything_runs(tmp_path, capsys):
@@ -131,7 +143,7 @@ def test_tiny_grid_runs_reports_and_resumes(tmp_path, capsys):
     assert '--resume' in (interrupted / 'sweep.log').read_text()
     # the one with nothing to resume from was set aside (kept) and run from the start
     assert json.loads((early / 'summary.json').read_text())['resumed_from'] is None
-    kept = list((out / '.partial' / 'Pendulum-v1' / 'td3-rpe').glob('seed0-*'))
+    kept = list((out / '.partial' / 'Pendulum-v1' / 'td3-rpe').glob('seed_0-*'))
     assert len(kept) == 1 and (kept[0] / 'eval.csv').is_file()
     status = json.loads((out / 'sweep.json').read_text())
     assert [e['state'] for e in status['runs']] == ['done'] * 4 and status['failures'] == []
@@ -152,6 +164,27 @@ def test_tiny_grid_runs_reports_and_resumes(tmp_path, capsys):
     assert all(os.stat(r.path(out) / 'eval.csv').st_mtime_ns == t for r, t in mtimes.items())
     assert [e['state'] for e in json.loads((out / 'sweep.json').read_text())['runs']] \
         == ['skip'] * 4
+
+
+def test_seeds_per_task_batches_new_seeds_and_resumes_the_others_alone(tmp_path, capsys):
+    out = tmp_path / 'grid'
+    resumed = _partial_run(out, 'rpe', 2, interrupt_at=300)          # checkpoint at 200
+    argv = _sweep_argv(out, buffers=('rpe',), seeds=('0-2',)) + ['--seeds-per-task', '2']
+    assert sweep.main(argv + ['--no-report']) == 0
+    runs = sweep.grid(['Pendulum-v1'], ['td3'], ['rpe'], [0, 1, 2])
+    group_log = out / 'Pendulum-v1' / 'td3-rpe' / 'sweep-seeds_0-1.log'
+    assert '--seeds 0 1 ' in group_log.read_text()
+    for r in runs:
+        s = json.loads((r.path(out) / 'summary.json').read_text())
+        assert s['steps'] == STEPS and s['seed'] == r.seed
+        assert [int(row['step']) for row in read_csv(r.path(out) / 'eval.csv')] == [0, 200, 400]
+        # seeds 0 and 1 were trained together; seed 2 continued alone from its checkpoint
+        assert s.get('seed_batch') == ([0, 1] if r.seed < 2 else None), s
+    assert json.loads((resumed / 'summary.json').read_text())['resumed_from'] == 200
+    assert '--resume' in (resumed / 'sweep.log').read_text()
+    status = json.loads((out / 'sweep.json').read_text())
+    assert [e['state'] for e in status['runs']] == ['done'] * 3
+    assert status['runs'][0]['result']['log'] == str(group_log)
 
 
 def test_a_failing_run_is_retried_once_and_listed(tmp_path, capsys):
@@ -184,13 +217,14 @@ def test_stack_tasks_each_hold_their_own_ros_domain(tmp_path, monkeypatch):
     (tmp_path / 'locks').mkdir()
     held = open(tmp_path / 'locks' / '1.lock', 'w')
     fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)   # domain 1 is taken by someone else
-    res = sweep.execute(probe, str(tmp_path / 'run'), stack=True)
+    res = sweep.execute(probe, str(tmp_path / 'run' / 'sweep.log'), stack=True)
     assert res['rc'] == 0 and res['domain'] == 2
     assert 'domain 2 LOCALHOST' in (tmp_path / 'run' / 'sweep.log').read_text()
-    res2 = sweep.execute(probe, str(tmp_path / 'run2'), stack=True)
+    res2 = sweep.execute(probe, str(tmp_path / 'run2' / 'sweep.log'), stack=True)
     assert res2['domain'] == 2                          # released when the task ended
     held.close()
-    missing = sweep.execute(['/nonexistent/ros2'], str(tmp_path / 'run3'), stack=False)
+    missing = sweep.execute(['/nonexistent/ros2'], str(tmp_path / 'run3' / 'sweep.log'),
+                            stack=False)
     assert missing['rc'] == 127 and 'cannot start' in (tmp_path / 'run3' / 'sweep.log').read_text()
 
 

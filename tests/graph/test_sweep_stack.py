@@ -24,7 +24,7 @@ def test_two_stacks_run_side_by_side_on_their_own_domains(tmp_path, monkeypatch,
     assert sweep.main(argv) == 0
     domains = []
     for buf in ('uniform', 'rpe'):
-        d = out / 'Pendulum-v1' / f'td3-{buf}' / 'seed0'
+        d = sweep.Run('Pendulum-v1', 'td3', buf, 0).path(out)
         summary = json.loads((d / 'summary.json').read_text())
         assert summary['mode'] == 'ros2-stack' and summary['steps'] == 400
         assert [int(r['step']) for r in read_csv(d / 'eval.csv')][-1] == 400

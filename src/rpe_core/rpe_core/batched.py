@@ -32,6 +32,7 @@ import torch
 from torch import nn
 
 from .agents import TD3Agent, UpdateResult, _adam, polyak
+from .config import SEED_BATCHED_BUFFERS
 from .nets import FusedLinear, TwinCritic
 from .precision import autocast
 from .replay.api import ROLE_ACTOR, CriticErrors, SampledBatch, TransitionBatch
@@ -138,9 +139,10 @@ class SeedBatchedTD3:
             if not isinstance(ag, TD3Agent):
                 raise ValueError(f'seed-batched training supports TD3 only, got '
                                  f'{type(ag).__name__}')
-            if ag.strategy.name == 'la3p':
-                raise ValueError('seed-batched training does not support la3p (its actor '
-                                 'rows are sampled apart from the critic rows)')
+            if ag.strategy.name not in SEED_BATCHED_BUFFERS:
+                raise ValueError(f'seed-batched training does not support '
+                                 f'{ag.strategy.name} (its actor rows are sampled apart '
+                                 f'from the critic rows)')
             if (ag.cfg.to_dict() != a0.cfg.to_dict() or ag.obs_dim != a0.obs_dim
                     or ag.act_dim != a0.act_dim or ag.strategy.name != a0.strategy.name
                     or ag.updates != a0.updates):

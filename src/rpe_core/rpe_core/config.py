@@ -36,6 +36,9 @@ from typing import Any, NamedTuple
 
 ALGORITHMS = ('td3', 'sac')
 BUFFERS = ('uniform', 'per', 'lap', 'la3p', 'maper', 'rpe', 'signed_rpe', 'entropy_rpe')
+# TD3 buffers that --seeds trains in one batched update: every row feeds both the critic
+# and the actor step (la3p and signed_rpe sample the actor's rows apart).
+SEED_BATCHED_BUFFERS = ('uniform', 'per', 'lap', 'maper', 'rpe')
 XI_MODES = ('calibrate', 'fixed')
 PRECISIONS = ('fp32', 'bf16')     # agent.precision (precision.py)
 PRESETS = ('paper', 'reference')

@@ -23,43 +23,16 @@ different episode ends).
 """
 from __future__ import annotations
 
-import re
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from .config import TrainConfig
+from .config import SEED_BATCHED_BUFFERS, TrainConfig
 from .run_dir import RunDir
+from .seeds import seed_batchable, seed_dir
 from .training.loop import LOG_EVERY, Trainer
-
-SEED_DIR = 'seed_{}'
-
-
-def parse_seeds(items) -> list[int]:
-    """'0-3' -> [0, 1, 2, 3]; ['0', '1', '5-6'] -> [0, 1, 5, 6]. Duplicates are an error."""
-    if isinstance(items, str):
-        items = [items]
-    seeds: list[int] = []
-    for item in items:
-        for tok in str(item).replace(',', ' ').split():
-            m = re.fullmatch(r'(\d+)(?:-(\d+))?', tok)
-            if not m:
-                raise ValueError(f'--seeds: {tok!r} is not a seed (N) or a range (A-B)')
-            a, b = int(m.group(1)), int(m.group(2) or m.group(1))
-            if b < a:
-                raise ValueError(f'--seeds: empty range {tok!r}')
-            seeds.extend(range(a, b + 1))
-    if not seeds:
-        raise ValueError('--seeds: no seeds given')
-    if len(set(seeds)) != len(seeds):
-        raise ValueError(f'--seeds: duplicate seeds in {seeds}')
-    return seeds
-
-
-def seed_dir(out, seed: int) -> Path:
-    return Path(out) / SEED_DIR.format(seed)
 
 
 class MultiSeedTrainer:
@@ -72,8 +45,8 @@ class MultiSeedTrainer:
 
         config.validate()
         self.seeds = list(seeds)
-        if config.algo != 'td3' or config.buffer == 'la3p':
-            raise ValueError(f'--seeds trains TD3 with uniform, per, lap, maper or rpe; got '
+        if not seed_batchable(config.algo, config.buffer):
+            raise ValueError(f'--seeds trains TD3 with {", ".join(SEED_BATCHED_BUFFERS)}; got '
                              f'{config.algo}/{config.buffer} (run its seeds one by one)')
         self.out = Path(out_dir)
         for s in self.seeds:                  # refuse before anything is created

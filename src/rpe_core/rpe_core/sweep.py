@@ -5,9 +5,15 @@
 
 Each (env, algo, buffer, seed) is one Ray task that runs ``rpe-train`` (or, with
 ``--stack``, ``ros2 run rpe_learner_node train``) as a child process with the same flags,
-writing an ordinary run directory ``OUT/<env>/<algo>-<buffer>/seed<k>/`` (its output goes
+writing an ordinary run directory ``OUT/<env>/<algo>-<buffer>/seed_<k>/`` (its output goes
 to ``sweep.log`` in that directory). Flags that rpe-sweep does not know are handed to
 every run unchanged, e.g. ``--eval-every 5000 --set agent.hidden=[64,64]``.
+
+``--seeds-per-task N`` trains up to N seeds of one (env, algo, buffer) in one process
+(``rpe-train --seeds``: one batched update for all of them, TD3 with the buffers of
+``SEED_BATCHED_BUFFERS``); each seed still writes its own run directory, and the task's
+output goes to ``OUT/<env>/<algo>-<buffer>/sweep-seeds_<a>-<b>.log``. Only runs that start
+from scratch are batched; a run resumed from its checkpoint continues alone.
 
 Resuming is the normal way to run it: a run whose ``summary.json`` reports at least
 ``--steps`` steps is skipped; a run directory that holds a ``config.yaml`` but no finished
@@ -21,11 +27,12 @@ cores by default), bound to 127.0.0.1, without the dashboard and with usage stat
 off. ``--address HOST:PORT`` joins an existing cluster (``ray start --head`` on one
 machine, ``ray start --address HOST:PORT`` on the others; see the README); ``OUT`` must
 then be a path every machine sees (a shared file system). Each task reserves
-``--cpus-per-run`` CPUs (default 1; rpe-train uses one torch thread).
+``--cpus-per-run`` CPUs (default 1), and its rpe-train gets as many torch threads
+(``--threads``, unless it is passed through).
 
 With ``--stack`` every task takes its own ROS_DOMAIN_ID (1..100), held by an exclusive
-lock file in ``RPE_DOMAIN_LOCK_DIR`` (default /tmp/rpe-ros-domains, the lock protocol the
-graph tests use), so concurrent stacks on one machine never share a DDS domain, and records
+lock file in ``RPE_DOMAIN_LOCK_DIR`` (rpe_core.domains: the lock protocol the graph tests
+and benches use too), so concurrent stacks on one machine never share a DDS domain, and records
 its bag into ``RUN/bag`` (unless ``--no-record`` is passed through).
 
 While it runs, a table of the grid (rows env algo/buffer, columns seeds) shows each run's
@@ -46,45 +53,18 @@ import time
 from pathlib import Path
 
 from .config import ALGORITHMS, BUFFERS
+from .domains import acquire_domain
+from .seeds import SEED_DIR, parse_seeds, seed_batchable
 
 SUMMARY = 'summary.json'
 LOG = 'sweep.log'
 STATUS = 'sweep.json'
 # rpe-train flags that the sweep sets itself for every run
-OWN_FLAGS = ('--algo', '--buffer', '--env', '--seed', '--steps', '--out', '--resume', '--bag')
-DOMAIN_IDS = range(1, 101)   # valid ROS domain ids with Linux's default port mapping
+OWN_FLAGS = ('--algo', '--buffer', '--env', '--seed', '--seeds', '--steps', '--out', '--resume',
+             '--bag')
 
 
 # --- the grid ---------------------------------------------------------------------------
-
-def parse_seeds(tokens) -> list[int]:
-    """``['0-4', '7', '9,11']`` -> [0, 1, 2, 3, 4, 7, 9, 11] (order kept, duplicates dropped)."""
-    seeds: list[int] = []
-    for token in tokens:
-        for part in str(token).split(','):
-            part = part.strip()
-            if not part:
-                continue
-            try:
-                if '-' in part:
-                    lo, hi = (int(x) for x in part.split('-', 1))
-                    if hi < lo:
-                        raise ValueError
-                    values = range(lo, hi + 1)
-                else:
-                    values = [int(part)]
-            except ValueError:
-                raise ValueError(f'bad seed {part!r}: use integers >= 0, ranges like 0-9, '
-                                 f'or lists') from None
-            for v in values:
-                if v < 0:
-                    raise ValueError(f'bad seed {v}: seeds are >= 0')
-                if v not in seeds:
-                    seeds.append(v)
-    if not seeds:
-        raise ValueError('no seeds given')
-    return seeds
-
 
 @dataclasses.dataclass(frozen=True)
 class Run:
@@ -97,9 +77,11 @@ class Run:
     def group(self) -> str:
         return f'{self.env} {self.algo}/{self.buffer}'
 
+    def group_path(self, out: Path) -> Path:
+        return Path(out) / self.env.replace('/', '_') / f'{self.algo}-{self.buffer}'
+
     def path(self, out: Path) -> Path:
-        return Path(out) / self.env.replace('/', '_') / f'{self.algo}-{self.buffer}' \
-            / f'seed{self.seed}'
+        return self.group_path(out) / SEED_DIR.format(self.seed)
 
 
 def grid(envs, algos, buffers, seeds) -> list[Run]:
@@ -164,20 +146,44 @@ def run_progress(run_dir: Path, steps: int) -> float:
         return 0.0
 
 
-def command(run: Run, out: Path, steps: int, extra: list[str], stack: bool,
-            state: str) -> list[str]:
-    """The rpe-train (or stack train) argv for one run; ``extra`` is passed through."""
+def command(runs, out: Path, steps: int, extra: list[str], stack: bool, state: str,
+            threads: int | None = None) -> list[str]:
+    """The rpe-train (or stack train) argv for one task: one run, or (``runs`` a list of
+    several runs of one group, all new) ``rpe-train --seeds``; ``extra`` is passed
+    through, and ``threads`` becomes ``--threads`` unless ``extra`` sets it."""
+    runs = [runs] if isinstance(runs, Run) else list(runs)
+    run = runs[0]
     base = (['ros2', 'run', 'rpe_learner_node', 'train'] if stack
             else [sys.executable, '-m', 'rpe_core.trainer'])
     path = str(run.path(out))
-    if state == 'resume':
+    if len(runs) > 1:
+        if stack or state == 'resume' or len({r.group for r in runs}) != 1:
+            raise ValueError('only new runs of one group train as one --seeds task')
+        own = ['--algo', run.algo, '--buffer', run.buffer, '--env', run.env,
+               '--seeds', *[str(r.seed) for r in runs], '--steps', str(steps),
+               '--out', str(run.group_path(out))]
+    elif state == 'resume':
         own = ['--resume', path, '--steps', str(steps)]
     else:
         own = ['--algo', run.algo, '--buffer', run.buffer, '--env', run.env,
                '--seed', str(run.seed), '--steps', str(steps), '--out', path]
     if stack and '--no-record' not in extra:
         own += ['--bag', str(run.path(out) / 'bag')]   # the stack's default is per run name
+    if threads is not None and not stack and not _passes(extra, '--threads'):
+        own += ['--threads', str(threads)]
     return base + own + list(extra) + ['--no-progress']
+
+
+def _passes(extra: list[str], flag: str) -> bool:
+    return any(a == flag or a.startswith(flag + '=') for a in extra)
+
+
+def task_log(runs, out: Path) -> Path:
+    """Where a task's output goes: the run's sweep.log, or the group's for a --seeds task."""
+    runs = [runs] if isinstance(runs, Run) else list(runs)
+    if len(runs) == 1:
+        return runs[0].path(out) / LOG
+    return runs[0].group_path(out) / f'sweep-seeds_{"-".join(str(r.seed) for r in runs)}.log'
 
 
 # --- one task (runs in a Ray worker) ----------------------------------------------------
@@ -191,38 +197,20 @@ def _die_with_parent() -> None:
         pass
 
 
-def _acquire_domain():
-    import fcntl
-    lock_dir = Path(os.environ.get('RPE_DOMAIN_LOCK_DIR', '/tmp/rpe-ros-domains'))
-    lock_dir.mkdir(parents=True, exist_ok=True)
-    deadline = time.monotonic() + 600
-    while True:
-        for domain in DOMAIN_IDS:
-            handle = open(lock_dir / f'{domain}.lock', 'w')
-            try:
-                fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-                return domain, handle
-            except OSError:
-                handle.close()
-        if time.monotonic() > deadline:
-            raise RuntimeError(f'no free ROS domain id in 1..100 (locks in {lock_dir})')
-        time.sleep(1.0)
-
-
-def execute(argv: list[str], run_dir: str, stack: bool) -> dict:
-    """Run one training command to completion; its output is appended to RUN/sweep.log."""
+def execute(argv: list[str], log_path: str, stack: bool) -> dict:
+    """Run one training command to completion; its output is appended to ``log_path``."""
     import socket
-    run_dir = Path(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
+    log_path = Path(log_path)
+    log_path.parent.mkdir(parents=True, exist_ok=True)
     env = dict(os.environ)
     lock, domain = None, None
     if stack:
-        domain, lock = _acquire_domain()
+        domain, lock = acquire_domain(poll=1.0)
         env['ROS_DOMAIN_ID'] = str(domain)
         env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     t0 = time.time()
     try:
-        with open(run_dir / LOG, 'a') as log:
+        with open(log_path, 'a') as log:
             log.write(f'\n$ {" ".join(argv)}' + (f'  # ROS_DOMAIN_ID={domain}' if stack else '')
                       + '\n')
             log.flush()
@@ -236,7 +224,7 @@ def execute(argv: list[str], run_dir: str, stack: bool) -> dict:
         if lock is not None:
             lock.close()
     return {'rc': rc, 'seconds': time.time() - t0, 'host': socket.gethostname(),
-            'domain': domain}
+            'domain': domain, 'log': str(log_path)}
 
 
 # --- the driver -------------------------------------------------------------------------
@@ -321,7 +309,8 @@ def write_status(out: Path, runs, state, attempts, results, steps) -> None:
 
 def sweep(runs: list[Run], out: Path, steps: int, extra: list[str], *, stack: bool = False,
           address: str | None = None, num_cpus: int | None = None, cpus_per_run: float = 1,
-          retries: int = 1, refresh: float = 2.0, stream=None) -> dict:
+          seeds_per_task: int = 1, retries: int = 1, refresh: float = 2.0,
+          stream=None) -> dict:
     """Run the grid; returns {'state': {run: state}, 'failures': [run], 'results': ...}."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -334,6 +323,7 @@ def sweep(runs: list[Run], out: Path, steps: int, extra: list[str], *, stack: bo
         else:
             todo.append(r)
     write_status(out, runs, state, attempts, results, steps)
+    threads = max(1, int(cpus_per_run))
     if todo:
         ray = start_ray(address, num_cpus)
         # after ray.init, which installs its own SIGTERM handler (it aborts the driver)
@@ -344,14 +334,29 @@ def sweep(runs: list[Run], out: Path, steps: int, extra: list[str], *, stack: bo
             pending: dict = {}
             queue = list(todo)
 
-            def submit(r: Run):
-                attempts[r] = attempts.get(r, 0) + 1
-                st = run_state(r.path(out), steps)
-                if st == 'restart':
-                    set_aside(r.path(out), out)
-                argv = command(r, out, steps, extra, stack, st)
-                pending[task.remote(argv, str(r.path(out)), stack)] = r
-                state[r] = 'running'
+            def batchable(r: Run) -> bool:
+                return (seeds_per_task > 1 and not stack and seed_batchable(r.algo, r.buffer)
+                        and run_state(r.path(out), steps) in ('new', 'restart'))
+
+            def submit(first: Run):
+                group = [first]
+                if batchable(first):        # more new seeds of its group join it
+                    for r in list(queue):
+                        if len(group) >= seeds_per_task:
+                            break
+                        if r.group == first.group and batchable(r):
+                            queue.remove(r)
+                            group.append(r)
+                st = run_state(first.path(out), steps)
+                for r in group:
+                    attempts[r] = attempts.get(r, 0) + 1
+                    if run_state(r.path(out), steps) == 'restart':
+                        set_aside(r.path(out), out)
+                        st = 'new'
+                argv = command(group, out, steps, extra, stack, st, threads=threads)
+                pending[task.remote(argv, str(task_log(group, out)), stack)] = group
+                for r in group:
+                    state[r] = 'running'
 
             while queue or pending:
                 while queue and len(pending) < slots:
@@ -359,19 +364,21 @@ def sweep(runs: list[Run], out: Path, steps: int, extra: list[str], *, stack: bo
                 progress.show()
                 ready, _ = ray.wait(list(pending), num_returns=1, timeout=refresh)
                 for ref in ready:
-                    r = pending.pop(ref)
+                    group = pending.pop(ref)
                     try:
                         res = ray.get(ref)
                     except Exception as exc:       # the worker itself died
-                        res = {'rc': -1, 'error': repr(exc)}
-                    results[r] = res
-                    if res['rc'] == 0 and run_state(r.path(out), steps) == 'done':
-                        state[r] = 'done'
-                    elif attempts[r] <= retries:
-                        state[r] = 'retry'
-                        queue.insert(0, r)
-                    else:
-                        state[r] = 'FAIL'
+                        res = {'rc': -1, 'error': repr(exc),
+                               'log': str(task_log(group, out))}
+                    for r in reversed(group):      # a retried group keeps its order
+                        results[r] = res
+                        if res['rc'] == 0 and run_state(r.path(out), steps) == 'done':
+                            state[r] = 'done'
+                        elif attempts[r] <= retries:
+                            state[r] = 'retry'
+                            queue.insert(0, r)
+                        else:
+                            state[r] = 'FAIL'
                     write_status(out, runs, state, attempts, results, steps)
         except KeyboardInterrupt:
             for r in runs:
@@ -404,7 +411,11 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument('--out', required=True, help='the grid directory')
     ap.add_argument('--num-cpus', type=int, help='CPUs of the local Ray (default: all cores)')
     ap.add_argument('--address', help='join this Ray cluster (HOST:PORT) instead')
-    ap.add_argument('--cpus-per-run', type=float, default=1.0)
+    ap.add_argument('--cpus-per-run', type=float, default=1.0,
+                    help='CPUs each task reserves; its rpe-train gets as many torch threads')
+    ap.add_argument('--seeds-per-task', type=int, default=1, metavar='N',
+                    help='train up to N new seeds of one TD3 group in one process (rpe-train '
+                         '--seeds, one batched update); default 1: one process per run')
     ap.add_argument('--retries', type=int, default=1, help='extra attempts per failed run')
     ap.add_argument('--stack', action='store_true',
                     help='run each task through the ROS stack (ros2 run rpe_learner_node train), '
@@ -427,9 +438,9 @@ def main(argv=None) -> int:
         print(f'rpe-sweep: {exc}', file=sys.stderr)
         return 2
     if args.steps < 1 or args.retries < 0 or args.cpus_per_run <= 0 \
-            or (args.num_cpus is not None and args.num_cpus < 1):
-        print('rpe-sweep: --steps and --num-cpus must be >= 1, --retries >= 0, '
-              '--cpus-per-run > 0', file=sys.stderr)
+            or args.seeds_per_task < 1 or (args.num_cpus is not None and args.num_cpus < 1):
+        print('rpe-sweep: --steps, --seeds-per-task and --num-cpus must be >= 1, '
+              '--retries >= 0, --cpus-per-run > 0', file=sys.stderr)
         return 2
     if not args.stack:
         from .training.cli import build_parser as train_parser
@@ -445,14 +456,16 @@ def main(argv=None) -> int:
     try:
         res = sweep(runs, out, args.steps, extra, stack=args.stack, address=args.address,
                     num_cpus=args.num_cpus, cpus_per_run=args.cpus_per_run,
-                    retries=args.retries, refresh=args.refresh)
+                    seeds_per_task=args.seeds_per_task, retries=args.retries,
+                    refresh=args.refresh)
     except KeyboardInterrupt:
         print(f'\nrpe-sweep: interrupted; run the same command again to resume the grid '
               f'(states in {out / STATUS})', file=sys.stderr)
         return 130
     for r in res['failures']:
         print(f'rpe-sweep: FAILED {r.group} seed {r.seed} '
-              f'(rc {res["results"].get(r, {}).get("rc")}): see {r.path(out) / LOG}',
+              f'(rc {res["results"].get(r, {}).get("rc")}): see '
+              f'{res["results"].get(r, {}).get("log", r.path(out) / LOG)}',
               file=sys.stderr)
     if not args.no_report:
         from .report import report

@@ -74,7 +74,9 @@ def run_node(label: str, node_class, run=None, on_exit=None, args=None) -> int:
             run(node, executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except RCLError:
+    except (RCLError, RuntimeError):
+        # a signal that lands while rclpy converts a taken message comes out as pybind11's
+        # RuntimeError; once the signal has shut the context down it is not an error
         if rclpy.ok():
             raise
     finally:

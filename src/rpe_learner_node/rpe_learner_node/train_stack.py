@@ -34,6 +34,7 @@ import re
 import signal
 import subprocess
 import sys
+import threading
 import time
 import uuid
 from pathlib import Path
@@ -76,8 +77,26 @@ def _die_with_parent() -> None:
         pass
 
 
+_STOP_REQUESTED = threading.Event()
+
+
 def _interrupt(signum, frame):
+    _STOP_REQUESTED.set()
     raise KeyboardInterrupt
+
+
+def _spin_once(executor, timeout: float) -> None:
+    """One executor turn. A Ctrl-C that lands while rclpy converts a taken message to
+    Python leaves it as pybind11's RuntimeError ("Unable to convert call argument"), and
+    one raised inside a callback can be swallowed: both still stop the run."""
+    try:
+        executor.spin_once(timeout_sec=timeout)
+    except RuntimeError:
+        if _STOP_REQUESTED.is_set():
+            raise KeyboardInterrupt from None
+        raise
+    if _STOP_REQUESTED.is_set():
+        raise KeyboardInterrupt
 
 
 def executable(package: str, name: str) -> str:
@@ -434,7 +453,7 @@ def run_stack(args, config, out: Path, resume: bool) -> int:
     try:
         stack.launch(resume_steps)
         while True:
-            executor.spin_once(timeout_sec=0.25)
+            _spin_once(executor, 0.25)
             steps = monitor.inserts
             if bar is not None:
                 bar.n = min(steps, config.steps)
@@ -524,7 +543,7 @@ def _let_the_learner_finish(executor, monitor, in_flight: int, timeout: float = 
         if r is not None and l_ is not None and \
                 int(l_.updates) >= int(r.batches_served) - in_flight:
             return
-        executor.spin_once(timeout_sec=0.1)
+        _spin_once(executor, 0.1)
 
 
 def log_train_row(run: RunDir, monitor: Monitor, steps: int, t0: float,

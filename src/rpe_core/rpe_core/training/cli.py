@@ -148,7 +148,7 @@ def main(argv=None) -> int:
     config, out, resume = config_from_args(args)
     seeds = None
     if args.seeds:
-        from ..multiseed import parse_seeds
+        from ..seeds import parse_seeds
         if args.seed is not None or resume:
             raise SystemExit('rpe-train: --seeds does not combine with --seed or --resume '
                              '(continue one seed with --resume OUT/seed_<k>)')

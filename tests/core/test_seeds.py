@@ -1,0 +1,24 @@
+"""Seed lists (rpe-train --seeds, rpe-sweep --seeds) and which configurations batch seeds."""
+import pytest
+
+from rpe_core.config import BUFFERS
+from rpe_core.seeds import parse_seeds, seed_batchable, seed_dir
+
+
+def test_parse_seeds_ranges_lists_and_duplicates():
+    assert parse_seeds('0-3') == [0, 1, 2, 3]
+    assert parse_seeds(['0-9']) == list(range(10))
+    assert parse_seeds(['0', '1', '5-6']) == [0, 1, 5, 6]
+    assert parse_seeds(['2,4']) == [2, 4]
+    # order kept, a repeated seed counted once (so no two runs share a directory)
+    assert parse_seeds(['0-2', '7', '9,11', '1']) == [0, 1, 2, 7, 9, 11]
+    for bad in (['x'], ['5-2'], ['-1'], [''], ['1-'], [], ['a']):
+        with pytest.raises(ValueError):
+            parse_seeds(bad)
+
+
+def test_seed_dir_and_batchable(tmp_path):
+    assert seed_dir(tmp_path, 3) == tmp_path / 'seed_3'
+    batchable = {b for b in BUFFERS if seed_batchable('td3', b)}
+    assert batchable == {'uniform', 'per', 'lap', 'maper', 'rpe'}
+    assert not any(seed_batchable('sac', b) for b in BUFFERS)
