@@ -102,6 +102,44 @@ def test_replay_stall_during_warmup_loses_nothing(spawn, tmp_path):
     assert_complete(out, 3000)
 
 
+def test_recorder_stall_is_named_by_the_watchdog_and_loses_nothing(spawn, tmp_path,
+                                                                    listener):
+    """SIGSTOP of the recorder: its receipts pace the sim as the replay's do, so the run
+    stops within the credit window; after --stall-timeout the watchdog says which node is
+    silent, and after SIGCONT the run finishes with every step in the buffer and the bag."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    out, ns = tmp_path / 'run', unique_ns('rec_stall')
+    proc = spawn(train_cmd(out, ns, 6000, 5500, '--stall-timeout', '6'), name='train')
+    recorder = child_pid(ns, 'recorder')
+    status = f'{ns}/recorder/status'
+    listener.watch(DiagnosticArray, status)
+
+    def recorded() -> int:
+        msg = listener.latest.get(status)
+        values = {kv.key: kv.value for kv in msg.status[0].values} if msg else {}
+        return int(values.get('messages', 0))
+    # past the first credit window: the recorder receives, and its status is out
+    listener.spin_until(lambda: recorded() > 800, 120, 'the recorder to record')
+    before = len(proc.log())             # (a slow start may have been reported already)
+    os.kill(recorder, signal.SIGSTOP)
+    try:
+        deadline = time.monotonic() + 90
+        while 'no progress for' not in proc.log()[before:]:
+            assert time.monotonic() < deadline and proc.alive(), proc.log()[-3000:]
+            time.sleep(0.5)
+        time.sleep(1.0)
+    finally:
+        os.kill(recorder, signal.SIGCONT)
+    assert proc.popen.wait(300) == 0, proc.log()[-3000:]
+    [stall] = [line for line in proc.log()[before:].splitlines()
+               if 'no progress for' in line][:1]
+    assert re.search(r'recorder: recording, \d+ messages \[no statistics for \d+ s', stall), \
+        stall
+    assert 'replay: waits for' in stall and 'learner: ' in stall, stall
+    assert_complete(out, 6000)
+
+
 def test_crashed_replay_and_learner_are_restarted_and_the_run_finishes(spawn, tmp_path):
     """Fault 3: kill -9 of the replay, later of the learner: `train` restarts each; the
     replay restores its snapshot and the sim resends what it lacks; the learner resumes

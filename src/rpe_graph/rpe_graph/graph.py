@@ -17,6 +17,7 @@ SIM_STATS = 'sim/stats'                # rpe_interfaces/msg/SimStats
 EPISODES = 'episodes'                  # rpe_interfaces/msg/EpisodeStats
 EVALUATION = 'evaluation'              # rpe_interfaces/msg/EvaluationResult
 DIAGNOSTICS = '/diagnostics'           # diagnostic_msgs/msg/DiagnosticArray
+RECORDER_STATUS = 'recorder/status'    # diagnostic_msgs/msg/DiagnosticArray (1 Hz)
 
 # Experience must not be dropped: reliable, deep queue. KEEP_LAST overwrites the oldest
 # sample once ``depth`` are unacknowledged, so a sim never has more than

@@ -42,6 +42,7 @@ from pathlib import Path
 import rclpy
 import yaml
 from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rpe_core.envs import EVAL_SEED_OFFSET, get_env_spec
@@ -188,6 +189,9 @@ class Monitor(Node):
         self.create_subscription(SimStats, graph.SIM_STATS, self.on_sim, graph.STATS_QOS)
         self.create_subscription(EpisodeStats, graph.EPISODES, self.on_episode,
                                  graph.STATS_QOS)
+        self.recorder_status = None
+        self.create_subscription(DiagnosticArray, graph.RECORDER_STATUS, self.on_recorder,
+                                 graph.STATS_QOS)
 
     def on_episode(self, msg: EpisodeStats) -> None:
         self.episodes += 1
@@ -201,6 +205,11 @@ class Monitor(Node):
         self.learner = msg
         self.heard['learner'] = time.monotonic()
 
+    def on_recorder(self, msg) -> None:
+        if msg.status:
+            self.recorder_status = msg.status[0]
+            self.heard['recorder'] = time.monotonic()
+
     def on_sim(self, msg: SimStats) -> None:
         name = msg.sim_id.rsplit('/', 1)[-1]
         self.sim_stats[name] = msg
@@ -213,7 +222,8 @@ class Monitor(Node):
     def diagnosis(self, names) -> str:
         """Which node waits for what, from their last stats (and how stale they are)."""
         now = time.monotonic()
-        latest = {'replay': self.replay, 'learner': self.learner, **self.sim_stats}
+        latest = {'replay': self.replay, 'learner': self.learner, **self.sim_stats,
+                  'recorder': self.recorder_status}
         lines = []
         for name in names:
             msg, heard = latest.get(name), self.heard.get(name)
@@ -221,8 +231,13 @@ class Monitor(Node):
                 lines.append(f'{name}: no statistics received (not started, or hung)')
                 continue
             age = now - heard
-            waits = msg.waiting_for or 'nothing (working)'
             stale = f' [no statistics for {age:.0f} s: stopped or hung?]' if age > 5 else ''
+            if name == 'recorder':     # its diagnostic status: 'recording' or its last error
+                values = {kv.key: kv.value for kv in msg.values}
+                lines.append(f'recorder: {msg.message}, {values.get("messages", "?")} '
+                             f'messages{stale}')
+                continue
+            waits = msg.waiting_for or 'nothing (working)'
             lines.append(f'{name}: waits for {waits}{stale}')
         return '; '.join(lines)
 

@@ -31,7 +31,8 @@ namespace's topics, so two runs on one domain never record each other.
 
 Finalises the bag (summary, metadata.yaml) on SIGINT/SIGTERM. After a kill -9 the bag is
 readable up to its last flushed chunk; ``bag_tool recover BAG`` writes a complete copy.
-Status (diagnostic_msgs/DiagnosticArray) on ``/recorder/status`` once per second.
+Status (diagnostic_msgs/DiagnosticArray) on ``recorder/status`` (in the run's namespace)
+once per second.
 """
 from __future__ import annotations
 
@@ -158,7 +159,8 @@ class Recorder(Node):
         self.flow_topic = self.resolve_topic_name(graph.RECORDER_FLOW)
         from diagnostic_msgs.msg import DiagnosticArray
         self._diag_cls = DiagnosticArray
-        self.status_pub = self.create_publisher(DiagnosticArray, '/recorder/status', 10)
+        self.status_pub = self.create_publisher(DiagnosticArray, graph.RECORDER_STATUS,
+                                                graph.STATS_QOS)
         self.create_timer(float(gp('discovery_period').value), self.discover)
         self.create_timer(min(self.flush_period, 1.0) / 2, self.maintain)
         self.create_timer(1.0, self.publish_status)
@@ -187,7 +189,7 @@ class Recorder(Node):
         if self.closed:
             return
         for topic, types in self.get_topic_names_and_types():
-            if topic in self.subs or topic == '/recorder/status':
+            if topic in self.subs or topic == self.status_pub.topic_name:
                 continue
             msgtype = self._wanted(topic, types)
             if msgtype is None or (topic, msgtype) in self.unknown:
