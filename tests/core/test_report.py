@@ -11,9 +11,12 @@ from rpe_core import report
 from rpe_core.run_dir import RunDir
 
 
-def _fake_run(path, env, algo, buf, seed, returns, eval_every=1000):
+def _fake_run(path, env, algo, buf, seed, returns, eval_every=1000, stack=False):
     rd = RunDir(path, tensorboard=False)
-    rd.write_config({'algo': algo, 'buffer': buf, 'env': env, 'seed': seed})
+    cfg = {'algo': algo, 'buffer': buf, 'env': env, 'seed': seed}
+    if stack:                        # what `train` (the ROS stack) adds to its config.yaml
+        cfg['stack'] = {'sims': 1}
+    rd.write_config(cfg)
     for i, r in enumerate(returns):
         rd.log_eval(step=(i + 1) * eval_every, return_mean=r, return_std=1.0, episodes=10,
                     wall_time=float(i))
@@ -134,3 +137,41 @@ def test_at_step_cuts_every_run(tmp_path):
 
 def test_no_runs_is_an_error(tmp_path):
     assert report.main([str(tmp_path)]) == 2
+
+
+def test_stack_runs_are_their_own_group_and_welch_tests_compare_groups(tmp_path):
+    from scipy.stats import ttest_ind
+
+    scores = {('uniform', False): [100, 110, 120], ('rpe', False): [200, 230, 260],
+              ('rpe', True): [190, 240, 250]}
+    for (buf, stack), values in scores.items():
+        for seed, v in enumerate(values):
+            name = f"{buf}{'-stack' if stack else ''}-{seed}"
+            _fake_run(tmp_path / 'runs' / name, 'Hopper-v4', 'td3', buf, seed, [v] * 3,
+                      stack=stack)
+    res = report.report([tmp_path / 'runs'], tmp_path / 'out', last_n=3, plots=False)
+    by = {r['label']: r for r in res['summary']}
+    assert set(by) == {'uniform', 'rpe', 'rpe (stack)'}        # stack runs do not mix in
+    assert by['rpe (stack)']['buffer'] == 'rpe' and by['rpe (stack)']['mode'] == 'stack'
+    assert by['rpe (stack)']['scores'] == [190.0, 240.0, 250.0]
+
+    def welch(a, b):
+        return ttest_ind(a, b, equal_var=False).pvalue
+    assert by['uniform']['p_vs_baseline'] is None and by['uniform']['p_vs_in_process'] is None
+    assert by['rpe']['p_vs_baseline'] == pytest.approx(welch([200, 230, 260], [100, 110, 120]))
+    assert by['rpe']['p_vs_baseline'] < 0.05 and by['rpe']['p_vs_in_process'] is None
+    stack = by['rpe (stack)']
+    assert stack['p_vs_in_process'] == pytest.approx(welch([190, 240, 250], [200, 230, 260]))
+    assert stack['p_vs_in_process'] > 0.5
+    md = (tmp_path / 'out' / 'report.md').read_text()
+    assert '| env | rpe | rpe (stack) | uniform |' in md
+    assert f"| {stack['p_vs_baseline']:.3f} | {stack['p_vs_in_process']:.3f} |" in md
+    with open(tmp_path / 'out' / 'report.csv') as fh:
+        rows = {(r['buffer'], r['mode']): r for r in csv.DictReader(fh)}
+    assert float(rows[('rpe', 'stack')]['p_vs_in_process']) == pytest.approx(
+        stack['p_vs_in_process'])
+    assert rows[('uniform', 'in-process')]['p_vs_baseline'] == ''
+    # another baseline
+    res = report.report([tmp_path / 'runs'], None, last_n=3, baseline='rpe')
+    by = {r['label']: r for r in res['summary']}
+    assert by['rpe']['p_vs_baseline'] is None and by['uniform']['p_vs_baseline'] < 0.05

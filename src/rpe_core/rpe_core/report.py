@@ -17,6 +17,14 @@ evaluated every 10k) and shrinks with shorter curves, ``w = min(10, n_evals // 1
 (``--window N`` fixes it); the legend states it. PNGs need matplotlib (Agg backend);
 without it they are skipped with a message.
 
+Runs made by the ROS stack (``ros2 run rpe_learner_node train``: their config.yaml has a
+``stack`` section) form their own groups, labelled ``<buffer> (stack)``, so a stack column
+sits next to the in-process one instead of mixing with it. Each group is compared, by
+Welch's t-test on the per-seed scores (scipy, unequal variances), with the in-process
+``--baseline`` buffer (default uniform) of its env and algorithm, and a stack group also
+with the in-process group of its own buffer (the same-science check): the p-values are in
+the "All groups" table and in report.csv (empty when a side has fewer than 2 seeds).
+
 A RUN_DIR argument is either a run directory (holding config.yaml and eval.csv) or any
 directory above run directories (searched recursively).
 """
@@ -35,6 +43,8 @@ from .run_dir import RunDir, read_config, read_csv
 
 LAST_N = 10
 WINDOW = 10
+BASELINE = 'uniform'
+IN_PROCESS, STACK = 'in-process', 'stack'
 
 
 def t_ppf(q: float, df: float) -> float:
@@ -88,7 +98,23 @@ def load_run(path: Path) -> dict:
     returns = np.array([r['return_mean'] for r in rows], dtype=np.float64)
     return {'path': path, 'env': str(cfg.get('env')), 'algo': str(cfg.get('algo')),
             'buffer': str(cfg.get('buffer')), 'seed': cfg.get('seed'), 'steps': steps,
-            'returns': returns}
+            'returns': returns, 'mode': STACK if 'stack' in cfg else IN_PROCESS}
+
+
+def label(buffer: str, mode: str) -> str:
+    """A group's column name: the buffer, marked when the runs came from the ROS stack."""
+    return buffer if mode == IN_PROCESS else f'{buffer} ({mode})'
+
+
+def welch_p(a, b) -> float | None:
+    """Two-sided p-value of Welch's t-test, or None when a side has fewer than 2 values
+    (or both are constant)."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    if a.size < 2 or b.size < 2:
+        return None
+    from scipy.stats import ttest_ind
+    p = float(ttest_ind(a, b, equal_var=False).pvalue)
+    return p if math.isfinite(p) else None
 
 
 def run_score(run: dict, last_n: int = LAST_N) -> float:
@@ -98,28 +124,40 @@ def run_score(run: dict, last_n: int = LAST_N) -> float:
 
 def group_runs(runs: list[dict]) -> 'OrderedDict[tuple, list[dict]]':
     groups: OrderedDict = OrderedDict()
-    for run in sorted(runs, key=lambda r: (r['env'], r['algo'], r['buffer'], str(r['seed']))):
-        groups.setdefault((run['env'], run['algo'], run['buffer']), []).append(run)
+    for run in sorted(runs, key=lambda r: (r['env'], r['algo'], r['buffer'], r['mode'],
+                                           str(r['seed']))):
+        groups.setdefault((run['env'], run['algo'], run['buffer'], run['mode']),
+                          []).append(run)
     return groups
 
 
-def summarise(groups, last_n: int = LAST_N) -> list[dict]:
+def summarise(groups, last_n: int = LAST_N, baseline: str = BASELINE) -> list[dict]:
     out = []
-    for (env, algo, buf), runs in groups.items():
+    for (env, algo, buf, mode), runs in groups.items():
         seeds = [r['seed'] for r in runs]
         dup = sorted({str(x) for x in seeds if seeds.count(x) > 1})
         if dup:
-            print(f'rpe-report: warning: {env} {algo}/{buf} has several runs with seed(s) '
-                  f'{", ".join(dup)}; each counts as one sample', file=sys.stderr)
+            print(f'rpe-report: warning: {env} {algo}/{label(buf, mode)} has several runs '
+                  f'with seed(s) {", ".join(dup)}; each counts as one sample',
+                  file=sys.stderr)
         scores = [run_score(r, last_n) for r in runs if r['returns'].size]
         mean, ci, std = mean_ci95(scores)
-        out.append({'env': env, 'algo': algo, 'buffer': buf, 'n_seeds': len(scores),
+        out.append({'env': env, 'algo': algo, 'buffer': buf, 'mode': mode,
+                    'label': label(buf, mode), 'n_seeds': len(scores),
                     'mean': mean, 'ci95': ci, 'std': std,
                     'seeds': [r['seed'] for r in runs if r['returns'].size],
                     'scores': scores,
                     'last_step': int(max((r['steps'][-1] for r in runs if r['steps'].size),
                                          default=0)),
                     'evals': min((int(r['returns'].size) for r in runs), default=0)})
+    scores_of = {(r['env'], r['algo'], r['buffer'], r['mode']): r['scores'] for r in out}
+    for r in out:
+        base = scores_of.get((r['env'], r['algo'], baseline, IN_PROCESS))
+        own = (r['buffer'], r['mode']) == (baseline, IN_PROCESS)
+        r['p_vs_baseline'] = None if base is None or own else welch_p(r['scores'], base)
+        same = scores_of.get((r['env'], r['algo'], r['buffer'], IN_PROCESS))
+        r['p_vs_in_process'] = None if same is None or r['mode'] == IN_PROCESS \
+            else welch_p(r['scores'], same)
     return out
 
 
@@ -133,14 +171,21 @@ def _cell(row) -> str:
     return f"{row['mean']:.1f} ± {row['ci95']:.1f}"
 
 
-def markdown(summary: list[dict], last_n: int = LAST_N, at_step: int | None = None) -> str:
+def _p(value) -> str:
+    return 'n/a' if value is None else f'{value:.3f}'
+
+
+def markdown(summary: list[dict], last_n: int = LAST_N, at_step: int | None = None,
+             baseline: str = BASELINE) -> str:
     cut = f' at or before step {at_step}' if at_step is not None else ''
     lines = ['# rpe-report', '',
              f'Mean of the last {last_n} evaluations{cut} per seed; mean ± 95% CI across '
-             f'seeds (Student t). One seed: CI n/a.', '']
+             f'seeds (Student t). One seed: CI n/a. p: Welch t-test of the per-seed scores '
+             f'against {baseline} (in-process), and a stack group against the in-process '
+             f'group of its buffer.', '']
     for algo in sorted({r['algo'] for r in summary}):
         rows = [r for r in summary if r['algo'] == algo]
-        bufs = list(OrderedDict.fromkeys(r['buffer'] for r in rows))
+        bufs = list(OrderedDict.fromkeys(r['label'] for r in rows))
         envs = list(OrderedDict.fromkeys(r['env'] for r in rows))
         lines += [f'## {algo.upper()}', '',
                   '| env | ' + ' | '.join(bufs) + ' |',
@@ -148,18 +193,20 @@ def markdown(summary: list[dict], last_n: int = LAST_N, at_step: int | None = No
         for env in envs:
             cells = []
             for b in bufs:
-                m = [r for r in rows if r['env'] == env and r['buffer'] == b]
+                m = [r for r in rows if r['env'] == env and r['label'] == b]
                 cells.append(f"{_cell(m[0])} (n={m[0]['n_seeds']})" if m else '')
             lines.append(f'| {env} | ' + ' | '.join(cells) + ' |')
         lines.append('')
     lines += ['## All groups', '',
-              '| env | algo | buffer | seeds | mean | 95% CI | std | last step | evals |',
-              '| --- | --- | --- | --- | --- | --- | --- | --- | --- |']
+              '| env | algo | buffer | seeds | mean | 95% CI | std | last step | evals | '
+              f'p vs {baseline} | p vs in-process |',
+              '| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |']
     for r in summary:
         ci = 'n/a' if r['ci95'] is None else f"{r['ci95']:.2f}"
         std = 'n/a' if not math.isfinite(r['std']) else f"{r['std']:.2f}"
-        lines.append(f"| {r['env']} | {r['algo']} | {r['buffer']} | {r['n_seeds']} | "
-                     f"{r['mean']:.2f} | {ci} | {std} | {r['last_step']} | {r['evals']} |")
+        lines.append(f"| {r['env']} | {r['algo']} | {r['label']} | {r['n_seeds']} | "
+                     f"{r['mean']:.2f} | {ci} | {std} | {r['last_step']} | {r['evals']} | "
+                     f"{_p(r['p_vs_baseline'])} | {_p(r['p_vs_in_process'])} |")
     return '\n'.join(lines) + '\n'
 
 
@@ -167,13 +214,15 @@ def write_csv(summary: list[dict], path: Path) -> None:
     with open(path, 'w', newline='') as fh:
         w = csv.writer(fh)
         w.writerow(['env', 'algo', 'buffer', 'n_seeds', 'mean', 'ci95', 'std', 'last_step',
-                    'evals', 'seeds', 'scores'])
+                    'evals', 'seeds', 'scores', 'mode', 'p_vs_baseline', 'p_vs_in_process'])
         for r in summary:
             w.writerow([r['env'], r['algo'], r['buffer'], r['n_seeds'], repr(r['mean']),
                         '' if r['ci95'] is None else repr(r['ci95']),
                         '' if not math.isfinite(r['std']) else repr(r['std']),
                         r['last_step'], r['evals'], ' '.join(str(s) for s in r['seeds']),
-                        ' '.join(repr(float(s)) for s in r['scores'])])
+                        ' '.join(repr(float(s)) for s in r['scores']), r['mode'],
+                        '' if r['p_vs_baseline'] is None else repr(r['p_vs_baseline']),
+                        '' if r['p_vs_in_process'] is None else repr(r['p_vs_in_process'])])
 
 
 def auto_window(n_evals: int, paper_window: int = WINDOW) -> int:
@@ -233,18 +282,19 @@ def window_label(window: int) -> str:
 
 def plot_env(ax, groups, env: str, window: int | None = None) -> None:
     """Draw ``env``'s groups onto ``ax``: smoothed mean ± std band and the raw points."""
-    for (e, algo, buf), runs in groups.items():
+    for (e, algo, buf, mode), runs in groups.items():
         if e != env:
             continue
+        name = label(buf, mode)
         steps = shared_steps(runs)
         if steps.size == 0:
-            print(f'rpe-report: {env} {algo}/{buf}: its seeds share no evaluation step; '
+            print(f'rpe-report: {env} {algo}/{name}: its seeds share no evaluation step; '
                   f'no curve drawn', file=sys.stderr)
             continue
         w = auto_window(steps.size) if window is None else int(window)
         steps, mean, std = curve(runs, w)
         line, = ax.plot(steps, mean,
-                        label=f'{algo.upper()} {buf} (n={len(runs)}; {window_label(w)})')
+                        label=f'{algo.upper()} {name} (n={len(runs)}; {window_label(w)})')
         ax.fill_between(steps, mean - std, mean + std, alpha=0.2, color=line.get_color())
         ps, pm = raw_points(runs)
         ax.plot(ps, pm, linestyle='none', marker='o', markersize=3, alpha=0.6,
@@ -283,15 +333,16 @@ def cut_at(run: dict, step: int) -> dict:
 
 
 def report(paths, out_dir=None, last_n: int = LAST_N, plots: bool = True,
-           window: int | None = None, at_step: int | None = None) -> dict:
+           window: int | None = None, at_step: int | None = None,
+           baseline: str = BASELINE) -> dict:
     runs = [load_run(p) for p in find_runs(paths)]
     if not runs:
         raise FileNotFoundError('no run directories (config.yaml + eval.csv) found')
     if at_step is not None:
         runs = [cut_at(r, at_step) for r in runs]
     groups = group_runs(runs)
-    summary = summarise(groups, last_n)
-    md = markdown(summary, last_n, at_step)
+    summary = summarise(groups, last_n, baseline)
+    md = markdown(summary, last_n, at_step, baseline)
     out = {'summary': summary, 'markdown': md, 'pngs': []}
     if out_dir is not None:
         out_dir = Path(out_dir)
@@ -314,6 +365,8 @@ def main(argv=None) -> int:
                          'for >= 100 evaluations, n_evals // 10 for fewer)')
     ap.add_argument('--at-step', type=int, default=None,
                     help='use only the evaluations at or before this step')
+    ap.add_argument('--baseline', default=BASELINE,
+                    help='the in-process buffer every group is Welch-tested against')
     ap.add_argument('--no-plots', action='store_true')
     args = ap.parse_args(argv)
     if args.last < 1 or (args.window is not None and args.window < 1):
@@ -321,7 +374,7 @@ def main(argv=None) -> int:
         return 2
     try:
         res = report(args.runs, args.out, args.last, plots=not args.no_plots,
-                     window=args.window, at_step=args.at_step)
+                     window=args.window, at_step=args.at_step, baseline=args.baseline)
     except FileNotFoundError as exc:
         print(f'rpe-report: {exc}', file=sys.stderr)
         return 2
