@@ -1,16 +1,23 @@
-# The commands that produced this study (run from the repository root, one core, niced,
-# on a 2-core machine shared with other work). rpe-sweep resumes: each command skips the
-# runs already finished with at least its --steps.
-COMMON="--envs HalfCheetah-v4 Hopper-v4 --algos td3 --buffers uniform per lap rpe \
-  --out /tmp/tooling-study/grid --num-cpus 1 --eval-every 5000 --eval-episodes 10 \
-  --checkpoint-every 10000"
+# The commands that produced this study, run from the repository root on a 2-core machine
+# (CPU only, niced, next to other work). rpe-sweep resumes: rerunning a command skips the
+# runs already finished and continues interrupted ones from their checkpoints.
+COMMON="--algos td3 --num-cpus 2 --eval-every 5000 --eval-episodes 10 \
+  --checkpoint-every 10000 --no-report"
 
-# 1. seeds 0-1 at 20k steps (started as --seeds 0-2; stopped once seed 1 was done, because
-#    seed 2 at 20k would not have finished in the time left)
-nice -n 10 scripts/with-env rpe-sweep $COMMON --seeds 0-1 --steps 20000
-# 2. seed 2 at 15k steps (seeds 0-1 are skipped: they already have >= 15k)
-nice -n 10 scripts/with-env rpe-sweep $COMMON --seeds 0-2 --steps 15000
+# 1. in-process: uniform and RPE-PER on both tasks, seeds 0-2 (2 runs at a time, 1 thread each)
+nice -n 10 scripts/with-env rpe-sweep $COMMON --envs HalfCheetah-v4 Hopper-v4 \
+  --buffers uniform rpe --seeds 0-2 --steps 100000 --out /work/study/grid
+# 2. the RPE-PER column through the ROS stack (each run on its own ROS domain), to 50k
+#    steps: the time left allowed no more; compared with in-process at step 50k
+nice -n 10 scripts/with-env rpe-sweep $COMMON --stack --envs HalfCheetah-v4 \
+  --buffers rpe --seeds 0-2 --steps 50000 --threads 1 --out /work/study/stack
+
+# Not run here (no time left on this machine; the same command adds them to the grid):
+#   rpe-sweep $COMMON --envs HalfCheetah-v4 Hopper-v4 --buffers per lap --seeds 0-2 \
+#     --steps 100000 --out /work/study/grid
+#   rpe-sweep $COMMON --stack ... --steps 100000 --out /work/study/stack   (continues 2.)
 
 # The tables and curves in this folder:
-scripts/with-env rpe-report /tmp/tooling-study/grid --at-step 15000 --last 1 --out docs/results
-scripts/with-env rpe-report /tmp/tooling-study/grid --last 1 --out docs/results/at-20k
+scripts/with-env rpe-report /work/study/grid --out docs/results
+scripts/with-env rpe-report /work/study/grid /work/study/stack --at-step 50000 --last 3 \
+  --out docs/results/at-50k

@@ -1,0 +1,130 @@
+"""The stack's view of its own graph, for ``train``: the statistics, evaluations and
+episodes its nodes publish, turned into the run directory's eval.csv and train.csv rows,
+the progress the watchdog follows, and the watchdog's diagnosis of who waits for what."""
+from __future__ import annotations
+
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.node import Node
+from rpe_core.run_dir import RunDir
+from rpe_interfaces.msg import (EpisodeStats, EvaluationResult, ReplayStats, SimStats,
+                                TrainingStats)
+from rpe_graph import graph
+
+
+class Monitor(Node):
+    """Collects evaluations and statistics from the graph for the run directory."""
+
+    def __init__(self, run: RunDir, sims: int, namespace: str, episodes: int = 0):
+        super().__init__('train_monitor', namespace=namespace)
+        self.run = run
+        self.sims = sims
+        self.episodes = episodes                 # training episodes ended, all sims
+        self.episode_returns: list[float] = []   # their returns since the last train.csv row
+        self.replay: ReplayStats | None = None
+        self.learner: TrainingStats | None = None
+        self.sim_stats: dict[str, SimStats] = {}
+        self.heard: dict[str, float] = {}
+        self.evaluations: list[EvaluationResult] = []
+        self.last_eval = None
+        self.create_subscription(EvaluationResult, graph.EVALUATION, self.on_eval,
+                                 graph.EVALUATION_QOS)
+        self.create_subscription(ReplayStats, graph.REPLAY_STATS, self.on_replay,
+                                 graph.STATS_QOS)
+        self.create_subscription(TrainingStats, graph.LEARNER_STATS, self.on_learner,
+                                 graph.STATS_QOS)
+        self.create_subscription(SimStats, graph.SIM_STATS, self.on_sim, graph.STATS_QOS)
+        self.create_subscription(EpisodeStats, graph.EPISODES, self.on_episode,
+                                 graph.STATS_QOS)
+        self.recorder_status = None
+        self.create_subscription(DiagnosticArray, graph.RECORDER_STATUS, self.on_recorder,
+                                 graph.STATS_QOS)
+
+    def on_episode(self, msg: EpisodeStats) -> None:
+        self.episodes += 1
+        self.episode_returns.append(float(msg.episode_return))
+
+    def on_replay(self, msg: ReplayStats) -> None:
+        self.replay = msg
+        self.heard['replay'] = time.monotonic()
+
+    def on_learner(self, msg: TrainingStats) -> None:
+        self.learner = msg
+        self.heard['learner'] = time.monotonic()
+
+    def on_recorder(self, msg) -> None:
+        if msg.status:
+            self.recorder_status = msg.status[0]
+            self.heard['recorder'] = time.monotonic()
+
+    def on_sim(self, msg: SimStats) -> None:
+        name = msg.sim_id.rsplit('/', 1)[-1]
+        self.sim_stats[name] = msg
+        self.heard[name] = time.monotonic()
+
+    def progress(self) -> tuple:
+        return (sum(int(m.env_steps) for m in self.sim_stats.values()), self.inserts,
+                int(self.learner.updates) if self.learner else 0)
+
+    def diagnosis(self, names) -> str:
+        """Which node waits for what, from their last stats (and how stale they are)."""
+        now = time.monotonic()
+        latest = {'replay': self.replay, 'learner': self.learner, **self.sim_stats,
+                  'recorder': self.recorder_status}
+        lines = []
+        for name in names:
+            msg, heard = latest.get(name), self.heard.get(name)
+            if msg is None or heard is None:
+                lines.append(f'{name}: no statistics received (not started, or hung)')
+                continue
+            age = now - heard
+            stale = f' [no statistics for {age:.0f} s: stopped or hung?]' if age > 5 else ''
+            if name == 'recorder':     # its diagnostic status: 'recording' or its last error
+                values = {kv.key: kv.value for kv in msg.values}
+                lines.append(f'recorder: {msg.message}, {values.get("messages", "?")} '
+                             f'messages{stale}')
+                continue
+            waits = msg.waiting_for or 'nothing (working)'
+            lines.append(f'{name}: waits for {waits}{stale}')
+        return '; '.join(lines)
+
+    @property
+    def inserts(self) -> int:
+        # replay/stats, not replay/flow: flow moves with every insert and sample, and
+        # following it would cost the CPU the training processes need.
+        return int(self.replay.inserts) if self.replay else 0
+
+    def on_eval(self, msg: EvaluationResult) -> None:
+        # One sim evaluates; with several sims the step is the stack's total.
+        step = int(msg.env_steps) if self.sims == 1 else self.inserts
+        self.evaluations.append(msg)
+        self.last_eval = (step, float(msg.return_mean))
+        self.run.log_eval(step, msg.return_mean, msg.return_std, msg.episodes,
+                          updates=int(msg.policy_updates),
+                          return_min=min(msg.returns) if len(msg.returns) else None,
+                          return_max=max(msg.returns) if len(msg.returns) else None,
+                          # every episode, in evaluations.npz (as rpe-train)
+                          episode_returns=list(msg.returns) if len(msg.returns) else None,
+                          episode_lengths=list(msg.lengths) if len(msg.lengths) == len(
+                              msg.returns) and len(msg.returns) else None)
+
+
+def log_train_row(run: RunDir, monitor: Monitor, steps: int, t0: float,
+                  steps0: int = 0) -> None:
+    s, r = monitor.learner, monitor.replay
+    elapsed = max(time.monotonic() - t0, 1e-6)
+    returns, monitor.episode_returns = monitor.episode_returns, []
+    run.log_train({
+        'step': steps, 'updates': s.updates, 'episodes': monitor.episodes,
+        # the mean return of the training episodes that ended since the last row, as
+        # rpe-train writes it
+        'episode_return': sum(returns) / len(returns) if returns else None,
+        'critic_loss': s.critic_loss,
+        'actor_loss': s.actor_loss, 'q_loss': s.q_loss, 'q_mean': s.q_mean,
+        'td_abs_mean': s.td_abs_mean, 'rpe_mean': s.rpe_mean, 'reward_loss': s.reward_loss,
+        'state_loss': s.state_loss, 'alpha': s.entropy_alpha, 'xi2': s.xi2, 'xi3': s.xi3,
+        'priority_mean': r.priority_mean if r else None,
+        'priority_max': r.priority_max if r else None,
+        'buffer_size': r.size if r else None, 'updates_per_s': s.updates_per_s,
+        'steps_per_s': (steps - steps0) / elapsed})   # this session's rate
