@@ -58,8 +58,8 @@ class LoadedPolicy:
     agent: object             # TD3Agent | SACAgent with the checkpoint's actor weights
     config: object            # TrainConfig the agent was trained with
     checkpoint: Path          # the file or directory the weights came from
-    layout: str               # 'rpe-train' | 'stack'
-    step: int | None          # env steps at the checkpoint (None: not recorded)
+    layout: str               # 'rpe-train' | 'stack' | 'offline'
+    step: int | None          # env steps at the checkpoint (offline: updates; None: unknown)
     updates: int
 
     def act(self, obs: np.ndarray) -> np.ndarray:
@@ -117,7 +117,7 @@ def load_policy(path, device: str = 'cpu') -> LoadedPolicy:
     agent_state = _torch_load(ckpt / 'agent.pt')
     config_dict = state.get('config')
     run_dir = ckpt.parent.parent
-    layout = 'stack' if state.get('mode') == 'ros2-stack' else 'rpe-train'
+    layout = {'ros2-stack': 'stack', 'offline': 'offline'}.get(state.get('mode'), 'rpe-train')
     if config_dict is None:
         config_dict = _run_dir_config(run_dir)
     if config_dict is None:

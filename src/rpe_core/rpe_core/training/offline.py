@@ -9,8 +9,10 @@ last recorded priority of each transition is restored (see rpe_core.bags.restore
 prioritised strategy resumes from the recorded priorities, not from max-priority. Then
 ``steps`` agent updates (sample -> update -> new priorities) run exactly as in the online
 trainer. The run directory (rpe_core.run_dir) gets config.yaml (``meta.offline``: the bag
-and its load report), train.csv (losses every ``log_every`` updates; ``step`` = updates) and
-summary.json.
+and its load report), train.csv (losses every ``log_every`` updates; ``step`` = updates),
+summary.json, and at the end (or on Ctrl-C) the agent's checkpoint,
+``checkpoints/step_<updates>/`` + ``latest`` (no buffer: the bag is the data), so
+``rpe-eval`` evaluates and exports an offline policy as any other.
 """
 from __future__ import annotations
 
@@ -55,6 +57,7 @@ def train_offline(bag_path, steps: int, out_dir, config=None, log_every: int = 1
     import torch
 
     from ..bags import load_transitions
+    from ..checkpoint import save_checkpoint
     from ..run_dir import RunDir
     from .factory import make_components
     from .rng import setup_determinism
@@ -128,6 +131,9 @@ def train_offline(bag_path, steps: int, out_dir, config=None, log_every: int = 1
                 t_win, upd_win = now, u
     except KeyboardInterrupt:
         log(f'[offline] interrupted after {agent.updates} updates')
+    save_checkpoint(out_dir, int(agent.updates), agent.state_dict(), None,
+                    {'mode': 'offline', 'config': cfg.to_dict(), 'bag': str(bag_path),
+                     'updates': int(agent.updates)})
     losses = [r['critic_loss'] for r in rows if 'critic_loss' in r
               and math.isfinite(r['critic_loss'])]
     summary = {'mode': 'offline', 'bag': str(bag_path), 'updates': int(agent.updates),
