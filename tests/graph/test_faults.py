@@ -140,6 +140,39 @@ def test_recorder_stall_is_named_by_the_watchdog_and_loses_nothing(spawn, tmp_pa
     assert_complete(out, 6000)
 
 
+def test_a_sim_rejects_malformed_flow_and_keeps_running(spawn, listener):
+    """Flow messages whose lists do not line up (an index past the end would crash the
+    sim) or whose receipts are impossible (more steps durable than received) are counted
+    and named, never acted on: the sim stays up and does not start its stream on them."""
+    from rpe_interfaces.msg import FlowControl, SimStats
+    from rpe_graph import graph
+
+    sim = spawn(['ros2', 'run', 'rpe_sim_node', 'sim', '--ros-args', '-p', 'env:=Hopper-v5',
+                 '-p', 'stats_period:=0.25'], name='sim')
+    stats = '/' + graph.SIM_STATS
+    listener.watch(SimStats, stats)
+    pub = listener.node.create_publisher(FlowControl, '/' + graph.FLOW, graph.LATCHED_QOS)
+    listener.spin_until(lambda: stats in listener.latest, 60, 'the sim')
+    sim_id = listener.latest[stats].sim_id
+    bad = [({'sim_ids': [sim_id], 'sim_inserts': [], 'sim_durable': []}, 'flow: malformed'),
+           ({'sim_ids': [sim_id], 'sim_inserts': [5], 'sim_durable': [9]},
+            'flow: impossible receipts'),
+           ({'source': 'flood', 'sim_ids': [], 'sim_inserts': [], 'sim_durable': []},
+            "source 'flood'")]
+    for fields, said in bad:
+        msg = FlowControl(source='replay', epoch=1, inserts=5, allowed_inserts=10 ** 6,
+                          sampling_allowed=True)
+        for k, v in fields.items():
+            setattr(msg, k, v)
+        pub.publish(msg)
+        listener.spin_until(lambda: said in listener.latest[stats].last_rejection, 30,
+                            f'the sim to reject {fields}')
+    listener.spin_for(1.0)
+    assert sim.alive(), sim.log()[-3000:]
+    assert listener.latest[stats].env_steps == 0          # no stream started on them
+    assert 'Traceback' not in sim.log()
+
+
 def test_crashed_replay_and_learner_are_restarted_and_the_run_finishes(spawn, tmp_path):
     """Fault 3: kill -9 of the replay, later of the learner: `train` restarts each; the
     replay restores its snapshot and the sim resends what it lacks; the learner resumes

@@ -144,11 +144,22 @@ class SimNode(Node):
             return
         source = msg.source or 'replay'
         ids = list(msg.sim_ids)
+        if source not in ('replay', 'recorder') or len(msg.sim_inserts) != len(ids) \
+                or len(msg.sim_durable) not in (0, len(ids)):
+            # trust no field of a malformed message (an index past a list would crash)
+            self._corrupt('flow')('malformed', f'source {source[:32]!r}, {len(ids)} sim ids, '
+                                  f'{len(msg.sim_inserts)} receipts, '
+                                  f'{len(msg.sim_durable)} durable counts')
+            return
         start = self.outbox.next_seq if not self.started else None
         if self.sim_id in ids:
             i = ids.index(self.sim_id)
             receipt = int(msg.sim_inserts[i])
-            durable = int(msg.sim_durable[i]) if i < len(msg.sim_durable) else receipt
+            durable = int(msg.sim_durable[i]) if msg.sim_durable else receipt
+            if durable > receipt:     # a consumer keeps only what it has received
+                self._corrupt('flow')('impossible receipts', f'{source}: {durable} steps '
+                                      f'durable of {receipt} received')
+                return
         else:   # nothing from this sim yet: its stream starts where this process starts
             receipt = durable = self.outbox.next_seq if not self.started else self._start_seq
         if source == 'replay':
