@@ -83,6 +83,43 @@ def test_outbox_window_counts_messages_unreceived_by_the_slowest_consumer():
     assert not box2.window_open()
 
 
+def test_outbox_sends_one_message_until_every_consumer_knows_the_sim():
+    """A consumer starts a sim's ledger at the first message it gets: were that a later
+    one (the first overwritten in a full queue), the steps before it would be skipped
+    unnoticed. So until both flows list the sim, one message at a time."""
+    box = Outbox(('replay', 'recorder'), max_in_flight=100)
+    box.on_receipts('replay', 1, 0, 0, now=0.0, knows_us=False, sims=1)
+    box.on_receipts('recorder', 1, 0, 0, now=0.0, knows_us=False, sims=1)
+    assert box.window() == 1 and box.window_open()
+    send(box, 1)
+    assert not box.window_open()                   # the first message, alone
+    box.on_receipts('replay', 1, 1, 1, now=0.1, knows_us=True, sims=1)
+    assert not box.window_open()                   # the recorder does not list us yet
+    box.on_receipts('recorder', 1, 1, 1, now=0.1, knows_us=True, sims=1)
+    assert box.window() == 100 and box.window_open()
+    # the first message lost: the sim is not listed, its receipt stays at the stream start
+    lost = Outbox(('replay',), max_in_flight=100, resend_after=5.0, start_seq=40)
+    lost.on_receipts('replay', 1, 40, 40, now=0.0, knows_us=False)
+    send(lost, 1)
+    for t in (2.0, 3.0, 4.0, 5.5):
+        lost.on_receipts('replay', 1, 40, 40, now=t, knows_us=False)
+    assert lost.check_stalled(6.0) == ('replay', 40) and lost.next_resend().seq == 40
+
+
+def test_outbox_shares_the_window_among_the_sims_of_one_queue():
+    """The consumers' transitions queue is one for all sims (the topic has no key): with
+    n sims listed, each may have max_in_flight // n messages in flight."""
+    box = Outbox(('replay', 'recorder'), max_in_flight=500)
+    box.on_receipts('replay', 1, 0, 0, now=0.0, knows_us=True, sims=8)
+    box.on_receipts('recorder', 1, 0, 0, now=0.0, knows_us=True, sims=3)
+    assert box.window() == 500 // 8
+    send(box, 62)
+    assert not box.window_open()
+    box.on_receipts('replay', 1, 62, 0, now=1.0, knows_us=True, sims=1)
+    box.on_receipts('recorder', 1, 62, 0, now=1.0, knows_us=True, sims=1)
+    assert box.window() == 500 and box.window_open()
+
+
 def test_outbox_retains_until_durable_and_resends_after_a_consumer_restart():
     box = Outbox(('replay',), max_in_flight=100)
     box.on_receipts('replay', 1, 0, 0, now=0.0)

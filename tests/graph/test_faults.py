@@ -173,6 +173,31 @@ def test_a_sim_rejects_malformed_flow_and_keeps_running(spawn, listener):
     assert 'Traceback' not in sim.log()
 
 
+def test_eight_sims_into_one_replay_lose_nothing(spawn, tmp_path):
+    """Eight sims share each consumer's transitions queue (the topic has no key, so one
+    KEEP_LAST history holds every sim's messages): the sims share the credit window out,
+    and each sim's first message waits until both consumers know it, so no step is
+    overwritten in the queue or skipped by a ledger started late. Every step is stored
+    once, and the bag holds the same steps."""
+    out, ns = tmp_path / 'run', unique_ns('sims8')
+    proc = spawn(train_cmd(out, ns, 3000, 500, '--sims', '8', '--stall-exit', '150'),
+                 name='train')
+    assert proc.popen.wait(400) == 0, proc.log()[-3000:]
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['steps'] == 3000 and summary['lost_transitions'] == 0, summary
+    assert not any(summary['sim_lost'].values()), summary
+    stored = saved_buffer(out)
+    assert int(stored['storage/inserts']) == 3000
+
+    def table(get):   # sorted rows: the replay and the recorder interleave the 8 streams
+        r = np.concatenate([get('obs'), get('action'), get('reward').reshape(-1, 1)], axis=1)
+        return r[np.lexsort(r.T[::-1])]
+    replay = table(lambda f: stored[f'storage/{f}'][:3000])
+    bag = bag_arrays(out)
+    assert len(np.unique(replay, axis=0)) == 3000, 'a step stored twice'
+    np.testing.assert_array_equal(replay, table(lambda f: bag[f]))
+
+
 def test_crashed_replay_and_learner_are_restarted_and_the_run_finishes(spawn, tmp_path):
     """Fault 3: kill -9 of the replay, later of the learner: `train` restarts each; the
     replay restores its snapshot and the sim resends what it lacks; the learner resumes

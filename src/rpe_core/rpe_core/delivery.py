@@ -108,6 +108,8 @@ class ConsumerView:
     heard_at: float = -1e18   # last flow message (a heartbeat)
     progress_at: float = -1e18  # last time ``receipt`` moved (or a resend)
     beats: int = 0            # flow messages since then
+    knows_us: bool = False    # its flow lists this sim: its ledger for this sim exists
+    sims: int = 1             # sims its flow lists: they share its transitions queue
 
 
 class Outbox:
@@ -117,7 +119,13 @@ class Outbox:
       send, below ``next_seq`` while resending.
     - **Credit window**: at most ``max_in_flight`` messages sent and not yet received by
       every required consumer, so a KEEP_LAST history of twice that depth never drops
-      one (``window_open``).
+      one (``window_open``). A consumer's history is one queue for all the sims that
+      publish to it (the topic has no key), so the window is shared out: each sim may
+      have ``max_in_flight // n`` in flight, n the sims the consumers' flows list.
+    - **Handshake**: until every required consumer lists this sim in its flow (its ledger
+      for this sim exists), at most one message is in flight. A consumer starts a sim's
+      ledger at the first message it receives, so that message must be the stream's
+      first; were it a later one, the steps before it would be skipped unnoticed.
     - **Retention**: every message not yet *durable* at every required consumer is kept
       (at most ``retain_limit`` steps; beyond, the oldest are let go and a later resend
       below them declares them lost, loudly).
@@ -154,9 +162,10 @@ class Outbox:
         return min((getattr(v, attr) for v in views), default=self.cursor)
 
     def on_receipts(self, source: str, epoch: int, receipt: int, durable: int,
-                    now: float) -> int | None:
-        """Record a consumer's flow message; returns the seq a resend starts at, if one
-        is needed now (a consumer restart)."""
+                    now: float, knows_us: bool = True, sims: int = 1) -> int | None:
+        """Record a consumer's flow message (``knows_us``: it lists this sim; ``sims``:
+        how many sims it lists); returns the seq a resend starts at, if one is needed now
+        (a consumer restart)."""
         view = self.consumers.get(source)
         restarted = view is not None and view.epoch != epoch
         if view is None:
@@ -165,6 +174,7 @@ class Outbox:
             view.progress_at, view.beats = now, 0
         view.beats += 1
         view.epoch, view.receipt, view.durable, view.heard_at = epoch, receipt, durable, now
+        view.knows_us, view.sims = bool(knows_us), max(1, int(sims))
         self._release()
         if restarted and receipt < self.cursor:
             return self.rewind(receipt, now)
@@ -227,11 +237,19 @@ class Outbox:
         v = self.consumers.get(source)
         return max(0, self.cursor - (v.receipt if v else 0))
 
+    def window(self) -> int:
+        """Messages this sim may have in flight now (see the class docstring)."""
+        views = [self.consumers[c] for c in self.required if c in self.consumers]
+        if not all(v.knows_us for v in views):
+            return 1
+        return max(1, self.max_in_flight // max((v.sims for v in views), default=1))
+
     def window_open(self) -> bool:
+        limit = self.window()
         # Cheap test first: the window counts messages, and each holds >= 1 step.
-        if self.cursor - self.floor('receipt') < self.max_in_flight:
+        if self.cursor - self.floor('receipt') < limit:
             return True
-        return self.in_flight_messages() < self.max_in_flight
+        return self.in_flight_messages() < limit
 
     def next_resend(self):
         """The retained message at the cursor (and advance), or None when caught up."""

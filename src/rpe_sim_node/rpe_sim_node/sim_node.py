@@ -180,7 +180,8 @@ class SimNode(Node):
                     self.ep_return, self.ep_len = 0.0, 0
                     self.get_logger().info(f'continuing at step {start} (replay receipts)')
         resend = self.outbox.on_receipts(source, int(msg.epoch), receipt, durable,
-                                         time.monotonic())
+                                         time.monotonic(), knows_us=self.sim_id in ids,
+                                         sims=len(ids) + (self.sim_id not in ids))
         if resend is not None:
             self._report_resend(source, resend, 'restarted')
 
@@ -210,7 +211,7 @@ class SimNode(Node):
                        key=lambda c: self.outbox.consumers[c].receipt
                        if c in self.outbox.consumers else -1)
             return self._wait(f'receipts from {slow}: {self.outbox.in_flight_messages()} '
-                              f'messages in flight, window {self.outbox.max_in_flight}')
+                              f'messages in flight, window {self.outbox.window()}')
         if self.flow is None:
             return self._wait('')
         # Other sims' transitions in flight are invisible here: assume each of the n sims
