@@ -20,9 +20,10 @@ DIAGNOSTICS = '/diagnostics'           # diagnostic_msgs/msg/DiagnosticArray
 RECORDER_STATUS = 'recorder/status'    # diagnostic_msgs/msg/DiagnosticArray (1 Hz)
 
 # Experience must not be dropped: reliable, deep queue. KEEP_LAST overwrites the oldest
-# sample once ``depth`` are unacknowledged, so a sim never has more than
-# MAX_IN_FLIGHT_MESSAGES messages unreceived by any consumer (its credit window, counted
-# from the consumers' receipts): the history can always hold everything in flight.
+# sample once ``depth`` are unacknowledged, so the sims never have more than
+# MAX_IN_FLIGHT_MESSAGES messages together unreceived by any consumer (their credit
+# windows, counted from the consumers' receipts and shared out among the sims, since one
+# history holds every sim's messages): the history can always hold everything in flight.
 TRANSITIONS_DEPTH = 1000
 MAX_IN_FLIGHT_MESSAGES = TRANSITIONS_DEPTH // 2
 TRANSITIONS_QOS = QoSProfile(depth=TRANSITIONS_DEPTH, reliability=ReliabilityPolicy.RELIABLE,

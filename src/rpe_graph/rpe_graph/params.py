@@ -96,7 +96,8 @@ SIM = (
     Param('run_id', '', 'accept policies and flow of this run only (\'\' = of every run)'),
     Param('require_recorder', False, 'also pace by, and retain for, the recorder\'s receipts'),
     Param('max_in_flight_messages', graph.MAX_IN_FLIGHT_MESSAGES, 'messages unreceived by a '
-          'consumer at most (the credit window; the transitions QoS depth '
+          'consumer at most, shared out among the sims it lists (the credit window; the '
+          'transitions QoS depth '
           f'{graph.TRANSITIONS_DEPTH} must hold them all)', 1, graph.MAX_IN_FLIGHT_MESSAGES),
     Param('retain_limit', 100_000, 'steps kept for resending, at most', 1, INT_MAX),
     _seconds('resend_after', 5.0, 'a live consumer\'s receipts may stall before a resend'),

@@ -10,7 +10,8 @@
 - Honours the replay node's back-pressure (``replay/flow``): it steps only while the
   sample-to-insert limiter allows more inserts.
 - Delivers every step exactly once (``rpe_core.delivery.Outbox``): each message has a
-  ``seq``; at most ``max_in_flight_messages`` are unreceived by the replay (and the
+  ``seq``; at most ``max_in_flight_messages`` (shared out among the sims the consumers
+  list, whose messages share one history) are unreceived by the replay (and the
   recorder, with ``require_recorder``), so the QoS history never drops one; everything
   not yet durable at those consumers is retained and resent after a gap or a consumer
   restart. A step that can never be delivered is declared lost, with an ERROR.
