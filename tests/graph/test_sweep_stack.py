@@ -13,7 +13,8 @@ pytestmark = [pytest.mark.graph, pytest.mark.slow]
 
 
 def test_two_stacks_run_side_by_side_on_their_own_domains(tmp_path, monkeypatch, capsys):
-    monkeypatch.setenv('RPE_DOMAIN_LOCK_DIR', str(tmp_path / 'locks'))
+    # The machine's own domain locks (not a private directory): the two stacks must not
+    # take a domain that another test session, sweep or stack on this machine holds.
     monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     out = tmp_path / 'grid'
     argv = ['--stack', '--envs', 'Pendulum-v1', '--buffers', 'uniform', 'rpe',
