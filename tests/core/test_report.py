@@ -14,8 +14,8 @@ from rpe_core.run_dir import RunDir
 def _fake_run(path, env, algo, buf, seed, returns, eval_every=1000, stack=False):
     rd = RunDir(path, tensorboard=False)
     cfg = {'algo': algo, 'buffer': buf, 'env': env, 'seed': seed}
-    if stack:                        # what `train` (the ROS stack) adds to its config.yaml
-        cfg['stack'] = {'sims': 1}
+    if stack:                        # what `train` (the ROS stack) writes in its config.yaml
+        cfg['meta'] = {'mode': 'ros2-stack', 'stack': {'sims': 1}}
     rd.write_config(cfg)
     for i, r in enumerate(returns):
         rd.log_eval(step=(i + 1) * eval_every, return_mean=r, return_std=1.0, episodes=10,

@@ -59,7 +59,7 @@ def test_a_stack_run_reads_as_an_rpe_train_run(spawn, tmp_path, capsys):
     # rpe-report reads it
     assert report.main([str(out), '--out', str(tmp_path / 'report'), '--no-plots']) == 0
     table = (tmp_path / 'report' / 'report.md').read_text()
-    assert 'Hopper-v5' in table and 'rpe' in table and '(n=1)' in table, table
+    assert 'Hopper-v5' in table and 'rpe (stack)' in table and '(n=1)' in table, table
 
     # rpe-train --resume says, in one line, that this run continues with the stack
     capsys.readouterr()

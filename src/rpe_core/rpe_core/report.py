@@ -17,8 +17,8 @@ evaluated every 10k) and shrinks with shorter curves, ``w = min(10, n_evals // 1
 (``--window N`` fixes it); the legend states it. PNGs need matplotlib (Agg backend);
 without it they are skipped with a message.
 
-Runs made by the ROS stack (``ros2 run rpe_learner_node train``: their config.yaml has a
-``stack`` section) form their own groups, labelled ``<buffer> (stack)``, so a stack column
+Runs made by the ROS stack (``ros2 run rpe_learner_node train``: their config.yaml says
+``meta.mode: ros2-stack``) form their own groups, labelled ``<buffer> (stack)``, so a stack column
 sits next to the in-process one instead of mixing with it. Each group is compared, by
 Welch's t-test on the per-seed scores (scipy, unequal variances), with the in-process
 ``--baseline`` buffer (default uniform) of its env and algorithm, and a stack group also
@@ -98,7 +98,13 @@ def load_run(path: Path) -> dict:
     returns = np.array([r['return_mean'] for r in rows], dtype=np.float64)
     return {'path': path, 'env': str(cfg.get('env')), 'algo': str(cfg.get('algo')),
             'buffer': str(cfg.get('buffer')), 'seed': cfg.get('seed'), 'steps': steps,
-            'returns': returns, 'mode': STACK if 'stack' in cfg else IN_PROCESS}
+            'returns': returns, 'mode': STACK if is_stack_run(cfg) else IN_PROCESS}
+
+
+def is_stack_run(cfg: dict) -> bool:
+    """Whether config.yaml was written by ``train`` (the ROS stack): ``meta.mode``."""
+    meta = cfg.get('meta') or {}
+    return isinstance(meta, dict) and meta.get('mode') == 'ros2-stack'
 
 
 def label(buffer: str, mode: str) -> str:
