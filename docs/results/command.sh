@@ -18,6 +18,8 @@ nice -n 10 scripts/with-env rpe-sweep $COMMON --stack --envs HalfCheetah-v4 \
 #   rpe-sweep $COMMON --stack ... --steps 100000 --out /work/study/stack   (continues 2.)
 
 # The tables and curves in this folder:
-scripts/with-env rpe-report /work/study/grid --out docs/results
+scripts/with-env rpe-report /work/study/grid --last 3 --out docs/results
 scripts/with-env rpe-report /work/study/grid /work/study/stack --at-step 50000 --last 3 \
   --out docs/results/at-50k
+# The other tables of README.md:
+scripts/with-env python docs/results/tables.py /work/study/grid /work/study/stack
