@@ -39,8 +39,12 @@ def test_ledger_takes_in_order_skips_resends_and_discards_after_a_gap():
 def test_ledger_new_epoch_from_an_older_point_orphans_what_only_this_consumer_had():
     g = Ledgers()
     g.admit('a', 0, 10, epoch=1)
+    g.mark_durable()                               # all 10 flushed
     restarted = g.admit('a', 7, 3, epoch=2)        # the sim resumed at the replay's receipt 7
     assert (restarted.orphaned, restarted.take, g['a'].next_seq) == (3, 3, 10)
+    # durable is the new stream's: steps 7..9 of the old process are not its steps 7..9
+    assert g['a'].durable == 7
+    assert all(d <= n for d, n in zip(g.receipts()[2], g.receipts()[1]))
 
 
 def test_ledger_first_contact_and_unsequenced_publishers():

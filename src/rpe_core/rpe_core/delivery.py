@@ -65,6 +65,8 @@ class Ledgers(dict):
         if epoch != ledger.epoch and seq < ledger.next_seq:
             result.orphaned = ledger.next_seq - seq
             ledger.next_seq = seq
+            # durable counts the new stream's prefix: never more than has been received
+            ledger.durable = min(ledger.durable, seq)
         ledger.epoch = epoch
         if seq > ledger.next_seq:
             gap = seq - ledger.next_seq
