@@ -39,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .run_dir import RunDir, read_config, read_csv
+from .run_dir import RunDir, is_stack_run, read_config, read_csv
 
 LAST_N = 10
 WINDOW = 10
@@ -100,11 +100,6 @@ def load_run(path: Path) -> dict:
             'buffer': str(cfg.get('buffer')), 'seed': cfg.get('seed'), 'steps': steps,
             'returns': returns, 'mode': STACK if is_stack_run(cfg) else IN_PROCESS}
 
-
-def is_stack_run(cfg: dict) -> bool:
-    """Whether config.yaml was written by ``train`` (the ROS stack): ``meta.mode``."""
-    meta = cfg.get('meta') or {}
-    return isinstance(meta, dict) and meta.get('mode') == 'ros2-stack'
 
 
 def label(buffer: str, mode: str) -> str:

@@ -346,6 +346,12 @@ def read_evaluations(path) -> dict:
     return out
 
 
+def is_stack_run(cfg: dict) -> bool:
+    """Whether a run's config.yaml was written by ``train`` (the ROS stack): ``meta.mode``."""
+    meta = cfg.get('meta') or {}
+    return isinstance(meta, dict) and meta.get('mode') == 'ros2-stack'
+
+
 def read_config(path) -> dict:
     with open(Path(path) / RunDir.CONFIG) as fh:
         return yaml.safe_load(fh) or {}

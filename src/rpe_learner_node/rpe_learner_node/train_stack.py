@@ -44,7 +44,7 @@ import yaml
 from ament_index_python.packages import PackageNotFoundError, get_package_prefix
 from rclpy.executors import SingleThreadedExecutor
 from rpe_core.envs import EVAL_SEED_OFFSET, get_env_spec
-from rpe_core.run_dir import RunDir, read_config
+from rpe_core.run_dir import RunDir, is_stack_run, read_config
 from rpe_core.trainer import build_parser, config_from_args, default_threads
 from rpe_graph import params
 
@@ -465,7 +465,7 @@ def _let_the_learner_finish(executor, monitor, in_flight: int, timeout: float = 
 def main(argv=None) -> int:
     args = build_stack_parser().parse_args(argv)
     config, out, resume = config_from_args(args)
-    if resume and (read_config(out).get('meta') or {}).get('mode') != 'ros2-stack':
+    if resume and not is_stack_run(read_config(out)):
         print(f'train: {out} is an rpe-train run (its buffer is in checkpoints/step_<N>/); '
               f'continue it with rpe-train --resume {out}', file=sys.stderr)
         return 2
