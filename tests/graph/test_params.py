@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import subprocess
+import time
 
 import pytest
 
@@ -65,13 +66,20 @@ def _describe(listener, node_name, timeout=60):
     node = listener.node
 
     def call(srv, name, request):
+        # Fast DDS drops a response whose reader the server has not matched within 100 ms
+        # (rmw_fastrtps "client will not receive response"); on a loaded machine that
+        # happens, so a request is repeated until the deadline rather than waited on once.
         client = node.create_client(srv, f'/{node_name}/{name}')
         assert client.wait_for_service(timeout_sec=timeout), f'/{node_name}/{name}'
-        future = client.call_async(request)
-        rclpy.spin_until_future_complete(node, future, executor=listener.executor,
-                                         timeout_sec=timeout)
-        assert future.done(), f'/{node_name}/{name} did not answer'
-        return future.result()
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            future = client.call_async(request)
+            rclpy.spin_until_future_complete(node, future, executor=listener.executor,
+                                             timeout_sec=min(5.0, deadline - time.monotonic()))
+            if future.done():
+                return future.result()
+            client.remove_pending_request(future)
+        raise AssertionError(f'/{node_name}/{name} did not answer in {timeout} s')
     names = list(call(ListParameters, 'list_parameters', ListParameters.Request()).result.names)
     # rclpy's own: use_sim_time, start_type_description_service
     names = [n for n in names if n not in ('use_sim_time', 'start_type_description_service')]
