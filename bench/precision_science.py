@@ -9,7 +9,11 @@ least 5 seeds, none of these differ (p well above 0.05) -- and its speed-up is r
 (``bench/learner_speed.py --precision bf16``).
 
     scripts/with-env python bench/precision_science.py [--seeds 0 1 2 3 4] [--env Hopper-v5]
-        [--steps 100000] [--threads 1]
+        [--steps 100000] [--threads 1] [--batched]
+
+``--batched`` trains all seeds of one precision in one ``rpe-train --seeds`` process (each
+seed statistically the same as alone) and runs the two precisions side by side, one process
+each: about a fifth of the CPU time of the one-run-per-seed default.
 
 The LAST line is one JSON object: value = bf16 final score, baseline = fp32's,
 ratio = value / baseline, p_value (final score), p_value_auc, min_p_per_step.
@@ -29,15 +33,37 @@ import numpy as np
 PRECISIONS = ('fp32', 'bf16')
 
 
-def run(precision: str, seed: int, args, out: Path) -> list[tuple[int, float]]:
-    cmd = ['rpe-train', '--algo', args.algo, '--buffer', args.buffer, '--env', args.env,
-           '--steps', str(args.steps), '--start-steps', str(args.start_steps),
-           '--eval-every', str(args.eval_every), '--eval-episodes', str(args.eval_episodes),
-           '--checkpoint-every', '0', '--seed', str(seed), '--threads', str(args.threads),
-           '--set', f'agent.precision={precision}', '--out', str(out), '--no-progress']
-    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
-    with open(out / 'eval.csv', newline='') as fh:
+def command(precision: str, seeds: list[int], args, out: Path) -> list[str]:
+    seed_flag = ['--seed', str(seeds[0])] if len(seeds) == 1 else \
+        ['--seeds', *map(str, seeds)]
+    return ['rpe-train', '--algo', args.algo, '--buffer', args.buffer, '--env', args.env,
+            '--steps', str(args.steps), '--start-steps', str(args.start_steps),
+            '--eval-every', str(args.eval_every), '--eval-episodes', str(args.eval_episodes),
+            '--checkpoint-every', '0', *seed_flag, '--threads', str(args.threads),
+            '--set', f'agent.precision={precision}', '--out', str(out), '--no-progress']
+
+
+def read_curve(run_dir: Path) -> list[tuple[int, float]]:
+    with open(run_dir / 'eval.csv', newline='') as fh:
         return [(int(r['step']), float(r['return_mean'])) for r in csv.DictReader(fh)]
+
+
+def run(precision: str, seed: int, args, out: Path) -> list[tuple[int, float]]:
+    subprocess.run(command(precision, [seed], args, out), check=True,
+                   stdout=subprocess.DEVNULL)
+    return read_curve(out)
+
+
+def run_batched(args, root: Path) -> dict:
+    """Both precisions at once, all seeds of each in one process."""
+    procs = {p: subprocess.Popen(command(p, args.seeds, args, root / p),
+                                 stdout=subprocess.DEVNULL) for p in PRECISIONS}
+    for p, proc in procs.items():
+        if proc.wait() != 0:
+            raise SystemExit(f'precision_science: the {p} run failed (exit {proc.returncode})')
+    from rpe_core.seeds import seed_dir
+    return {p: {s: read_curve(seed_dir(root / p, s)) for s in args.seeds}
+            for p in PRECISIONS}
 
 
 def main(argv=None) -> int:
@@ -52,14 +78,20 @@ def main(argv=None) -> int:
     ap.add_argument('--eval-episodes', type=int, default=10)
     ap.add_argument('--threads', type=int, default=1)
     ap.add_argument('--last', type=int, default=3, help='evaluations in the final score')
+    ap.add_argument('--batched', action='store_true',
+                    help='all seeds of a precision in one rpe-train --seeds process, the two '
+                         'precisions side by side')
     args = ap.parse_args(argv)
     from scipy import stats
 
     root = Path(tempfile.mkdtemp(prefix='precision_science_'))
     curves = {p: {} for p in PRECISIONS}
+    if args.batched:
+        curves = run_batched(args, root)
     for seed in args.seeds:
         for p in PRECISIONS:                     # interleaved: machine load hits both alike
-            curves[p][seed] = run(p, seed, args, root / f'{p}-{seed}')
+            if not args.batched:
+                curves[p][seed] = run(p, seed, args, root / f'{p}-{seed}')
             print(f'{p} seed {seed}: ' + ' '.join(f'{r:8.1f}' for _, r in curves[p][seed]),
                   flush=True)
     steps = [s for s, _ in curves['fp32'][args.seeds[0]]]
@@ -89,7 +121,7 @@ def main(argv=None) -> int:
                       'p_value': round(float(t_final.pvalue), 3),
                       'p_value_auc': round(float(t_auc.pvalue), 3),
                       'min_p_per_step': round(min(p_steps), 3), 'seeds': args.seeds,
-                      'env': args.env, 'steps': args.steps}))
+                      'env': args.env, 'steps': args.steps, 'batched': args.batched}))
     return 0
 
 
