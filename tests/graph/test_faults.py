@@ -279,6 +279,34 @@ def test_two_runs_on_one_domain_train_as_if_alone(spawn, tmp_path):
     assert namespaces == {'/rpe/first', '/rpe/second'}
 
 
+def test_a_namespace_in_use_is_refused_before_the_run_starts(spawn, tmp_path):
+    """Two runs whose --out end in the same name would share the default namespace
+    (/rpe/<name>) on one domain: the second is refused, in one line naming the nodes it
+    found, and writes nothing."""
+    from rpe_learner_node.train_stack import NAMESPACE_LEAVE_S, default_namespace
+
+    name = f'seed_{os.getpid()}'
+    first, second = tmp_path / 'a' / name, tmp_path / 'b' / name
+    ns = default_namespace(first)
+    assert ns == default_namespace(second)
+    replay = spawn(['ros2', 'run', 'rpe_replay_node', 'replay', '--ros-args',
+                    '-r', f'__ns:={ns}'], name='replay')
+    deadline = time.monotonic() + 120
+    while 'replay ready' not in replay.log():
+        assert time.monotonic() < deadline and replay.alive(), replay.log()[-2000:]
+        time.sleep(0.2)
+    cmd = train_cmd(second, ns, 1000, 500)
+    del cmd[cmd.index('--namespace'):cmd.index('--namespace') + 2]    # the default
+    t0 = time.monotonic()
+    result = subprocess.run(cmd, capture_output=True, text=True,
+                            timeout=NAMESPACE_LEAVE_S + 120)
+    assert result.returncode == 2, (result.stdout, result.stderr[-2000:])
+    assert f'namespace {ns} is in use' in result.stderr and f'{ns}/replay' in result.stderr
+    assert 'Traceback' not in result.stderr
+    assert time.monotonic() - t0 >= NAMESPACE_LEAVE_S     # it waited for them to leave
+    assert not (second / 'config.yaml').exists() and replay.alive()
+
+
 def test_rejected_messages_are_trusted_for_nothing(spawn, tmp_path, ros_context):
     """Fault 4: raw payloads and bad messages on `transitions` and `priority_updates`:
     rejected and counted per message (never by a count they claim), never touching any
@@ -372,7 +400,6 @@ def test_rejected_messages_are_trusted_for_nothing(spawn, tmp_path, ros_context)
         return s is not None and s.foreign_messages >= 1 and \
             s.rejected_transitions - before.rejected_transitions >= len(bad) + 1
     spin_until(counted, 60, 'the rejections to be counted')
-    stats = latest['stats']
     # Counted per message, each once: no claimed count is ever added. Every fuzzed payload
     # is caught (a flipped bit by the checksum), plus the three bad messages.
     spin_until(lambda: latest['stats'].rejected_transitions - before.rejected_transitions

@@ -46,7 +46,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rpe_core.envs import EVAL_SEED_OFFSET, get_env_spec
 from rpe_core.run_dir import RunDir, is_stack_run, read_config
 from rpe_core.trainer import build_parser, config_from_args, default_threads
-from rpe_graph import params
+from rpe_graph import graph, params
 
 from .monitor import Monitor, log_train_row
 
@@ -311,6 +311,42 @@ def _check_namespace(ns: str) -> str:
     return ns
 
 
+# Node names on one host are usually seen within 0.5 s, but one missed announcement costs a
+# 3 s announcement period (measured: up to 3.0 s); a participant killed with SIGKILL stays
+# on the graph until its DDS lease (20 s in Fast DDS) runs out.
+NAMESPACE_PROBE_S = 5.0
+NAMESPACE_LEAVE_S = 30.0
+
+
+def check_namespace_free(namespace: str) -> None:
+    """Refuse a namespace that nodes on this domain already use: two stacks in one
+    namespace reject each other's data (run ids), but each takes the other's replay
+    statistics for restarts. Nodes that go within NAMESPACE_LEAVE_S (a killed run's
+    participants expiring) are waited for, and the wait is said."""
+    context = rclpy.Context()
+    rclpy.init(context=context, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    try:
+        probe = rclpy.create_node('train_namespace_probe', context=context)
+        t0, said = time.monotonic(), False
+        while True:
+            now = time.monotonic()
+            found = graph.nodes_in_namespace(probe, namespace)
+            if not found and now - t0 >= NAMESPACE_PROBE_S:
+                return
+            if found and now - t0 >= NAMESPACE_PROBE_S + NAMESPACE_LEAVE_S:
+                raise ValueError(
+                    f'namespace {namespace} is in use on ROS_DOMAIN_ID='
+                    f'{os.environ.get("ROS_DOMAIN_ID", "0")} by {", ".join(found)}: another '
+                    'run? Choose another --out or --namespace, or another ROS_DOMAIN_ID')
+            if found and not said:
+                print(f'train: waiting up to {NAMESPACE_LEAVE_S:.0f} s for {", ".join(found)} '
+                      f'to leave namespace {namespace}', file=sys.stderr)
+                said = True
+            time.sleep(0.1)
+    finally:
+        context.try_shutdown()
+
+
 def run_stack(args, config, out: Path, resume: bool) -> int:
     spec = get_env_spec(config.env)   # fails early and clearly on a bad env id
     resume_steps = None
@@ -329,6 +365,7 @@ def run_stack(args, config, out: Path, resume: bool) -> int:
         bag = Path(args.bag) if args.bag else out / 'bag'
         if bag.exists() and not resume:
             raise ValueError(f'bag {bag} exists already; choose another --bag or --out')
+    check_namespace_free(namespace)
     run = RunDir(out, resume_step=resume_steps)
     resolved = config.to_dict()
     resolved['meta'] = {'mode': 'ros2-stack', 'env_spec': spec.to_dict(),
@@ -492,6 +529,8 @@ def main(argv=None) -> int:
     except ValueError as exc:
         print(f'train: {exc}', file=sys.stderr)
         return 2
+    except KeyboardInterrupt:   # before the stack started (its own handler stops it after)
+        return 130
 
 
 if __name__ == '__main__':
