@@ -23,7 +23,6 @@ import argparse
 import json
 import os
 import pathlib
-import random
 import shutil
 import signal
 import subprocess
@@ -39,14 +38,15 @@ sys.path.insert(0, str(REPO / 'tests' / 'bags'))
 
 from rpe_core import bags  # noqa: E402
 from rpe_core.bags.decode import decode_transitions, gather_elems  # noqa: E402
+from rpe_core.domains import process_domain  # noqa: E402
 
 STACK_RATE = 300          # transitions/s of the running stack (upper end of ~200-300)
 
 
 def _env():
     env = dict(os.environ)
-    env['ROS_DOMAIN_ID'] = str(random.Random(os.getpid() ^ int(time.time())).randint(101, 200)
-                               % 101 + 1)
+    env['ROS_DOMAIN_ID'] = str(process_domain())
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     env['PYTHONUNBUFFERED'] = '1'
     return env
 

@@ -35,7 +35,9 @@ def run(mode: str, seed: int, args, out: Path) -> list[tuple[int, float]]:
         cmd = ['rpe-train'] + common
     else:
         cmd = ['ros2', 'run', 'rpe_learner_node', 'train', '--no-record'] + common
-    env = dict(os.environ, ROS_DOMAIN_ID=str(60 + seed % 30))
+    from rpe_core.domains import process_domain
+    env = dict(os.environ, ROS_DOMAIN_ID=str(process_domain()),
+               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     subprocess.run(cmd, check=True, env=env, stdout=subprocess.DEVNULL)
     with open(out / 'eval.csv', newline='') as fh:
         return [(int(r['step']), float(r['return_mean'])) for r in csv.DictReader(fh)]

@@ -180,7 +180,9 @@ def main(argv=None) -> int:
     ap.add_argument('--seed', type=int, default=0)
     ap.add_argument('--skip-sb3', action='store_true')
     args = ap.parse_args(argv)
-    os.environ.setdefault('ROS_DOMAIN_ID', str(100 - os.getpid() % 20))
+    if 'ROS_DOMAIN_ID' not in os.environ:
+        from rpe_core.domains import process_domain
+        os.environ['ROS_DOMAIN_ID'] = str(process_domain())
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     import learner_speed
 

@@ -39,3 +39,14 @@ def acquire_domain(order=DOMAIN_IDS, timeout: float = 600.0, poll: float = 0.5):
             raise RuntimeError(f'no free ROS domain id in {order[0]}..{order[-1]} '
                                f'(locks in {directory})')
         time.sleep(poll)
+
+
+_HELD: list = []   # (id, lock file) of process_domain()
+
+
+def process_domain() -> int:
+    """One domain id for the whole process (a bench), acquired on first use and held until
+    the process exits."""
+    if not _HELD:
+        _HELD.extend(acquire_domain())
+    return _HELD[0]
