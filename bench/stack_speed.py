@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
+NAMESPACE = '/rpe/stack_bench'
 sys.path.insert(0, str(REPO / 'bench'))
 
 
@@ -58,11 +59,12 @@ def stack(env_id: str, warmup: int, settle: int, measure: int, threads: int, see
            '--env', env_id, '--steps', str(total + 2000), '--start-steps', str(warmup),
            '--eval-every', str(10 * total), '--seed', str(seed), '--out', str(out),
            '--no-record', '--no-progress', '--threads', str(threads),
-           '--requests-in-flight', str(in_flight), '--buffer-size', str(max(total * 2, 10_000))]
+           '--requests-in-flight', str(in_flight), '--buffer-size', str(max(total * 2, 10_000)),
+           '--namespace', NAMESPACE]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True)
     rclpy.init()
-    node = rclpy.create_node('stack_bench')
+    node = rclpy.create_node('stack_bench', namespace=NAMESPACE)   # the run's topics
     state = {'inserts': 0, 'updates': 0}
     # replay/stats (2 Hz), not the high-rate replay/flow: this observer must not take
     # the CPU it is measuring.
@@ -100,7 +102,9 @@ def service(env_id: str, batches: int, in_flight: int, batch_size: int = 256) ->
     """Batches/s of SampleBatch to a pipelined client (rate limiter off)."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
+    from rpe_core import wire
     from rpe_core.envs import get_env_spec
+    from rpe_core.replay.api import ROLE_SCORE
     from rpe_interfaces.msg import Transitions
     from rpe_interfaces.srv import SampleBatch
     from rpe_graph import graph
@@ -156,8 +160,9 @@ def service(env_id: str, batches: int, in_flight: int, batch_size: int = 256) ->
             while futures and futures[0].done():
                 r = futures.pop(0).result()
                 assert r.status == 0, r.message
-                obs = np.frombuffer(r.obs, dtype=np.float32)   # what a learner does
-                rows += obs.size // spec.obs_dim
+                batch = wire.read_sample_response(r)   # what a learner does
+                # not counted: the rows stored since the last batch, sent for scoring
+                rows += int((batch.roles != ROLE_SCORE).sum())
                 done += 1
         dt = time.perf_counter() - t0
         assert rows == done * batch_size

@@ -130,8 +130,7 @@ def create_sealed_subscription(node, msg_type, topic, callback, qos, on_corrupt)
 
 
 def nodes_in_namespace(node, namespace: str) -> list[str]:
-    """Full names of the nodes ``node`` sees on its domain in ``namespace`` or below it,
-    but for ``node`` itself."""
+    """Names of the nodes ``node`` sees on its domain in ``namespace``, but for itself."""
     own = (node.get_name(), node.get_namespace())
-    return sorted(f'{ns.rstrip("/")}/{name}' for name, ns in node.get_node_names_and_namespaces()
-                  if (ns == namespace or ns.startswith(namespace + '/')) and (name, ns) != own)
+    return sorted(name for name, ns in node.get_node_names_and_namespaces()
+                  if ns == namespace and (name, ns) != own)

@@ -318,11 +318,16 @@ NAMESPACE_PROBE_S = 5.0
 NAMESPACE_LEAVE_S = 30.0
 
 
+# The names a stack's nodes take (Stack.launch, Monitor); observers in the namespace do not
+# collide with a run.
+STACK_NODE = re.compile(r'replay|learner|recorder|train_monitor|sim(_[0-9]+)?')
+
+
 def check_namespace_free(namespace: str) -> None:
-    """Refuse a namespace that nodes on this domain already use: two stacks in one
-    namespace reject each other's data (run ids), but each takes the other's replay
-    statistics for restarts. Nodes that go within NAMESPACE_LEAVE_S (a killed run's
-    participants expiring) are waited for, and the wait is said."""
+    """Refuse a namespace in which nodes on this domain already have a stack's node names:
+    two stacks in one namespace reject each other's data (run ids), but each takes the
+    other's replay statistics for restarts. Nodes that go within NAMESPACE_LEAVE_S (a
+    killed run's participants expiring) are waited for, and the wait is said."""
     context = rclpy.Context()
     rclpy.init(context=context, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     try:
@@ -330,7 +335,8 @@ def check_namespace_free(namespace: str) -> None:
         t0, said = time.monotonic(), False
         while True:
             now = time.monotonic()
-            found = graph.nodes_in_namespace(probe, namespace)
+            found = [f'{namespace}/{n}' for n in graph.nodes_in_namespace(probe, namespace)
+                     if STACK_NODE.fullmatch(n)]
             if not found and now - t0 >= NAMESPACE_PROBE_S:
                 return
             if found and now - t0 >= NAMESPACE_PROBE_S + NAMESPACE_LEAVE_S:
