@@ -73,3 +73,42 @@ def test_bf16_keeps_fp32_state_and_tracks_fp32(cls, name):
 def test_bad_precision_is_refused():
     with pytest.raises(ValueError, match='agent.precision'):
         AgentConfig(precision='fp16')
+
+
+def _off_bf16_grid(x: torch.Tensor) -> float:
+    """Fraction of the values that a bf16 tensor could not hold."""
+    return float((x != x.bfloat16().float()).float().mean())
+
+
+def test_bf16_runs_the_hidden_layers_in_bf16_and_the_output_layers_in_fp32():
+    """An output in bf16 would keep 8 bits (a step of 1-2 at Q ~ 300): the networks' outputs
+    under a bf16 autocast are fp32 values, yet differ from the fp32 networks' outputs
+    (the hidden layers ran in bf16)."""
+    from rpe_core.batched import SeedCritics
+    from rpe_core.nets import DeterministicActor, GaussianActor, TwinCritic
+
+    torch.manual_seed(0)
+    obs, act = torch.randn(128, OBS) * 3, torch.rand(128, ACT) * 2 - 1
+    critic = TwinCritic(OBS, ACT, (64, 64), model_heads=True)
+    with torch.no_grad():
+        critic.out.bias.add_(300.0)          # Q ~ 300, where the bf16 step is 2
+    actor, gaussian = DeterministicActor(OBS, ACT, (64, 64)), GaussianActor(OBS, ACT, (64, 64))
+    seeds = SeedCritics([critic, TwinCritic(OBS, ACT, (64, 64), model_heads=True)])
+    outputs = {
+        'critic': lambda: torch.cat([t.flatten() for t in critic(obs, act)]),
+        'q only': lambda: critic(obs, act, heads=False)[0],
+        'q1': lambda: critic.q1(obs, act),
+        'actor': lambda: actor(obs),
+        'gaussian': lambda: torch.cat(gaussian(obs)),
+        'seed critics': lambda: seeds(obs.expand(2, *obs.shape), act.expand(2, *act.shape))[1],
+        'seed q1': lambda: seeds.q1(obs.expand(2, *obs.shape), act.expand(2, *act.shape)),
+    }
+    for name, forward in outputs.items():
+        with torch.no_grad():
+            full = forward()
+            with torch.autocast('cpu', dtype=torch.bfloat16):
+                mixed = forward()
+        assert mixed.dtype == torch.float32, name
+        assert _off_bf16_grid(mixed) > 0.5, name
+        assert not torch.equal(mixed, full), name      # the hidden layers did run in bf16
+        assert torch.allclose(mixed, full, rtol=0.05, atol=0.05), name

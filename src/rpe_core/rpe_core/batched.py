@@ -33,7 +33,7 @@ from torch import nn
 
 from .agents import TD3Agent, UpdateResult, _adam, polyak
 from .config import SEED_BATCHED_BUFFERS
-from .nets import FusedLinear, TwinCritic
+from .nets import FusedLinear, TwinCritic, fp32_out
 from .precision import autocast
 from .replay.api import ROLE_ACTOR, CriticErrors, SampledBatch, TransitionBatch
 
@@ -84,9 +84,10 @@ class SeedCritics(nn.Module):
         S, B = obs.shape[:2]
         h = self._features(obs, act)
         if not (heads and self.model_heads):
-            q = torch.baddbmm(self.out.bias[:, :, :1], h, self.out.weight[:, :, :1])
-            return q.view(S, 2, B).float(), None, None
-        y = self.out(h).float().view(S, 2, B, -1)
+            q = fp32_out(lambda h: torch.baddbmm(self.out.bias[:, :, :1], h,
+                                                 self.out.weight[:, :, :1]), h)
+            return q.view(S, 2, B), None, None
+        y = fp32_out(self.out, h).view(S, 2, B, -1)
         return y[..., 0], y[..., 1], y[..., 2:]
 
     def q1(self, obs, act):
@@ -100,7 +101,7 @@ class SeedCritics(nn.Module):
             h = torch.relu_(torch.baddbmm(b, h, w))
         w = self.out.weight.detach().view(S, 2, *self.out.weight.shape[1:])[:, 0, :, :1]
         b = self.out.bias.detach().view(S, 2, 1, -1)[:, 0, :, :1]
-        return torch.baddbmm(b, h, w).squeeze(-1).float()
+        return fp32_out(lambda h: torch.baddbmm(b, h, w), h).squeeze(-1)
 
 
 class SeedActors(nn.Module):
@@ -118,7 +119,7 @@ class SeedActors(nn.Module):
         h = obs
         for layer in self.layers[:-1]:
             h = torch.relu_(layer(h))
-        return torch.tanh(self.layers[-1](h).float())
+        return torch.tanh(fp32_out(self.layers[-1], h))
 
 
 def _kinds(module: nn.Module) -> list[str]:

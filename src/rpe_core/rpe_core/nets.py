@@ -8,6 +8,7 @@ split into Q(s,a), predicted reward R(s,a) and predicted absolute next state T(s
 
 Every network returns fp32 outputs, also when it runs under a bf16 autocast
 (``agent.precision: bf16``), so the losses, targets and priorities are fp32 either way.
+Under bf16 the hidden layers run in bf16 and the output layers in fp32 (``fp32_out``).
 """
 from __future__ import annotations
 
@@ -16,6 +17,18 @@ import math
 import torch
 import torch.nn.functional as F
 from torch import nn
+
+
+def fp32_out(fn, *xs: torch.Tensor) -> torch.Tensor:
+    """``fn(*xs)`` in fp32, also under a bf16 autocast: how the output layers run. A bf16
+    output keeps 8 significant bits: a step of 1-2 at Q ~ 300, as large as a TD error, and
+    of ~0.01 at a reward of 3, where RPE-PER's priorities are ~0.04 (Hopper). Costs one
+    small matmul per network; outside an autocast it is ``fn(*xs)`` itself."""
+    device = xs[0].device.type
+    if not torch.is_autocast_enabled(device):
+        return fn(*xs)
+    with torch.autocast(device, enabled=False):
+        return fn(*(x.float() for x in xs))
 
 
 class FusedLinear(nn.Module):
@@ -89,9 +102,10 @@ class TwinCritic(nn.Module):
         h = self.features(obs, act)
         if not (heads and self.model_heads):
             # Q column only (targets and actor losses need no model heads)
-            q = torch.baddbmm(self.out.bias[:, :, :1], h, self.out.weight[:, :, :1])
-            return q.squeeze(-1).float(), None, None
-        y = self.out(h).float()                                     # (2, B, out_dim)
+            q = fp32_out(lambda h: torch.baddbmm(self.out.bias[:, :, :1], h,
+                                                 self.out.weight[:, :, :1]), h)
+            return q.squeeze(-1), None, None
+        y = fp32_out(self.out, h)                                   # (2, B, out_dim)
         return y[..., 0], y[..., 1], y[..., 2:]
 
     def q1(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
@@ -99,8 +113,8 @@ class TwinCritic(nn.Module):
         h = torch.cat([obs, act], dim=-1)
         for layer in self.layers:
             h = torch.relu_(torch.addmm(layer.bias[0], h, layer.weight[0]))
-        return torch.addmm(self.out.bias[0, :, :1], h,
-                           self.out.weight[0, :, :1]).squeeze(-1).float()
+        return fp32_out(lambda h: torch.addmm(self.out.bias[0, :, :1], h,
+                                              self.out.weight[0, :, :1]), h).squeeze(-1)
 
 
 def _mlp_layers(in_dim: int, hidden, out_dim: int | None) -> nn.ModuleList:
@@ -124,7 +138,7 @@ class DeterministicActor(nn.Module):
         h = obs
         for layer in self.layers[:-1]:
             h = torch.relu_(layer(h))             # in place: a linear's output is not saved
-        return torch.tanh(self.layers[-1](h).float())
+        return torch.tanh(fp32_out(self.layers[-1], h))
 
 
 LOG_2 = math.log(2.0)
@@ -152,8 +166,8 @@ class GaussianActor(nn.Module):
         h = obs
         for layer in self.layers:
             h = torch.relu_(layer(h))
-        log_std = self.log_std(h).float().clamp(self.log_std_min, self.log_std_max)
-        return self.mean(h).float(), log_std
+        log_std = fp32_out(self.log_std, h).clamp(self.log_std_min, self.log_std_max)
+        return fp32_out(self.mean, h), log_std
 
     def sample(self, obs: torch.Tensor, generator: torch.Generator | None = None):
         """Reparameterised sample: (action in [-1, 1] (B, A), log_prob (B,))."""
