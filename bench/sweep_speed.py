@@ -1,8 +1,7 @@
 """Sweep speed: S seeds of one config, ``rpe-train --seeds`` vs SB3 TD3 run as S processes.
 
-Ours: ONE process trains seeds 0..S-1 with batched networks (rpe_core.multiseed), TD3 +
-RPE-PER on HalfCheetah-v5, at rpe-train's default thread count (one per core) unless
-``--threads`` says otherwise. SB3: the same S seeds as S separate processes started
+Ours: seeds 0..S-1 with batched networks (rpe_core.multiseed), TD3 + RPE-PER on
+HalfCheetah-v5. SB3: the same S seeds as S separate processes started
 together and scheduled by the OS over the same cores -- the usual way to run a sweep --
 each with torch's default threads (out of the box, here oversubscribing the cores) and
 with 1 thread each (the better setting for S processes on few cores). Both sides use the
@@ -15,6 +14,9 @@ threads of all processes over the measured window): on a shared machine the wall
 rate mostly says how much of the CPU the runs got -- S processes get S shares where one
 process gets one -- while the CPU-time rate says how much work each seed-step costs.
 Each (ours, SB3) set runs back to back, ``--repeat`` times interleaved; medians reported.
+Ours runs as ``rpe-train --seeds`` does out of the box (one process per core, each batching
+its share of the seeds on one thread; the JSON's value) and as one process of all S seeds
+with ``--threads N`` (default: one per core).
 
 The LAST line is one JSON object: value = ours seed-steps/s (first precision), baseline =
 SB3's best (the faster of its thread settings), ratio = value / baseline, rows = all.
@@ -26,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -36,10 +39,11 @@ sys.path.insert(0, str(HERE))
 import learner_speed as ls  # noqa: E402  (the two loops and the worker helpers)
 
 
-def _worker_cmd(args, kind: str, threads: str, seed: int, precision: str = 'fp32') -> list:
+def _worker_cmd(args, kind: str, threads: str, seed: int, precision: str = 'fp32',
+                seeds: int | None = None) -> list:
     return [sys.executable, str(Path(__file__).resolve()), '--worker', kind,
             '--worker-seed', str(seed), '--threads', threads, '--precision', precision,
-            '--seeds', str(args.seeds), '--env', args.env, '--buffer', args.buffer,
+            '--seeds', str(seeds or args.seeds), '--env', args.env, '--buffer', args.buffer,
             '--warmup', str(args.warmup), '--settle', str(args.settle),
             '--measure', str(args.measure), '--device', args.device]
 
@@ -48,9 +52,9 @@ def worker(args) -> int:
     kw = dict(env_id=args.env, warmup=args.warmup, settle=args.settle, measure=args.measure,
               device=args.device)
     if args.worker == 'ours':
-        r = ls.ours('td3', args.buffer, seed=0, precision=args.precision,
-                    seeds=list(range(args.seeds)), threads=ls.resolve_threads(args.threads),
-                    **kw)
+        seeds = list(range(args.worker_seed, args.worker_seed + args.seeds))
+        r = ls.ours('td3', args.buffer, seed=0, precision=args.precision, seeds=seeds,
+                    threads=ls.resolve_threads(args.threads), **kw)
     else:                            # no rpe_core import here: SB3 gets its own defaults
         r = ls.sb3('td3', seed=args.worker_seed,
                    threads=None if args.threads == 'default' else int(args.threads), **kw)
@@ -67,7 +71,8 @@ def main(argv=None) -> int:
     ap.add_argument('--settle', type=int, default=200)
     ap.add_argument('--measure', type=int, default=1000)
     ap.add_argument('--device', default='cpu')
-    ap.add_argument('--threads', default='default', help="ours: 'default' or N torch threads")
+    ap.add_argument('--threads', default='cores',
+                    help="ours in one process: 'cores' (one torch thread per core) or N")
     ap.add_argument('--sb3-threads', nargs='+', default=['default', '1'],
                     help="SB3 per-process torch threads: 'default' and/or N")
     ap.add_argument('--precision', nargs='+', default=['fp32'], choices=['fp32', 'bf16'])
@@ -79,15 +84,30 @@ def main(argv=None) -> int:
         args.precision = args.precision[0]
         return worker(args)
 
-    S = args.seeds
+    # No rpe_core import in this process: it would set OMP_WAIT_POLICY for the SB3 workers.
+    S, cores = args.seeds, len(os.sched_getaffinity(0))
+    one_process_threads = str(cores) if args.threads == 'cores' else args.threads
+    # rpe-train --seeds out of the box: one process per core, each batching its share
+    # (rpe_core.multiseed.seed_groups: contiguous, sizes differing by at most one)
+    P = min(S, cores)
+    sizes = [S // P + (1 if i < S % P else 0) for i in range(P)]
+    groups = [list(range(sum(sizes[:i]), sum(sizes[:i + 1]))) for i in range(P)]
     runs = {}                                            # name -> [(steps/s, steps/cpu-s)]
     threads_of = {}
     for _ in range(max(1, args.repeat)):                 # interleaved, side by side
         for p in args.precision:
-            name = f'rpe-train --seeds 0-{S - 1} ({args.buffer}, {p}), 1 process'
-            r = ls.run_workers([_worker_cmd(args, 'ours', args.threads, 0, p)])[0]
+            name = (f'rpe-train --seeds 0-{S - 1} ({args.buffer}, {p}): {len(groups)} '
+                    f'process(es) of {"/".join(str(len(g)) for g in groups)} seeds')
+            rs = ls.run_workers([_worker_cmd(args, 'ours', '1', g[0], p, seeds=len(g))
+                                 for g in groups])
+            rate = sum(r['steps_per_s'] for r in rs)
+            per_cpu = S * args.measure / sum(r['cpu_s'] for r in rs)
+            runs.setdefault(name, []).append((rate, per_cpu))
+            threads_of[name] = '1 (1 each)'
+            name = f'rpe-train --seeds 0-{S - 1} --threads N ({args.buffer}, {p}): 1 process'
+            r = ls.run_workers([_worker_cmd(args, 'ours', one_process_threads, 0, p)])[0]
             runs.setdefault(name, []).append((r['steps_per_s'], r['steps_per_cpu_s']))
-            threads_of[name] = f"{args.threads} ({r['threads']})"
+            threads_of[name] = f"{one_process_threads} ({r['threads']})"
         for t in args.sb3_threads:
             name = f'SB3 TD3, {S} processes'
             name += '' if t == 'default' else f', {t} thread(s) each'

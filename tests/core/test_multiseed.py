@@ -201,3 +201,27 @@ def test_batched_seed_checkpoint_resumes_alone_and_cli(tmp_path, capsys):
     for bad in (['--seeds', '3-1'], ['--seeds', '0-1', '--seed', '2']):
         with pytest.raises(SystemExit):
             main(common + bad + ['--out', str(tmp_path / 'bad2')])
+
+
+def test_seeds_without_threads_run_one_process_per_core(tmp_path, capsys, monkeypatch):
+    """`rpe-train --seeds 0-2` on 2 cores: two processes (seeds 0 1 | 2), one thread each,
+    the usual OUT/seed_<k>/ layout; each seed's meta.seed_batch names its process's seeds."""
+    import yaml
+    from rpe_core.training import cli
+
+    monkeypatch.setattr(cli, 'available_cores', lambda: 2)
+    out = tmp_path / 'split'
+    common = ['--algo', 'td3', '--buffer', 'uniform', '--env', 'Pendulum-v1', '--steps', '300',
+              '--start-steps', '200', '--eval-every', '300', '--eval-episodes', '1',
+              '--set', 'agent.batch_size=32', '--set', 'agent.hidden=[32,32]',
+              '--set', 'buffer_size=1000', '--no-progress']
+    assert main(common + ['--seeds', '0-2', '--out', str(out)]) == 0
+    assert 'one process per core, seeds 0 1 | 2, 1 thread each' in capsys.readouterr().err
+    for seed, batch in ((0, [0, 1]), (1, [0, 1]), (2, [2])):
+        meta = yaml.safe_load((seed_dir(out, seed) / 'config.yaml').read_text())['meta']
+        assert meta['seed_batch'] == batch and meta['torch_threads'] == 1, meta
+        assert [st for st, _ in _curve(seed_dir(out, seed))] == [0, 300]
+    # refused up front, once, before any process starts
+    assert main(common + ['--seeds', '0-1', '--buffer', 'la3p', '--out', str(tmp_path / 'b')]) == 2
+    assert capsys.readouterr().err.count('la3p') == 1 and not (tmp_path / 'b').exists()
+    assert main(common + ['--seeds', '0-1', '--out', str(out)]) == 2         # exists

@@ -23,6 +23,8 @@ different episode ends).
 """
 from __future__ import annotations
 
+import signal
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -35,6 +37,61 @@ from .seeds import seed_batchable, seed_dir
 from .training.loop import LOG_EVERY, Trainer
 
 
+def check_seed_batch(config: TrainConfig, seeds, out: Path) -> None:
+    """Refuse a seed batch that cannot train (ValueError) or whose run directories hold
+    runs already (FileExistsError)."""
+    if not seed_batchable(config.algo, config.buffer):
+        raise ValueError(f'--seeds trains TD3 with {", ".join(SEED_BATCHED_BUFFERS)}; got '
+                         f'{config.algo}/{config.buffer} (run its seeds one by one)')
+    for s in seeds:
+        d = seed_dir(out, s)
+        if (d / RunDir.EVAL).exists() or (d / 'checkpoints').exists():
+            raise FileExistsError(f'{d} already holds a run; choose another --out (or '
+                                  f'continue that seed alone with --resume {d})')
+
+
+def seed_groups(seeds: list, n: int) -> list[list]:
+    """``seeds`` in ``n`` contiguous groups whose sizes differ by at most one."""
+    k, extra = divmod(len(seeds), n)
+    groups, i = [], 0
+    for g in range(n):
+        size = k + (1 if g < extra else 0)
+        groups.append(seeds[i:i + size])
+        i += size
+    return groups
+
+
+def main_seed_processes(argv: list[str], config: TrainConfig, seeds, out: Path,
+                        processes: int) -> int:
+    """``rpe-train --seeds`` on several cores: one process per core, each training its group
+    of seeds batched on one torch thread (``training.rng.default_threads`` says why). The
+    processes write the same ``OUT/seed_<k>/`` directories; each seed's ``meta.seed_batch``
+    names its group."""
+    try:
+        check_seed_batch(config, seeds, out)
+    except (FileExistsError, ValueError) as exc:
+        print(f'rpe-train: {exc}', file=sys.stderr)
+        return 2
+    groups = seed_groups(list(seeds), processes)
+    print(f'rpe-train: {len(seeds)} seeds on {processes} cores: one process per core, '
+          f'seeds {" | ".join(" ".join(map(str, g)) for g in groups)}, 1 thread each; '
+          f'progress in each OUT/seed_<k>/train.csv', file=sys.stderr)
+    # Later flags win: each child gets its group, one thread, no progress bar.
+    procs = [subprocess.Popen([sys.executable, '-m', 'rpe_core.trainer', *argv, '--seeds',
+                               *map(str, g), '--threads', '1', '--no-progress'])
+             for g in groups]
+    try:
+        codes = [p.wait() for p in procs]
+    except KeyboardInterrupt:          # the terminal's Ctrl-C reached the children too
+        for p in procs:
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        for p in procs:
+            p.wait()
+        return 130
+    return next((c for c in codes if c != 0), 0)
+
+
 class MultiSeedTrainer:
     """S ``Trainer``s (one per seed) stepped in lockstep around one ``SeedBatchedTD3``."""
 
@@ -45,15 +102,8 @@ class MultiSeedTrainer:
 
         config.validate()
         self.seeds = list(seeds)
-        if not seed_batchable(config.algo, config.buffer):
-            raise ValueError(f'--seeds trains TD3 with {", ".join(SEED_BATCHED_BUFFERS)}; got '
-                             f'{config.algo}/{config.buffer} (run its seeds one by one)')
         self.out = Path(out_dir)
-        for s in self.seeds:                  # refuse before anything is created
-            d = seed_dir(self.out, s)
-            if (d / RunDir.EVAL).exists() or (d / 'checkpoints').exists():
-                raise FileExistsError(f'{d} already holds a run; choose another --out (or '
-                                      f'continue that seed alone with --resume {d})')
+        check_seed_batch(config, self.seeds, self.out)   # before anything is created
         self.trainers: list[Trainer] = []
         try:
             for s in self.seeds:

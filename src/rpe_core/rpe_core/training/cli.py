@@ -19,6 +19,7 @@ from ..config import (ConfigField, TrainConfig, config_fields, config_from_run_d
 from ..envs import make_env
 from ..run_dir import RunDir
 from .loop import RESUMABLE_OVERRIDES, train
+from .rng import available_cores
 
 
 def _parse_value(text: str):
@@ -94,12 +95,13 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument('--config', metavar='FILE', help='YAML TrainConfig (flags override it)')
     ap.add_argument('--set', action='append', default=[], metavar='KEY=VALUE',
                     help='override any config key, e.g. agent.batch_size=64, replay.alpha=0.6')
-    ap.add_argument('--seeds', nargs='+', metavar='SEED', help='train several seeds in one '
-                    'process with batched networks (TD3; not la3p), e.g. 0-3 or 0 1 2 3; '
+    ap.add_argument('--seeds', nargs='+', metavar='SEED', help='train several seeds with '
+                    'batched networks (TD3; not la3p), e.g. 0-3 or 0 1 2 3; without --threads, '
+                    'on CPU, one process per core, each batching its share of the seeds; '
                     'each seed writes OUT/seed_<k>/ with the single-seed layout')
     ap.add_argument('--threads', type=int, default=None,
                     help='torch CPU threads, fixed for determinism (results are reproducible per '
-                         'seed, threads and device); default: the cores this process may use')
+                         'seed, threads and device); default: 1, or OMP_NUM_THREADS')
     ap.add_argument('--no-progress', action='store_true', help='no progress bar')
     add_config_flags(ap)
     return ap
@@ -162,7 +164,11 @@ def main(argv=None) -> int:
         print(f'rpe-train: {exc}', file=sys.stderr)
         return 2
     if seeds is not None:
-        from ..multiseed import main_seeds
+        from ..multiseed import main_seed_processes, main_seeds
+        processes = min(len(seeds), available_cores())
+        if args.threads is None and config.agent.device == 'cpu' and processes > 1:
+            return main_seed_processes(sys.argv[1:] if argv is None else list(argv), config,
+                                       seeds, out, processes)
         return main_seeds(config, seeds, out, progress=not args.no_progress,
                           threads=args.threads)
     try:

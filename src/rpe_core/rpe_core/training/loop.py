@@ -33,8 +33,8 @@ Interrupting (Ctrl-C or a kill) writes nothing: ``--resume`` continues from the 
 checkpoint and the rows logged after it are dropped and recomputed.
 
 Determinism: same seed + config + thread count + device on one machine -> the same eval.csv.
-Torch runs with a fixed thread count (``--threads``; default: the cores this process may use,
-as torch and SB3 do; recorded as ``meta.torch_threads`` in config.yaml) and
+Torch runs with a fixed thread count (``--threads``; default 1, see
+``rng.default_threads``; recorded as ``meta.torch_threads`` in config.yaml) and
 ``torch.use_deterministic_algorithms(True, warn_only=True)``; on CUDA,
 ``CUBLAS_WORKSPACE_CONFIG`` is set when unset.
 """

@@ -8,16 +8,26 @@ import numpy as np
 import torch
 
 
-def default_threads() -> int:
-    """Torch's own default: ``OMP_NUM_THREADS`` when set, else the cores this process may
-    run on. Independent of any earlier ``torch.set_num_threads`` in the process."""
-    env = os.environ.get('OMP_NUM_THREADS', '').strip()
-    if env.isdigit() and int(env) > 0:
-        return int(env)
+def available_cores() -> int:
+    """The cores this process may run on (its affinity mask)."""
     try:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:            # not on Linux
         return max(1, os.cpu_count() or 1)
+
+
+def default_threads() -> int:
+    """torch threads of a run: ``OMP_NUM_THREADS`` when set, else 1.
+
+    One thread per process, because a second one mostly waits (HalfCheetah-v5 TD3 update,
+    2 cores): 168 updates/s on 1 thread; on 2 threads 215-232 with OpenMP's spinning
+    waits but 5.8 while two other processes use the cores, and 101-112 with passive
+    waits (144 under that load). One thread is never far from the best and never
+    collapses; ``rpe-train --seeds`` uses the other cores with one process per core."""
+    env = os.environ.get('OMP_NUM_THREADS', '').strip()
+    if env.isdigit() and int(env) > 0:
+        return int(env)
+    return 1
 
 
 def setup_determinism(threads: int | None = None) -> None:
