@@ -47,18 +47,19 @@ for (env, buf, mode), rs in sorted(groups.items()):
         print(f"| {env} | {name} | {r['seed']} | {final} | {r['returns'].mean():.0f} |")
 
 print()
-print('Welch t-tests, RPE-PER vs uniform (in-process), per env:')
+print('Welch t-tests against uniform (in-process), per env and buffer:')
 for env in sorted({k[0] for k in groups}):
-    a = groups.get((env, 'rpe', 'in-process'), [])
     b = groups.get((env, 'uniform', 'in-process'), [])
-    for what, f in (('final (90k-100k)', lambda r: r['returns'][r['steps'] >= 90000].mean()),
-                    ('AUC (0-100k)', lambda r: r['returns'].mean())):
-        va = [f(r) for r in a if (r['steps'] >= 90000).sum() == 3]
-        vb = [f(r) for r in b if (r['steps'] >= 90000).sum() == 3]
-        if len(va) >= 2 and len(vb) >= 2:
-            t = stats.ttest_ind(va, vb, equal_var=False)
-            print(f'- {env} {what}: RPE-PER {np.mean(va):.0f} vs uniform {np.mean(vb):.0f}, '
-                  f't = {t.statistic:.2f}, p = {t.pvalue:.3f} (n = {len(va)}, {len(vb)})')
+    for buf in sorted({k[1] for k in groups if k[0] == env and k[1] != 'uniform'}):
+        a = groups.get((env, buf, 'in-process'), [])
+        for what, f in (('final (90k-100k)', lambda r: r['returns'][r['steps'] >= 90000].mean()),
+                        ('AUC (0-100k)', lambda r: r['returns'].mean())):
+            va = [f(r) for r in a if (r['steps'] >= 90000).sum() == 3]
+            vb = [f(r) for r in b if (r['steps'] >= 90000).sum() == 3]
+            if len(va) >= 2 and len(vb) >= 2:
+                t = stats.ttest_ind(va, vb, equal_var=False)
+                print(f'- {env} {what}: {buf} {np.mean(va):.0f} vs uniform {np.mean(vb):.0f}, '
+                      f't = {t.statistic:.2f}, p = {t.pvalue:.3f} (n = {len(va)}, {len(vb)})')
 
 print()
 print('RPE-PER diagnostics (train.csv rows, mean over seeds):')
