@@ -15,6 +15,10 @@ from __future__ import annotations
 
 import csv
 import math
+import os
+import signal
+import subprocess
+import time
 
 import numpy as np
 import pytest
@@ -225,3 +229,36 @@ def test_seeds_without_threads_run_one_process_per_core(tmp_path, capsys, monkey
     assert main(common + ['--seeds', '0-1', '--buffer', 'la3p', '--out', str(tmp_path / 'b')]) == 2
     assert capsys.readouterr().err.count('la3p') == 1 and not (tmp_path / 'b').exists()
     assert main(common + ['--seeds', '0-1', '--out', str(out)]) == 2         # exists
+
+
+@pytest.mark.parametrize('sig', [signal.SIGTERM, signal.SIGKILL])
+def test_the_seed_processes_stop_with_rpe_train(tmp_path, sig):
+    """SIGTERM to `rpe-train --seeds` reaches its per-core processes; after a SIGKILL they
+    get SIGTERM from the kernel (PR_SET_PDEATHSIG): none outlives the command."""
+    if len(os.sched_getaffinity(0)) < 2:
+        pytest.skip('one process per core needs two cores')
+    out = tmp_path / 'stop'
+    proc = subprocess.Popen(['rpe-train', '--algo', 'td3', '--buffer', 'uniform', '--env',
+                             'Pendulum-v1', '--steps', '100000', '--seeds', '0-1',
+                             '--out', str(out), '--no-progress'],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    while not all((seed_dir(out, s) / 'train.csv').exists() for s in (0, 1)):
+        assert time.monotonic() < deadline and proc.poll() is None
+        time.sleep(0.2)
+    children = [int(p) for p in subprocess.run(['pgrep', '-P', str(proc.pid)],
+                                               capture_output=True, text=True).stdout.split()]
+    assert len(children) == 2, children
+    os.kill(proc.pid, sig)
+    proc.wait(60)
+
+    def alive(pid):
+        try:
+            with open(f'/proc/{pid}/stat') as fh:
+                return fh.read().split(')')[-1].split()[0] != 'Z'    # a zombie has ended
+        except FileNotFoundError:
+            return False
+    deadline = time.monotonic() + 60
+    while any(alive(p) for p in children):
+        assert time.monotonic() < deadline, [p for p in children if alive(p)]
+        time.sleep(0.2)

@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .children import die_with_parent
 from .config import SEED_BATCHED_BUFFERS, TrainConfig
 from .run_dir import RunDir
 from .seeds import seed_batchable, seed_dir
@@ -78,17 +79,24 @@ def main_seed_processes(argv: list[str], config: TrainConfig, seeds, out: Path,
           f'progress in each OUT/seed_<k>/train.csv', file=sys.stderr)
     # Later flags win: each child gets its group, one thread, no progress bar.
     procs = [subprocess.Popen([sys.executable, '-m', 'rpe_core.trainer', *argv, '--seeds',
-                               *map(str, g), '--threads', '1', '--no-progress'])
+                               *map(str, g), '--threads', '1', '--no-progress'],
+                              preexec_fn=die_with_parent)
              for g in groups]
+
+    def forward(signum, frame):
+        for p in procs:
+            if p.poll() is None:
+                p.send_signal(signum)
+    previous = signal.signal(signal.SIGTERM, forward)
     try:
         codes = [p.wait() for p in procs]
     except KeyboardInterrupt:          # the terminal's Ctrl-C reached the children too
-        for p in procs:
-            if p.poll() is None:
-                p.send_signal(signal.SIGINT)
+        forward(signal.SIGINT, None)
         for p in procs:
             p.wait()
         return 130
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     return next((c for c in codes if c != 0), 0)
 
 

@@ -43,6 +43,7 @@ import rclpy
 import yaml
 from ament_index_python.packages import PackageNotFoundError, get_package_prefix
 from rclpy.executors import SingleThreadedExecutor
+from rpe_core.children import die_with_parent
 from rpe_core.envs import EVAL_SEED_OFFSET, get_env_spec
 from rpe_core.run_dir import RunDir, is_stack_run, read_config
 from rpe_core.trainer import build_parser, config_from_args, default_threads
@@ -64,16 +65,6 @@ def saved_inserts(out: Path) -> int | None:
         return None
     with np.load(path, allow_pickle=False) as f:
         return int(f['storage/inserts'])
-
-
-def _die_with_parent() -> None:
-    """In a child: get SIGTERM when the launcher dies, even by SIGKILL (Linux), so no
-    node outlives the command that started it."""
-    try:
-        import ctypes
-        ctypes.CDLL('libc.so.6', use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-    except OSError:
-        pass
 
 
 _STOP_REQUESTED = threading.Event()
@@ -182,7 +173,7 @@ class Stack:
         # Own session: Ctrl-C reaches the launcher only, which then stops children in order.
         proc = subprocess.Popen(self.commands[name](), stdout=log, stderr=subprocess.STDOUT,
                                 stdin=subprocess.DEVNULL, start_new_session=True,
-                                preexec_fn=_die_with_parent,
+                                preexec_fn=die_with_parent,
                                 env={**os.environ, 'PYTHONUNBUFFERED': '1'})
         self.children[name] = proc
 
