@@ -12,10 +12,14 @@ nice -n 10 scripts/with-env rpe-sweep $COMMON --envs HalfCheetah-v4 Hopper-v4 \
 nice -n 10 scripts/with-env rpe-sweep $COMMON --stack --envs HalfCheetah-v4 \
   --buffers rpe --seeds 0-2 --steps 50000 --threads 1 --out /work/study/stack
 
-# Not run here (no time left on this machine; the same command adds them to the grid):
-#   rpe-sweep $COMMON --envs HalfCheetah-v4 Hopper-v4 --buffers per lap --seeds 0-2 \
-#     --steps 100000 --out /work/study/grid
+# 3. PER and LAP on both tasks, seeds 0-2, added to the same grid
+nice -n 10 scripts/with-env rpe-sweep $COMMON --envs HalfCheetah-v4 Hopper-v4 \
+  --buffers per lap --seeds 0-2 --steps 100000 --out /work/study/grid
+
+# Not run here (no time left on this machine; the same commands add them):
 #   rpe-sweep $COMMON --stack ... --steps 100000 --out /work/study/stack   (continues 2.)
+#   rpe-sweep $COMMON --envs HalfCheetah-v4 Hopper-v4 --buffers signed_rpe --seeds 0-2 \
+#     --steps 100000 --out /work/study/grid
 
 # The tables and curves in this folder:
 scripts/with-env rpe-report /work/study/grid --last 3 --out docs/results
