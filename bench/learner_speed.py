@@ -9,9 +9,9 @@ also predicts reward and next state, i.e. more work than SB3's plain critic) and
 ``--sac``, SAC + RPE-PER vs SB3 SAC.
 
 Thread settings (``--threads``, several allowed): ``default`` = each library out of the
-box (rpe-train: one torch thread per core this process may use, idle OpenMP threads
-sleeping (rpe_core sets ``OMP_WAIT_POLICY=PASSIVE``); SB3: torch's default, the same
-thread count, OpenMP's default spinning), or a number = that many torch threads for both.
+box (rpe-train: one torch thread (``default_threads``), idle OpenMP threads sleeping
+(rpe_core sets ``OMP_WAIT_POLICY=PASSIVE``); SB3: torch's default, one thread per core,
+OpenMP's default spinning), or a number = that many torch threads for both.
 ``--sb3-passive`` adds SB3 rows with ``OMP_WAIT_POLICY=PASSIVE`` too (equal settings).
 ``--precision`` adds rows for rpe-train at other ``agent.precision`` values (SB3 stays
 fp32). Every run is its own process (so each library gets its own OpenMP settings), one
