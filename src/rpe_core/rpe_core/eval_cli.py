@@ -37,6 +37,7 @@ import numpy as np
 
 from .checkpoint import latest_checkpoint
 from .envs import EVAL_SEED_OFFSET, DEFAULT_EVAL_EPISODES
+from .run_dir import STACK_MODE
 
 RENDER_BACKEND = 'egl'      # MUJOCO_GL when unset: headless, no display needed
 RENDER_SIZE = 480
@@ -117,7 +118,7 @@ def load_policy(path, device: str = 'cpu') -> LoadedPolicy:
     agent_state = _torch_load(ckpt / 'agent.pt')
     config_dict = state.get('config')
     run_dir = ckpt.parent.parent
-    layout = {'ros2-stack': 'stack', 'offline': 'offline'}.get(state.get('mode'), 'rpe-train')
+    layout = {STACK_MODE: 'stack', 'offline': 'offline'}.get(state.get('mode'), 'rpe-train')
     if config_dict is None:
         config_dict = _run_dir_config(run_dir)
     if config_dict is None:

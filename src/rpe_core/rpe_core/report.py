@@ -101,7 +101,6 @@ def load_run(path: Path) -> dict:
             'returns': returns, 'mode': STACK if is_stack_run(cfg) else IN_PROCESS}
 
 
-
 def label(buffer: str, mode: str) -> str:
     """A group's column name: the buffer, marked when the runs came from the ROS stack."""
     return buffer if mode == IN_PROCESS else f'{buffer} ({mode})'

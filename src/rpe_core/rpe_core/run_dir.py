@@ -346,10 +346,13 @@ def read_evaluations(path) -> dict:
     return out
 
 
+STACK_MODE = 'ros2-stack'   # ``mode`` of a stack run's config meta, checkpoints and summary
+
+
 def is_stack_run(cfg: dict) -> bool:
     """Whether a run's config.yaml was written by ``train`` (the ROS stack): ``meta.mode``."""
     meta = cfg.get('meta') or {}
-    return isinstance(meta, dict) and meta.get('mode') == 'ros2-stack'
+    return isinstance(meta, dict) and meta.get('mode') == STACK_MODE
 
 
 def read_config(path) -> dict:

@@ -45,6 +45,7 @@ from rpe_core.config import TrainConfig, load_config
 from rpe_core.envs import get_env_spec
 from rpe_core.replay.api import ROLE_SCORE, SampledBatch, TransitionBatch
 from rpe_core.replay.strategies import make_strategy
+from rpe_core.run_dir import STACK_MODE
 from rpe_interfaces.msg import PolicyParameters, PriorityUpdate, ReplayStats, TrainingStats
 from rpe_interfaces.srv import SampleBatch
 from rpe_graph import graph, params
@@ -137,7 +138,7 @@ class LearnerNode(Node):
         the replay node's (OUT/checkpoints/replay.npz), so step_<N>/ holds no buffer.npz."""
         if self.out is None:
             return
-        state = {'mode': 'ros2-stack', 'config': self.config.to_dict(),
+        state = {'mode': STACK_MODE, 'config': self.config.to_dict(),
                  'updates': int(self.agent.updates), 'policy_version': self.policy_version}
         save_checkpoint(self.out, self.last_generation, self.agent.state_dict(), None, state,
                         keep=KEEP_CHECKPOINTS)

@@ -45,7 +45,7 @@ from ament_index_python.packages import PackageNotFoundError, get_package_prefix
 from rclpy.executors import SingleThreadedExecutor
 from rpe_core.children import die_with_parent
 from rpe_core.envs import EVAL_SEED_OFFSET, get_env_spec
-from rpe_core.run_dir import RunDir, is_stack_run, read_config
+from rpe_core.run_dir import STACK_MODE, RunDir, is_stack_run, read_config
 from rpe_core.trainer import build_parser, config_from_args, default_threads
 from rpe_graph import graph, params
 
@@ -365,7 +365,7 @@ def run_stack(args, config, out: Path, resume: bool) -> int:
     check_namespace_free(namespace)
     run = RunDir(out, resume_step=resume_steps)
     resolved = config.to_dict()
-    resolved['meta'] = {'mode': 'ros2-stack', 'env_spec': spec.to_dict(),
+    resolved['meta'] = {'mode': STACK_MODE, 'env_spec': spec.to_dict(),
                         'eval_seed': config.seed + EVAL_SEED_OFFSET,
                         'stack': {k: getattr(args, k) for k in (
                             'sims', 'requests_in_flight', 'policy_period',
@@ -459,7 +459,7 @@ def run_stack(args, config, out: Path, resume: bool) -> int:
                 and monitor.inserts % LOG_EVERY:
             log_train_row(run, monitor, monitor.inserts, t0, resume_steps or 0)
         r = monitor.replay
-        summary = {'mode': 'ros2-stack', 'steps': monitor.inserts,
+        summary = {'mode': STACK_MODE, 'steps': monitor.inserts,
                    'updates': monitor.learner.updates if monitor.learner else 0,
                    'evaluations': len(monitor.evaluations),
                    'final_return_mean': monitor.last_eval[1] if monitor.last_eval else None,

@@ -56,7 +56,7 @@ from ..config import TrainConfig
 from ..envs import (EVAL_SEED_OFFSET, env_spec, evaluate_with_lengths, get_env_rng_state,
                     make_env, set_env_rng_state)
 from ..replay.strategies import option_sources
-from ..run_dir import RunDir
+from ..run_dir import STACK_MODE, RunDir
 from .factory import make_components
 from .rng import generator_state, python_rng_state, set_python_rng_state, setup_determinism
 from .stats import StatsWindow
@@ -86,7 +86,7 @@ class Trainer:
                 ckpt = load_checkpoint(self.out)
             except FileNotFoundError:
                 warnings.warn(f'--resume: no checkpoint in {self.out}; starting from step 0')
-            if ckpt is not None and ckpt.state.get('mode') == 'ros2-stack':
+            if ckpt is not None and ckpt.state.get('mode') == STACK_MODE:
                 raise ValueError(f'{self.out} is a ROS stack run (its buffer is the replay '
                                  f'node\'s checkpoints/replay.npz); continue it with ros2 run '
                                  f'rpe_learner_node train --resume {self.out}')
