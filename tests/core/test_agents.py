@@ -447,8 +447,27 @@ def test_score_on_insert_uses_the_reward_head_rpe():
     pri = agent.score(data)
     with _torch.no_grad():
         _, r_hat, _ = agent.critic(_torch.as_tensor(data.obs), _torch.as_tensor(data.action))
-    rpe = np.abs(r_hat.numpy() - data.reward).mean(0)
+    rpe = np.abs(r_hat.numpy() - data.reward).max(0)
     np.testing.assert_allclose(pri, (rpe + strategy.eps) ** strategy.alpha, rtol=1e-5)
     plain = TD3Agent(3, 2, make_strategy('per', 10), AgentConfig(hidden=(16, 16)), seed=0)
     with pytest.raises(ValueError, match='reward head'):
         plain.score(data)
+
+
+def test_emcn_uniform_trains_the_model_heads_and_samples_uniformly():
+    """The ablation: the EMCN loss (reward and state heads, calibrated xi) with uniform
+    draws and unit weights, and no priorities sent back."""
+    from rpe_core.replay.buffer import ReplayBuffer
+    buf = ReplayBuffer(64, 3, 2, 'emcn_uniform')
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        buf.add(rng.normal(size=3), rng.uniform(-1, 1, 2), float(rng.normal()),
+                rng.normal(size=3), False, False)
+    agent = TD3Agent(3, 2, buf.strategy, AgentConfig(hidden=(16, 16)), seed=0)
+    assert agent.model_heads and not agent.xi_calibrated      # calibrate is the default
+    batch = buf.sample(16, rng)
+    np.testing.assert_array_equal(batch.weights, 1.0)
+    res = agent.update(batch)
+    assert res.priorities is None
+    assert np.isfinite(res.stats['reward_loss']) and np.isfinite(res.stats['state_loss'])
+    assert agent.xi_calibrated and agent.xi[1] != 1.0      # calibrated after update 1

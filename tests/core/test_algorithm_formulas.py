@@ -301,11 +301,22 @@ def test_maper_agent_hands_its_xi_to_the_priority():
 def test_rpe_priority_norm_abs_and_squared():
     rerr = np.array([[0.5, -2.0], [1.5, 0.0]])
     errors = CriticErrors(td=np.zeros((2, 2)), reward_err=rerr)
+    # twin_reduce 'max' (default, the reference code's torch.max over the critics)
     np.testing.assert_allclose(make_strategy('rpe', 2).compute_priorities(errors),
-                               (np.array([1.0, 1.0]) + 1e-6) ** 0.7, rtol=1e-6)
+                               (np.array([1.5, 2.0]) + 1e-6) ** 0.7, rtol=1e-6)
     np.testing.assert_allclose(
         make_strategy('rpe', 2, priority_norm='squared').compute_priorities(errors),
-        (np.array([(0.25 + 2.25) / 2, 2.0]) + 1e-6) ** 0.7, rtol=1e-6)
+        (np.array([2.25, 4.0]) + 1e-6) ** 0.7, rtol=1e-6)
+    # twin_reduce 'mean': the twins averaged
+    np.testing.assert_allclose(
+        make_strategy('rpe', 2, twin_reduce='mean').compute_priorities(errors),
+        (np.array([1.0, 1.0]) + 1e-6) ** 0.7, rtol=1e-6)
+    np.testing.assert_allclose(
+        make_strategy('rpe', 2, priority_norm='squared', twin_reduce='mean')
+        .compute_priorities(errors), (np.array([(0.25 + 2.25) / 2, 2.0]) + 1e-6) ** 0.7,
+        rtol=1e-6)
+    with pytest.raises(ValueError, match='twin_reduce'):
+        make_strategy('rpe', 2, twin_reduce='min')
     with pytest.raises(ValueError, match='priority_norm'):
         make_strategy('rpe', 2, priority_norm='huber')
 
@@ -368,13 +379,13 @@ def test_signed_rpe_agent_trains_the_actor_on_the_actor_rows():
 # ---------------------------------------------------------------- entropy RPE
 def test_entropy_rpe_formula_by_hand():
     s = EntropyRPEStrategy(4)
-    rerr = np.array([[0.5, 1.0, 2.0, 0.1], [1.5, 1.0, 0.0, 0.1]])           # RPE 1, 1, 1, .1
+    rerr = np.array([[0.5, 1.0, 2.0, 0.1], [1.0, 1.0, 0.0, 0.1]])           # RPE 1, 1, 2, .1
     log_prob = np.array([-4.0, 2.0, 10.0, np.nan])                          # |A| = 2
     p = s.compute_priorities(CriticErrors(td=np.zeros((2, 4)), reward_err=rerr,
                                           log_prob=log_prob, act_dim=2))
     # h = -log_prob / 2 = 2, -1, -5 (clipped to -2), NaN (factor 1)
     h = np.array([2.0, -1.0, -2.0, 0.0])
-    rpe = np.array([1.0, 1.0, 1.0, 0.1])
+    rpe = np.array([1.0, 1.0, 2.0, 0.1])       # the larger of the twins' |R_k - r|
     np.testing.assert_allclose(p, ((rpe + 1e-6) * np.exp(0.5 * h)) ** 0.7, rtol=1e-6)
     # no log-prob: RPE-PER's priority
     plain = s.compute_priorities(CriticErrors(td=np.zeros((2, 4)), reward_err=rerr))
@@ -396,7 +407,7 @@ def test_entropy_rpe_agent_passes_the_stored_log_prob():
     e = strategy.errors[0]
     np.testing.assert_array_equal(e.log_prob, log_prob)
     assert e.act_dim == ACT
-    rpe = np.abs(e.reward_err.astype(np.float64)).mean(0)
+    rpe = np.abs(e.reward_err.astype(np.float64)).max(0)
     h = np.clip(-log_prob / ACT, -2, 2)
     np.testing.assert_allclose(res.priorities, ((rpe + 1e-6) * np.exp(0.5 * h)) ** 0.7,
                                rtol=1e-5)

@@ -28,10 +28,13 @@ def effective(cfg: TrainConfig) -> dict:
 # ---------------------------------------------------------------- presets
 def test_paper_preset_is_the_default():
     rpe = effective(TrainConfig(algo='sac', buffer='rpe'))
-    assert rpe == {'xi_mode': 'fixed', 'alpha_init': 1.0, 'alpha_lr': 3e-4,
+    # where the paper is silent, the reference code's values: xi calibrated, SAC's
+    # temperature 0.01 with lr 1e-3, the max over the twin critics' RPE
+    assert rpe == {'xi_mode': 'calibrate', 'alpha_init': 0.01, 'alpha_lr': 1e-3,
                    'priority_form': 'paper', 'beta_schedule': 'constant',
                    'score_on_insert': True, 'beta0': 0.4}
     assert make_strategy('rpe', 4).priority_norm == 'abs'
+    assert make_strategy('rpe', 4).twin_reduce == 'max'
     maper = make_strategy('maper', 4)
     assert (maper.beta0, maper.beta_schedule) == (0.4, 'constant')
     assert TrainConfig().preset == 'paper' and TrainConfig().replay == {}
@@ -195,3 +198,25 @@ def test_rpe_train_stores_the_sac_policy_log_prob(tmp_path, monkeypatch):
     assert len(taken) == 30
     np.testing.assert_allclose(data.log_prob[50:], [lp for _, lp in taken], rtol=1e-6)
     np.testing.assert_allclose(data.action[50:], np.stack([a for a, _ in taken]), rtol=1e-6)
+
+
+# ---------------------------------------------------------------- PER's beta over the run
+def test_per_beta_anneals_to_one_over_the_runs_updates():
+    cfg = TrainConfig(buffer='per', steps=110_000, start_steps=10_000, updates_per_step=2)
+    assert cfg.run_updates == 200_000
+    assert cfg.strategy_options()['beta_anneal_samples'] == 200_000
+    s = make_strategy('per', 4, **cfg.strategy_options())
+    s.on_insert(np.arange(4))
+    rng = np.random.default_rng(0)
+    s.sample_calls = 100_000 - 1
+    s.sample(4, 2, 0, rng)
+    assert s.beta == pytest.approx(0.4 + 0.5 * 0.6)          # half way: 0.7
+    s.sample_calls = 200_000
+    assert s.beta == 1.0
+    assert cfg.sources()['replay.beta_anneal_samples'] == {
+        'value': 200_000, 'source': "[PER] annealed to 1 over the run's updates "
+                                    '((steps - start_steps) x updates_per_step)'}
+    # an explicit value is kept, and named as set
+    mine = TrainConfig(buffer='per', replay={'beta_anneal_samples': 5})
+    assert mine.strategy_options()['beta_anneal_samples'] == 5
+    assert mine.sources()['replay.beta_anneal_samples']['source'] == '[set] in this configuration'

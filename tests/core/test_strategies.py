@@ -27,13 +27,15 @@ def filled(name, n=20, **options):
 # ---------------------------------------------------------------------- factory, flags
 def test_factory_names_and_flags():
     assert STRATEGY_NAMES == ('uniform', 'per', 'lap', 'la3p', 'maper', 'rpe', 'signed_rpe',
-                              'entropy_rpe')
+                              'entropy_rpe', 'emcn_uniform')
     flags = {n: (make_strategy(n, 8).uses_model_heads,
                  make_strategy(n, 8).q_target_uses_predicted_reward) for n in STRATEGY_NAMES}
     assert flags == {'uniform': (False, False), 'per': (False, False), 'lap': (False, False),
                      'la3p': (False, False), 'maper': (True, True), 'rpe': (True, False),
-                     'signed_rpe': (True, False), 'entropy_rpe': (True, False)}
+                     'signed_rpe': (True, False), 'entropy_rpe': (True, False),
+                     'emcn_uniform': (True, False)}
     assert not make_strategy('uniform', 8).prioritised
+    assert not make_strategy('emcn_uniform', 8).prioritised
     for n in STRATEGY_NAMES:
         assert make_strategy(n, 8).name == n
     with pytest.raises(ValueError, match='unknown replay strategy'):
@@ -82,8 +84,10 @@ def test_maper_priority_default_and_xi():
 
 
 def test_rpe_priority_paper_and_reference():
-    paper = make_strategy('rpe', 4).compute_priorities(ERRORS)
-    np.testing.assert_allclose(paper, (np.array([0.2, 2.0, 1.0]) + 1e-6) ** 0.7, rtol=1e-6)
+    paper = make_strategy('rpe', 4).compute_priorities(ERRORS)         # max_k |err|
+    np.testing.assert_allclose(paper, (np.array([0.3, 3.0, 2.0]) + 1e-6) ** 0.7, rtol=1e-6)
+    mean = make_strategy('rpe', 4, twin_reduce='mean').compute_priorities(ERRORS)
+    np.testing.assert_allclose(mean, (np.array([0.2, 2.0, 1.0]) + 1e-6) ** 0.7, rtol=1e-6)
     ref = make_strategy('rpe', 4, priority_form='reference').compute_priorities(ERRORS)
     # max_k 0.5 err^2 = [0.045, 4.5, 2.0], floored at 1
     np.testing.assert_allclose(ref, np.array([1.0, 4.5, 2.0]) ** 0.7, rtol=1e-6)

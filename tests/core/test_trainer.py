@@ -137,7 +137,8 @@ def test_resume_after_a_stop_reproduces_the_uninterrupted_run(tmp_path, algo, bu
 
 def test_cli_train_extend_and_errors(tmp_path, capsys):
     out, ref = tmp_path / 'cli', tmp_path / 'ref'
-    common = ['--algo', 'td3', '--buffer', 'per', '--env', 'Pendulum-v1', '--seed', '3',
+    # (LAP: no IS weights, so no beta schedule, which is planned over the run's --steps)
+    common = ['--algo', 'td3', '--buffer', 'lap', '--env', 'Pendulum-v1', '--seed', '3',
               '--start-steps', '300', '--eval-every', '300', '--eval-episodes', '1',
               '--checkpoint-every', '200', '--set', 'agent.batch_size=32',
               '--set', 'buffer_size=2000', '--no-progress']

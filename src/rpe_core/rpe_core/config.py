@@ -11,8 +11,8 @@ Every default carries its source in the comment beside it:
 The rule for defaults: where the paper states a formula or value, the paper's; where it
 is silent, the reference code's; every departure is a named option. ``preset: reference``
 (``rpe-train --preset reference``) switches every reference-code behaviour at once (the
-table ``PRESET_CHOICES``: xi calibration, RPE priority form, beta schedule, insert priority,
-MaPER's beta, SAC's alpha). The preset fills the keys a config leaves open: replay options
+table ``PRESET_CHOICES``: RPE priority form, beta schedule, insert priority, MaPER's
+beta). The preset fills the keys a config leaves open: replay options
 it leaves out, agent fields at their (paper) default; any other value is kept. ``sources()``
 maps every effective choice to its value and source; rpe-train writes it into config.yaml
 next to the values (``from_dict`` ignores that derived ``sources`` key when reading back).
@@ -35,26 +35,22 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 ALGORITHMS = ('td3', 'sac')
-BUFFERS = ('uniform', 'per', 'lap', 'la3p', 'maper', 'rpe', 'signed_rpe', 'entropy_rpe')
+BUFFERS = ('uniform', 'per', 'lap', 'la3p', 'maper', 'rpe', 'signed_rpe', 'entropy_rpe',
+           'emcn_uniform')
 # TD3 buffers that --seeds trains in one batched update: every row feeds both the critic
 # and the actor step (la3p and signed_rpe sample the actor's rows apart).
-SEED_BATCHED_BUFFERS = ('uniform', 'per', 'lap', 'maper', 'rpe')
+SEED_BATCHED_BUFFERS = ('uniform', 'per', 'lap', 'maper', 'rpe', 'emcn_uniform')
 XI_MODES = ('calibrate', 'fixed')
 PRECISIONS = ('fp32', 'bf16')     # agent.precision (precision.py)
 PRESETS = ('paper', 'reference')
 RPE_BUFFERS = ('rpe', 'signed_rpe', 'entropy_rpe')      # RPE-PER and its two variants
-MODEL_HEAD_BUFFERS = ('maper',) + RPE_BUFFERS           # critics with reward/state heads
+MODEL_HEAD_BUFFERS = ('maper', 'emcn_uniform') + RPE_BUFFERS   # critics with reward/state heads
 STOCHASTIC_POLICY_BUFFERS = ('entropy_rpe',)            # need log pi(a|s): SAC only
 
-# Every behaviour in which the reference code departs from the paper:
+# Every behaviour in which the reference code departs from what the paper states:
 # key -> (buffers it applies to (None: all), algorithms (None: both),
 #         (paper value, source), (reference value, source)).
 PRESET_CHOICES = {
-    'agent.xi_mode': (MODEL_HEAD_BUFFERS, None,
-                      ('fixed', '[paper] eq. 12: xi1, xi2, xi3 are fixed hyperparameters '
-                                '(their values, agent.xi, are the reference code\'s initial 1.0)'),
-                      ('calibrate', '[ref] xi2, xi3 set once after the first update to '
-                                    'mean(TD^2)/mean(error) and fixed (rpe_per_td3.py)')),
     'replay.priority_form': (('rpe', 'entropy_rpe'), None,
                              ('paper', '[paper] eq. 13-14: p = (RPE + eps)^alpha'),
                              ('reference', '[ref] p = max(max_k 0.5 (R_k - r)^2, 1)^alpha')),
@@ -70,13 +66,11 @@ PRESET_CHOICES = {
     'replay.beta0': (('maper',), None,
                      (0.4, '[paper] section Experiments: beta 0.4 "as described in" MaPER'),
                      (1.0, '[MaPER] the MaPER authors\' code: beta 1.0')),
-    'agent.alpha_init': (None, ('sac',),
-                         (1.0, '[paper][SAC] SAC as in Haarnoja et al.: log alpha starts at 0'),
-                         (0.01, '[ref] init_temperature 0.01 (rpe_per_sac.py)')),
-    'agent.alpha_lr': (None, ('sac',),
-                       (3e-4, '[paper][SAC] Adam lr 3e-4, the networks\' lr'),
-                       (1e-3, '[ref] log_alpha Adam lr 1e-3 (rpe_per_sac.py)')),
 }
+# Where the paper is silent both presets take the reference code's value (the xi
+# calibration, the max over the twin critics' RPE, SAC's temperature and its lr); the
+# departures are named options (agent.xi_mode fixed, replay.twin_reduce mean, ...), not
+# preset choices.
 
 
 def _check(condition: bool, message: str) -> None:
@@ -113,17 +107,17 @@ class AgentConfig:
     # --- SAC -------------------------------------------------------------------------
     autotune_alpha: bool = True           # [paper][SAC] automatic entropy tuning
     target_entropy: float | None = None   # [paper][SAC] None = -|A| (minus the action dimension)
-    alpha_init: float = 1.0               # [paper][SAC] log_alpha starts at 0 (ref: 0.01)
-    alpha_lr: float = 3e-4                # [paper][SAC] Adam lr of log_alpha (ref: 1e-3)
+    alpha_init: float = 0.01              # [ref] init_temperature 0.01 (paper: silent)
+    alpha_lr: float = 1e-3                # [ref] log_alpha Adam lr 1e-3 (paper: silent)
     log_std_min: float = -20.0            # [paper][SAC] log-std clamped to [-20, 2]
     log_std_max: float = 2.0              # [paper][SAC]
 
     # --- EMCN / MaCN critics with model heads -----------------------------------------
-    # 'fixed' [paper] (eq. 12: fixed hyperparameters): ``xi`` is used as given (the paper
-    # notes a larger xi2 helps). 'calibrate' [ref]: the first update uses ``xi``; right after
-    # it xi2, xi3 are set once to xi1 mean(TD^2)/mean(reward err) and xi1 mean(TD^2)/mean(state
-    # err) and then fixed.
-    xi_mode: str = 'fixed'
+    # 'calibrate' [ref] (the paper names xi1-xi3 but gives no values): the first update
+    # uses ``xi``; right after it xi2, xi3 are set once to xi1 mean(TD^2)/mean(reward err)
+    # and xi1 mean(TD^2)/mean(state err) and then fixed. 'fixed': ``xi`` is used as given
+    # throughout (the paper notes a larger xi2 helps).
+    xi_mode: str = 'calibrate'
     xi: tuple[float, float, float] = (1.0, 1.0, 1.0)  # [ref] initial scales 1.0 (paper: silent)
 
     # --- runtime -----------------------------------------------------------------------
@@ -305,7 +299,7 @@ class TrainConfig:
             default = TrainConfig.__dataclass_fields__[name].default
             out[name] = {'value': v, 'source': _FIELD_SOURCES.get(name, '[choice]')
                          if v == default else '[set] in this configuration'}
-        strategy = make_strategy(self.buffer, 2, **dict(self.replay))
+        strategy = make_strategy(self.buffer, 2, **self.strategy_options())
         for name, (value, src) in option_sources(strategy).items():
             key = f'replay.{name}'
             out[key] = {'value': value, 'source': src if name not in self.replay
@@ -318,6 +312,17 @@ class TrainConfig:
             out[key] = {'value': v, 'source': src + (f' (preset {self.preset})'
                                                      if not src.startswith('[set]') else '')}
         return out
+
+    @property
+    def run_updates(self) -> int:
+        """Gradient updates (sample calls) the whole run makes: (steps - start_steps) x
+        updates_per_step; PER's beta anneals to 1 over them."""
+        return max(1, (self.steps - self.start_steps) * self.updates_per_step)
+
+    def strategy_options(self) -> dict:
+        """``replay`` with the options derived from the run: ``beta_anneal_samples``
+        defaults to the run's updates (PER's beta reaches 1 at the end of training)."""
+        return {'beta_anneal_samples': self.run_updates, **self.replay}
 
     def to_dict(self) -> dict:
         d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
@@ -365,10 +370,12 @@ _FIELD_SOURCES = {
     'agent.target_entropy': '[paper][SAC] null = -|A|',
     'agent.log_std_min': '[paper][SAC] log-std clamped to [-20, 2]',
     'agent.log_std_max': '[paper][SAC] log-std clamped to [-20, 2]',
-    'agent.xi_mode': '[paper] eq. 12: fixed hyperparameters',
+    'agent.xi_mode': '[ref] xi2, xi3 calibrated once after the first update to '
+                     'mean(TD^2)/mean(error), then fixed (rpe_per_td3.py; the paper gives '
+                     'no values)',
     'agent.xi': "[ref] initial scales 1.0 (the paper gives no values)",
-    'agent.alpha_init': '[paper][SAC] log alpha starts at 0',
-    'agent.alpha_lr': '[paper][SAC] Adam lr 3e-4',
+    'agent.alpha_init': '[ref] init_temperature 0.01 (rpe_per_sac.py; the paper is silent)',
+    'agent.alpha_lr': '[ref] log_alpha Adam lr 1e-3 (rpe_per_sac.py; the paper is silent)',
     'agent.device': '[choice] cpu',
     'env': '[choice] gymnasium -v5 (the paper used gym -v4; both are supported)',
     'steps': '[paper] 1M environment steps',

@@ -151,7 +151,7 @@ def _agent(config, agent_state: dict, ckpt: Path):
                             f'{config.algo} on {config.env} ({want!r})')
     if 'actor' not in agent_state:
         raise EvalError(f'{ckpt}: the checkpoint holds no actor weights')
-    strategy = make_strategy(config.buffer, 1, **dict(config.replay))
+    strategy = make_strategy(config.buffer, 1, **config.strategy_options())
     cls = TD3Agent if config.algo == 'td3' else SACAgent
     agent = cls(spec.obs_dim, spec.act_dim, strategy, config.agent, seed=config.seed)
     try:

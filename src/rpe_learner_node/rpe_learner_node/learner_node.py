@@ -88,7 +88,7 @@ class LearnerNode(Node):
         self.spec = spec
         # The learner uses the learning half of the strategy only (priorities, losses);
         # its sampling state lives in the replay node.
-        self.strategy = make_strategy(self.config.buffer, 1, **dict(self.config.replay))
+        self.strategy = make_strategy(self.config.buffer, 1, **self.config.strategy_options())
         agent_cls = TD3Agent if self.config.algo == 'td3' else SACAgent
         self.agent = agent_cls(spec.obs_dim, spec.act_dim, self.strategy, self.config.agent,
                                seed=self.config.seed)

@@ -184,7 +184,7 @@ class Stack:
     def launch(self, resume_steps: int | None) -> None:
         resume = resume_steps is not None
         c, a = self.config, self.args
-        replay_options = yaml.safe_dump(dict(c.replay), default_flow_style=True).strip()
+        replay_options = yaml.safe_dump(c.strategy_options(), default_flow_style=True).strip()
         # Parameters are named as the config keys (rpe_graph.params).
         self.commands['replay'] = lambda: self._node('rpe_replay_node', 'replay', 'replay', {
             'env': c.env, 'buffer': c.buffer, 'replay': replay_options,

@@ -10,7 +10,7 @@ def make_components(config: TrainConfig, obs_dim: int, act_dim: int):
     from ..replay.buffer import ReplayBuffer
     from ..replay.strategies import make_strategy
 
-    strategy = make_strategy(config.buffer, config.buffer_size, **dict(config.replay))
+    strategy = make_strategy(config.buffer, config.buffer_size, **config.strategy_options())
     buffer = ReplayBuffer(config.buffer_size, obs_dim, act_dim, strategy)
     cls = TD3Agent if config.algo == 'td3' else SACAgent
     agent = cls(obs_dim, act_dim, strategy, config.agent, seed=config.seed)

@@ -97,6 +97,15 @@ class UniformStrategy(ReplayStrategy):
         pass
 
 
+class EMCNUniformStrategy(UniformStrategy):
+    """Uniform sampling with RPE-PER's EMCN critic (reward and next-state heads, the
+    eq. 12 loss): the critic's extra heads without the prioritisation, the ablation that
+    separates the two things RPE-PER changes."""
+
+    name = 'emcn_uniform'
+    uses_model_heads = True
+
+
 class _Proportional(ReplayStrategy):
     """Proportional sampling from a sum tree of final priorities, optional IS weights.
 

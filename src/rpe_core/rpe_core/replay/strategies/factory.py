@@ -2,25 +2,28 @@
 from __future__ import annotations
 
 from ..api import ReplayStrategy
-from .base import UniformStrategy
+from .base import EMCNUniformStrategy, UniformStrategy
 from .lap import LA3PStrategy, LAPStrategy
 from .maper import MaPERStrategy
 from .per import PERStrategy
 from .rpe import EntropyRPEStrategy, RPEPERStrategy, SignedRPEStrategy
 
-STRATEGY_NAMES = ('uniform', 'per', 'lap', 'la3p', 'maper', 'rpe', 'signed_rpe', 'entropy_rpe')
+STRATEGY_NAMES = ('uniform', 'per', 'lap', 'la3p', 'maper', 'rpe', 'signed_rpe', 'entropy_rpe',
+                  'emcn_uniform')
 
 _CLASSES = {'uniform': UniformStrategy, 'per': PERStrategy, 'lap': LAPStrategy,
             'la3p': LA3PStrategy, 'maper': MaPERStrategy, 'rpe': RPEPERStrategy,
-            'signed_rpe': SignedRPEStrategy, 'entropy_rpe': EntropyRPEStrategy}
+            'signed_rpe': SignedRPEStrategy, 'entropy_rpe': EntropyRPEStrategy,
+            'emcn_uniform': EMCNUniformStrategy}
 
 
 # Every option any strategy takes. make_strategy passes a strategy only the ones it uses,
 # so one ``replay:`` config block can be shared across strategies; a misspelt name raises.
 _PROPORTIONAL_OPTIONS = ('alpha', 'eps', 'beta0', 'beta_schedule', 'beta_anneal_samples',
                          'beta_increment', 'stratified')
-_RPE_OPTIONS = _PROPORTIONAL_OPTIONS + ('priority_form', 'priority_norm', 'score_on_insert')
-_OPTIONS = {'uniform': (), 'per': _PROPORTIONAL_OPTIONS, 'lap': _PROPORTIONAL_OPTIONS,
+_RPE_OPTIONS = _PROPORTIONAL_OPTIONS + ('priority_form', 'priority_norm', 'twin_reduce',
+                                        'score_on_insert')
+_OPTIONS = {'uniform': (), 'emcn_uniform': (), 'per': _PROPORTIONAL_OPTIONS, 'lap': _PROPORTIONAL_OPTIONS,
             'la3p': _PROPORTIONAL_OPTIONS + ('la3p_structure', 'prioritized_fraction'),
             'maper': _PROPORTIONAL_OPTIONS, 'rpe': _RPE_OPTIONS,
             'signed_rpe': _PROPORTIONAL_OPTIONS + ('priority_norm', 'score_on_insert'),
@@ -53,12 +56,15 @@ _RPE_SOURCES = {
     'beta0': '[paper] beta 0.4', 'beta_schedule': '[paper] beta set to 0.4 (constant)',
     'priority_form': '[paper] eq. 13-14',
     'priority_norm': '[paper] Algorithm 1 and eq. 14 write |R - r| (eq. 13 "MSE": squared)',
+    'twin_reduce': '[ref] the larger of the twin critics\' errors (rpe_per_td3.py: torch.max; '
+                   'the paper writes one reward estimate)',
     'score_on_insert': '[paper] Algorithm 1: scored when stored',
 }
 _OPTION_SOURCES = {
     'per': {'alpha': '[PER] Schaul et al. 2016: alpha 0.6', 'eps': '[PER] p = |td| + eps',
             'beta0': '[PER] beta0 0.4', 'beta_schedule': '[PER] beta annealed linearly to 1',
-            'beta_anneal_samples': '[choice] over 1M sample calls (the paper\'s 1M steps)'},
+            'beta_anneal_samples': "[PER] annealed to 1 over the run's updates "
+                                   '((steps - start_steps) x updates_per_step)'},
     'lap': {'alpha': '[LAP] Fujimoto et al. 2020: alpha 0.4, min priority 1'},
     'la3p': {'alpha': '[LA3P] Saglam et al. 2022: alpha 0.4, min priority 1',
              'la3p_structure': "[LA3P] the authors' update_parameters (two critic steps)",

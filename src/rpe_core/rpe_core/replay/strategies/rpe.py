@@ -13,9 +13,10 @@ class RPEPERStrategy(_Proportional):
 
     ``priority_form='paper'`` (default, eq. 13-14): p = (RPE + eps)^0.7, eps = 1e-6, with
     ``priority_norm='abs'`` (default; Algorithm 1 and eq. 14 write |.|):
-    RPE = mean_k |R_k(s,a) - r|, or ``'squared'`` (eq. 13 names the norm "MSE"):
-    RPE = mean_k (R_k(s,a) - r)^2. The paper writes one reward estimate; with twin EMCN
-    critics we average the two (symmetric, no extra max bias).
+    RPE = max_k |R_k(s,a) - r|, or ``'squared'`` (eq. 13 names the norm "MSE"):
+    RPE = max_k (R_k(s,a) - r)^2. The paper writes one reward estimate; with twin EMCN
+    critics ``twin_reduce='max'`` (default) takes the larger error, as the reference code
+    does (``torch.max`` of the two critics' errors); ``'mean'`` averages the two.
     ``priority_form='reference'`` (authors' code): p = max(max_k 0.5 (R_k - r)^2, 1)^0.7.
     IS weights: beta constant at 0.4 (paper, section Experiments); the reference code's
     schedule is ``beta_schedule='reference'``.
@@ -31,27 +32,32 @@ class RPEPERStrategy(_Proportional):
     uses_model_heads = True
     PRIORITY_FORMS = ('paper', 'reference')
     PRIORITY_NORMS = ('abs', 'squared')
+    TWIN_REDUCTIONS = ('max', 'mean')
 
     def __init__(self, capacity: int, priority_form: str = 'paper', priority_norm: str = 'abs',
-                 score_on_insert: bool = True, **options):
+                 twin_reduce: str = 'max', score_on_insert: bool = True, **options):
         if priority_form not in self.PRIORITY_FORMS:
             raise ValueError(f'priority_form must be one of {self.PRIORITY_FORMS}, '
                              f'got {priority_form!r}')
         if priority_norm not in self.PRIORITY_NORMS:
             raise ValueError(f'priority_norm must be one of {self.PRIORITY_NORMS}, '
                              f'got {priority_norm!r}')
+        if twin_reduce not in self.TWIN_REDUCTIONS:
+            raise ValueError(f'twin_reduce must be one of {self.TWIN_REDUCTIONS}, '
+                             f'got {twin_reduce!r}')
         if not isinstance(score_on_insert, bool):
             raise ValueError(f'score_on_insert must be true or false, got {score_on_insert!r}')
         super().__init__(capacity, **options)
         self.priority_form = priority_form
         self.priority_norm = priority_norm
+        self.twin_reduce = twin_reduce
         self.score_on_insert = score_on_insert
 
     def rpe(self, reward_err: np.ndarray) -> np.ndarray:
-        """(B,) RPE of twin signed reward errors (2, B) under ``priority_norm``."""
-        if self.priority_norm == 'squared':
-            return (reward_err ** 2).mean(axis=0)
-        return np.abs(reward_err).mean(axis=0)
+        """(B,) RPE of twin signed reward errors (2, B) under ``priority_norm`` and
+        ``twin_reduce``."""
+        size = reward_err ** 2 if self.priority_norm == 'squared' else np.abs(reward_err)
+        return size.max(axis=0) if self.twin_reduce == 'max' else size.mean(axis=0)
 
     def compute_priorities(self, errors: CriticErrors) -> np.ndarray:
         reward_err = _twin(errors, 'reward_err')
