@@ -1,0 +1,29 @@
+# The commands of this study (PLAN.md), run from the repository root. rpe-sweep resumes:
+# rerun in any clone, it skips the runs committed under grid/ and runs the rest (a run
+# interrupted on this machine continues from its checkpoint; elsewhere it starts over).
+# The study ran from a git worktree pinned to the commit that added PLAN.md, with its own
+# environment (scripts/setup there), niced; scripts/commit-finished-runs, run in the main
+# checkout beside it, committed each finished run's raw files here as it finished.
+#   git worktree add --detach ../study <commit> && (cd ../study && bash scripts/setup)
+COMMON="--algos td3 --steps 200000 --eval-every 10000 --eval-episodes 10 \
+  --checkpoint-every 10000 --num-cpus 2 --seeds-per-task 2 --no-report"
+G=docs/results/td3-200k/grid
+
+# Primary: uniform vs RPE-PER, HalfCheetah-v4, seeds 0-9
+nice -n 19 scripts/with-env rpe-sweep $COMMON --envs HalfCheetah-v4 --buffers uniform rpe \
+  --seeds 0-9 --out $G
+# (a) the ablation and (b) PER with beta annealed over the run
+nice -n 19 scripts/with-env rpe-sweep $COMMON --envs HalfCheetah-v4 \
+  --buffers emcn_uniform per --seeds 0-9 --out $G
+# (c) Hopper-v4
+nice -n 19 scripts/with-env rpe-sweep $COMMON --envs Hopper-v4 --buffers uniform rpe \
+  --seeds 0-9 --out $G
+# (d) SAC, 5 seeds
+nice -n 19 scripts/with-env rpe-sweep $COMMON --algos sac --envs HalfCheetah-v4 \
+  --buffers uniform rpe --seeds 0-4 --out $G
+
+# Beside the sweep, in the main checkout (STUDY = the worktree's path):
+#   nice -n 19 scripts/commit-finished-runs $STUDY/$G $G --watch 60
+
+# The report (tables, curves, IQM, probability of improvement, Welch p):
+scripts/with-env rpe-report $G --last 10 --out docs/results/td3-200k
