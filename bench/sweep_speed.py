@@ -23,6 +23,13 @@ SB3's best (the faster of its thread settings), ratio = value / baseline, rows =
 
     scripts/with-env python bench/sweep_speed.py [--seeds 4] [--repeat 3]
         [--precision fp32 bf16] [--threads default]
+
+``--per-process K ...`` measures instead how the cost of a seed-step depends on the number
+of seeds batched in one process (``rpe-sweep --seeds-per-task``), in the study's
+configuration by default (``--env HalfCheetah-v4 --buffer rpe``): for each K, one process
+of K seeds on one thread, seed-steps per CPU-second (robust to other load on the machine,
+unlike seed-steps/s). The JSON's value is the best K's seed-steps per CPU-second; baseline
+is K = 1's; ``best`` names K.
 """
 from __future__ import annotations
 
@@ -62,6 +69,40 @@ def worker(args) -> int:
     return 0
 
 
+def per_process(args) -> int:
+    """Seed-steps per CPU-second of one single-thread process of K batched seeds, per K,
+    measured ``--repeat`` times interleaved (one process at a time); medians."""
+    ks = sorted(set(args.per_process))
+    if ks[0] < 1:
+        print('sweep_speed: --per-process values must be >= 1', file=sys.stderr)
+        return 2
+    runs = {k: [] for k in ks}
+    for _ in range(max(1, args.repeat)):
+        for k in ks:
+            r = ls.run_workers([_worker_cmd(args, 'ours', '1', 0, args.precision[0], seeds=k)])[0]
+            runs[k].append((r['steps_per_s'], k * args.measure / r['cpu_s']))
+    med = {k: (float(np.median([a for a, _ in v])), float(np.median([b for _, b in v])))
+           for k, v in runs.items()}
+    best = max(ks, key=lambda k: med[k][1])
+    print(f'TD3 + {args.buffer} on {args.env}: one process, one thread, K seeds batched; '
+          f'{args.measure} measured steps per seed after {args.warmup} random + '
+          f'{args.settle} learning steps; {args.repeat} interleaved repeat(s), medians')
+    print('| K seeds per process | seed-steps/s (this process) | seed-steps per CPU-s | '
+          'vs K = 1 |')
+    print('| --- | --- | --- | --- |')
+    for k in ks:
+        print(f'| {k} | {med[k][0]:.1f} | {med[k][1]:.1f} | {med[k][1] / med[ks[0]][1]:.2f}x |')
+    print(json.dumps({'bench': 'sweep_speed_per_process', 'value': round(med[best][1], 2),
+                      'unit': 'seed-steps per CPU-s', 'baseline': round(med[ks[0]][1], 2),
+                      'ratio': round(med[best][1] / med[ks[0]][1], 3), 'best': best,
+                      'env': args.env, 'buffer': args.buffer, 'precision': args.precision[0],
+                      'repeat': args.repeat,
+                      'rows': {str(k): {'seed_steps_per_s': round(a, 2),
+                                        'seed_steps_per_cpu_s': round(b, 2)}
+                               for k, (a, b) in med.items()}}))
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--seeds', type=int, default=4, help='S: seeds 0..S-1')
@@ -77,6 +118,9 @@ def main(argv=None) -> int:
                     help="SB3 per-process torch threads: 'default' and/or N")
     ap.add_argument('--precision', nargs='+', default=['fp32'], choices=['fp32', 'bf16'])
     ap.add_argument('--repeat', type=int, default=1)
+    ap.add_argument('--per-process', type=int, nargs='+', metavar='K',
+                    help='measure seed-steps per CPU-second of one process of K seeds for '
+                         'each K (no SB3), e.g. 1 2 4 8')
     ap.add_argument('--worker', choices=['ours', 'sb3'], help=argparse.SUPPRESS)
     ap.add_argument('--worker-seed', type=int, default=0, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -84,6 +128,8 @@ def main(argv=None) -> int:
         args.precision = args.precision[0]
         return worker(args)
 
+    if args.per_process:
+        return per_process(args)
     # No rpe_core import in this process: it would set OMP_WAIT_POLICY for the SB3 workers.
     S, cores = args.seeds, len(os.sched_getaffinity(0))
     one_process_threads = str(cores) if args.threads == 'cores' else args.threads
