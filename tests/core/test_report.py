@@ -115,6 +115,9 @@ def test_a_short_run_is_plotted_ending_at_its_last_evaluation(tmp_path, window):
     fig, ax = plt.subplots()
     report.plot_env(ax, groups, 'HalfCheetah-v4', window)
     smoothed, points = ax.lines[0], ax.lines[1]
+    traces = [ln for ln in ax.lines if ln.get_gid() == report.SEED_TRACE]
+    assert len(traces) == 1 and traces[0].get_ydata().tolist() == returns
+    assert traces[0].get_zorder() < smoothed.get_zorder()       # under the mean
     assert smoothed.get_xdata()[-1] == 60000 and smoothed.get_ydata()[-1] == 3496.0
     assert points.get_ydata().tolist() == returns         # the raw points are drawn
     label = ax.get_legend().get_texts()[0].get_text()
@@ -175,3 +178,178 @@ def test_stack_runs_are_their_own_group_and_welch_tests_compare_groups(tmp_path)
     res = report.report([tmp_path / 'runs'], None, last_n=3, baseline='rpe')
     by = {r['label']: r for r in res['summary']}
     assert by['rpe']['p_vs_baseline'] is None and by['uniform']['p_vs_baseline'] < 0.05
+
+
+# --- the rliable statistics, the paper's metric against the baseline, seed traces -------
+
+def test_iqm_of_known_arrays():
+    from rpe_core import statistics as st
+    # n = 8: int(0.25 * 8) = 2 cut from each end of the sorted values -> mean(3, 4, 5, 6)
+    assert st.iqm([8, 1, 7, 2, 6, 3, 5, 4]) == pytest.approx(4.5)
+    # an outlier does not move it: mean of the middle 4 of 8
+    assert st.iqm([1, 2, 3, 4, 5, 6, 7, 1e9]) == pytest.approx(4.5)
+    # n = 10: 2 cut each end -> mean of the 6 middle values
+    assert st.iqm(np.arange(10.0)) == pytest.approx(np.mean([2, 3, 4, 5, 6, 7]))
+    # n = 3: int(0.75) = 0 cut -> the mean
+    assert st.iqm([1, 2, 9]) == pytest.approx(4.0)
+
+
+def test_probability_of_improvement_is_mann_whitney_u_over_nm():
+    from scipy.stats import mannwhitneyu
+    from rpe_core import statistics as st
+    x, y = [3, 5, 5, 8], [1, 5, 7]
+    # pairs (x > y) by hand: 3>1; 5>1 twice; 8>1, 8>5, 8>7 -> 6 wins; 5=5 twice -> 2 ties
+    assert st.probability_of_improvement(x, y) == pytest.approx((6 + 0.5 * 2) / 12)
+    u = mannwhitneyu(x, y, alternative='two-sided').statistic
+    assert st.probability_of_improvement(x, y) == pytest.approx(u / 12)
+    assert st.probability_of_improvement(y, x) == pytest.approx(1 - (6 + 1) / 12)
+    assert st.probability_of_improvement([1, 2], [3, 4]) == 0.0
+    assert st.probability_of_improvement([2, 2], [2]) == 0.5
+
+
+def test_bootstrap_intervals_contain_the_point_shrink_with_n_and_are_seeded():
+    from rpe_core import statistics as st
+    rng = np.random.default_rng(1)
+    widths = []
+    for n in (5, 20, 80):
+        x = rng.normal(100.0, 10.0, n)
+        point, lo, hi = st.iqm_ci95(x)
+        assert lo <= point <= hi
+        assert st.iqm_ci95(x) == (point, lo, hi)          # fixed seed: reproducible
+        widths.append(hi - lo)
+    # the width falls about as 1/sqrt(n): each step quarters n
+    assert widths[0] > 1.4 * widths[1] > 1.4 ** 2 * widths[2]
+    a, b = rng.normal(1.0, 1.0, 10), rng.normal(0.0, 1.0, 10)
+    point, lo, hi = st.poi_ci95(a, b)
+    assert point == pytest.approx(st.probability_of_improvement(a, b))
+    assert 0.0 <= lo <= point <= hi <= 1.0
+    a4, b4 = np.repeat(a, 4), np.repeat(b, 4)            # same P, 4x the runs
+    p4, lo4, hi4 = st.poi_ci95(a4, b4)
+    assert p4 == pytest.approx(point) and hi4 - lo4 < 0.7 * (hi - lo)
+    assert st.iqm_ci95([5.0]) == (5.0, None, None)
+    assert st.poi_ci95([1.0], [0.0, 2.0]) == (0.5, None, None)
+
+
+def test_stratified_bootstrap_resamples_within_each_task():
+    from rpe_core import statistics as st
+    # two tasks on different scales: a resample that mixed tasks would put task B's
+    # values (1000s) into task A's rows; within-task resampling keeps every row's
+    # per-task mean inside that task's range
+    task_a, task_b = np.array([1.0, 2.0, 3.0]), np.array([1000.0, 2000.0, 3000.0])
+    seen = []
+
+    def stat(draws):
+        a, b = draws
+        seen.append((a.min(), a.max(), b.min(), b.max(), a.shape, b.shape))
+        return a.mean(axis=1) + b.mean(axis=1)
+    lo, hi = st.stratified_bootstrap_ci(stat, [[task_a, task_b]], reps=500, seed=3)
+    amin, amax, bmin, bmax, sa, sb = seen[0]
+    assert (amin, amax, bmin, bmax) == (1.0, 3.0, 1000.0, 3000.0)
+    assert sa == sb == (500, 3)
+    assert 1000 + 1 <= lo <= 2002 <= hi <= 3000 + 3
+    # P over two tasks is the mean of the per-task P
+    p, _, _ = st.poi_ci95([[2.0, 3.0], [0.0, 0.0]], [[1.0, 1.0], [5.0, 5.0]], reps=200)
+    assert p == pytest.approx(0.5)
+
+
+def test_welch_difference_ci_and_hedges_g_by_hand():
+    from scipy.stats import ttest_ind
+    from rpe_core import statistics as st
+    x, y = [4.0, 5.0, 6.0], [1.0, 2.0, 3.0]
+    w = st.welch(x, y)
+    # equal variances 1, n = m = 3: se = sqrt(1/3 + 1/3), df = 4 (Welch-Satterthwaite)
+    se = math.sqrt(2 / 3)
+    assert w.diff == pytest.approx(3.0) and w.df == pytest.approx(4.0)
+    assert w.diff_lo == pytest.approx(3.0 - 2.7764 * se, abs=1e-3)
+    assert w.diff_hi == pytest.approx(3.0 + 2.7764 * se, abs=1e-3)
+    assert w.p == pytest.approx(ttest_ind(x, y, equal_var=False).pvalue)
+    # pooled std 1 -> d = 3; J(4) = Gamma(2) / (sqrt(2) Gamma(1.5)) = 0.79788
+    assert w.hedges_g == pytest.approx(3.0 * 0.79788, abs=1e-4)
+    assert st.hedges_g(y, x) == pytest.approx(-w.hedges_g)
+    # unequal variances and sizes: the CI is scipy's Welch interval
+    a, b = [10.0, 14.0, 9.0, 20.0, 13.0], [7.0, 8.0, 8.5]
+    w = st.welch(a, b)
+    ci = ttest_ind(a, b, equal_var=False).confidence_interval(0.95)
+    assert (w.diff_lo, w.diff_hi) == pytest.approx((ci.low, ci.high))
+    assert st.welch([1.0], [2.0, 3.0]).p is None
+
+
+def _fake_grid(root, env, algo, scores_by_buffer, n_evals=21, eval_every=10000):
+    """rpe-sweep's layout: GRID/<env>/<algo>-<buffer>/seed_<k>/; each run's evaluations
+    at 0, 10k, ..., a ramp of 11 values then 10 at its final score."""
+    for buf, scores in scores_by_buffer.items():
+        for seed, score in enumerate(scores):
+            rd = RunDir(root / env / f'{algo}-{buf}' / f'seed_{seed}', tensorboard=False)
+            rd.write_config({'algo': algo, 'buffer': buf, 'env': env, 'seed': seed})
+            ramp = [-500.0 + 50 * i for i in range(n_evals - 10)]
+            for i, r in enumerate(ramp + [float(score)] * 10):
+                rd.log_eval(step=i * eval_every, return_mean=r, return_std=1.0, episodes=10,
+                            wall_time=float(i))
+            rd.close()
+
+
+def test_the_plans_quantities_on_a_sweep_grid(tmp_path):
+    from scipy.stats import ttest_ind
+    from rpe_core import statistics as st
+    uni = [3000.0, 3500.0, 4000.0, 4200.0, 5000.0]
+    rpe = [3600.0, 4100.0, 4400.0, 5200.0, 6100.0]
+    _fake_grid(tmp_path / 'grid', 'HalfCheetah-v4', 'td3', {'uniform': uni, 'rpe': rpe})
+    out = tmp_path / 'out'
+    assert report.main([str(tmp_path / 'grid'), '--out', str(out), '--last', '10',
+                        '--no-plots']) == 0
+    res = report.report([tmp_path / 'grid'], None, last_n=10)
+    by = {r['buffer']: r for r in res['summary']}
+    r, u = by['rpe'], by['uniform']
+    # the paper's metric: the mean of the evaluations at 110k..200k = the final score
+    assert r['scores'] == rpe and u['scores'] == uni
+    assert (r['metric_from'], r['metric_to']) == (110000, 200000)
+    assert r['mean'] == pytest.approx(np.mean(rpe))
+    # n = 5: int(1.25) = 1 cut each end -> mean of the middle three
+    assert r['iqm'] == pytest.approx(np.mean([4100, 4400, 5200]))
+    assert r['iqm_lo'] <= r['iqm'] <= r['iqm_hi']
+    assert r['p_vs_baseline'] == pytest.approx(ttest_ind(rpe, uni, equal_var=False).pvalue)
+    assert r['diff'] == pytest.approx(np.mean(rpe) - np.mean(uni))
+    ci = ttest_ind(rpe, uni, equal_var=False).confidence_interval(0.95)
+    assert (r['diff_lo'], r['diff_hi']) == pytest.approx((ci.low, ci.high))
+    assert r['hedges_g'] == pytest.approx(st.hedges_g(rpe, uni)) and r['hedges_g'] > 0
+    # P(rpe > uniform): count the 25 pairs by hand: 3600 beats 3000 and 3500 (2);
+    # 4100: 3 ; 4400: 4 ; 5200: 5 ; 6100: 5 -> 19 / 25
+    assert r['poi'] == pytest.approx(19 / 25)
+    assert r['poi_lo'] <= r['poi'] <= r['poi_hi']
+    for key in ('diff', 'p_vs_baseline', 'hedges_g', 'poi'):
+        assert u[key] is None                          # the baseline is not tested on itself
+    md = (out / 'report.md').read_text()
+    assert '## Against uniform' in md and '110000-200000' in md
+    assert f"{r['diff']:.1f} [{r['diff_lo']:.1f}, {r['diff_hi']:.1f}]" in md
+    assert f"{r['poi']:.2f} [{r['poi_lo']:.2f}, {r['poi_hi']:.2f}]" in md
+    assert f"{r['iqm']:.1f} [{r['iqm_lo']:.1f}, {r['iqm_hi']:.1f}]" in md
+    with open(out / 'report.csv') as fh:
+        rows = {row['buffer']: row for row in csv.DictReader(fh)}
+    assert float(rows['rpe']['poi']) == pytest.approx(19 / 25)
+    assert float(rows['rpe']['hedges_g']) == pytest.approx(r['hedges_g'])
+    assert float(rows['rpe']['iqm']) == pytest.approx(r['iqm'])
+    assert rows['uniform']['diff'] == '' and rows['uniform']['poi'] == ''
+    # the same seed gives the same intervals; another resample count other ones
+    again = report.report([tmp_path / 'grid'], None, last_n=10)
+    assert {k: again['summary'][0][k] for k in ('iqm_lo', 'poi_lo')} == \
+        {k: res['summary'][0][k] for k in ('iqm_lo', 'poi_lo')}
+    assert report.main([str(tmp_path / 'grid'), '--bootstrap-reps', '0']) == 2
+
+
+def test_curve_png_draws_every_seeds_trace(tmp_path):
+    matplotlib = pytest.importorskip('matplotlib')
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    _fake_grid(tmp_path, 'Hopper-v4', 'td3', {'uniform': [100, 200, 300], 'rpe': [150, 250]})
+    groups = report.group_runs([report.load_run(p) for p in report.find_runs([tmp_path])])
+    fig, ax = plt.subplots()
+    report.plot_env(ax, groups, 'Hopper-v4')
+    traces = [ln for ln in ax.lines if ln.get_gid() == report.SEED_TRACE]
+    assert len(traces) == 5
+    assert sorted(t.get_ydata()[-1] for t in traces) == [100, 150, 200, 250, 300]
+    means = [ln for ln in ax.lines if ln.get_label().startswith('TD3 ')]
+    assert len(means) == 2
+    for t in traces:                               # same colour as its group, thinner
+        assert t.get_color() in {m.get_color() for m in means}
+        assert t.get_linewidth() < means[0].get_linewidth()
+    plt.close(fig)

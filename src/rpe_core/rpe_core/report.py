@@ -1,13 +1,21 @@
 """``rpe-report RUN_DIR... [--out DIR]``: the paper's table and learning curves from run dirs.
 
-Metric (paper, section Experiments): per run (seed) the mean of the last 10 evaluations'
-``return_mean``; per (env, algo, buffer) group the mean across seeds and the half-width of
-the 95% confidence interval of that mean, ``t_{0.975, n-1} * s / sqrt(n)`` with ``s`` the
-sample std (ddof=1) and Student's t from scipy. With one seed the CI is n/a. ``--at-step S``
-first cuts every run at step S, to compare runs of different lengths at one step count.
+Metric (paper, section Experiments): per run (seed) the mean of the last ``--last`` (10)
+evaluations' ``return_mean`` (a 200k run evaluated every 10k from step 0: the evaluations
+at 110k-200k; the tables name the steps). Per (env, algo, buffer) group: the mean across
+seeds with the half-width of its 95% confidence interval, ``t_{0.975, n-1} * s / sqrt(n)``
+(``s`` the sample std, ddof=1; one seed: n/a), and the interquartile mean (IQM) with its
+95% stratified-bootstrap interval (rliable's method, ``rpe_core.statistics``: runs
+resampled with replacement within the group, seeded, ``--bootstrap-reps`` resamples).
+Against the ``--baseline`` buffer (default uniform, in-process, same env and algorithm):
+Welch's two-sided p, the difference of means with its Welch 95% CI, Hedges' g, and the
+probability of improvement P(buffer > baseline) (ties half; the Mann-Whitney U over n m)
+with its bootstrap 95% CI. ``--at-step S`` first cuts every run at step S, to compare runs
+of different lengths at one step count.
 
 Learning curves: each seed's evaluation returns, smoothed, then mean ± std (ddof=0) across
-seeds at the steps all seeds share; the raw seed means are drawn as points too. The
+seeds at the steps all seeds share; the raw seed means are drawn as points, and every
+seed's raw evaluations as a thin line under them. The
 smoothing is a moving mean over a CENTRED window that shrinks near both ends so that it
 never reaches past the data: point i averages the evaluations i-k..i+k' with k, k' at most
 (w-1)//2 and w//2 and at most the distance to the nearer end, so the first and the last
@@ -40,30 +48,14 @@ from pathlib import Path
 import numpy as np
 
 from .run_dir import RunDir, is_stack_run, read_config, read_csv
+from .statistics import (BOOTSTRAP_REPS, iqm_ci95, mean_ci95, poi_ci95, t_ppf,  # noqa: F401
+                         welch, welch_p)
 
 LAST_N = 10
 WINDOW = 10
 BASELINE = 'uniform'
 IN_PROCESS, STACK = 'in-process', 'stack'
-
-
-def t_ppf(q: float, df: float) -> float:
-    """Quantile of Student's t with ``df`` degrees of freedom."""
-    from scipy.stats import t
-    return float(t.ppf(q, df))
-
-
-def mean_ci95(values) -> tuple[float, float | None, float]:
-    """(mean, 95% CI half-width or None when n < 2, sample std ddof=1 or nan)."""
-    v = np.asarray(values, dtype=np.float64)
-    n = v.size
-    if n == 0:
-        return float('nan'), None, float('nan')
-    mean = float(v.mean())
-    if n < 2:
-        return mean, None, float('nan')
-    s = float(v.std(ddof=1))
-    return mean, t_ppf(0.975, n - 1) * s / math.sqrt(n), s
+SEED_TRACE = 'seed trace'       # the gid of a seed's line in a curve plot
 
 
 # --- loading runs -----------------------------------------------------------------------
@@ -106,17 +98,6 @@ def label(buffer: str, mode: str) -> str:
     return buffer if mode == IN_PROCESS else f'{buffer} ({mode})'
 
 
-def welch_p(a, b) -> float | None:
-    """Two-sided p-value of Welch's t-test, or None when a side has fewer than 2 values
-    (or both are constant)."""
-    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
-    if a.size < 2 or b.size < 2:
-        return None
-    from scipy.stats import ttest_ind
-    p = float(ttest_ind(a, b, equal_var=False).pvalue)
-    return p if math.isfinite(p) else None
-
-
 def run_score(run: dict, last_n: int = LAST_N) -> float:
     r = run['returns']
     return float(np.mean(r[-last_n:])) if r.size else float('nan')
@@ -131,22 +112,40 @@ def group_runs(runs: list[dict]) -> 'OrderedDict[tuple, list[dict]]':
     return groups
 
 
-def summarise(groups, last_n: int = LAST_N, baseline: str = BASELINE) -> list[dict]:
+def metric_steps(run: dict, last_n: int = LAST_N) -> tuple[int, int] | None:
+    """(first, last) step of the evaluations a run's score averages."""
+    s = run['steps'][-last_n:]
+    return (int(s[0]), int(s[-1])) if s.size else None
+
+
+def summarise(groups, last_n: int = LAST_N, baseline: str = BASELINE,
+              reps: int = BOOTSTRAP_REPS) -> list[dict]:
     out = []
     for (env, algo, buf, mode), runs in groups.items():
+        name = f'{env} {algo}/{label(buf, mode)}'
         seeds = [r['seed'] for r in runs]
         dup = sorted({str(x) for x in seeds if seeds.count(x) > 1})
         if dup:
-            print(f'rpe-report: warning: {env} {algo}/{label(buf, mode)} has several runs '
+            print(f'rpe-report: warning: {name} has several runs '
                   f'with seed(s) {", ".join(dup)}; each counts as one sample',
                   file=sys.stderr)
-        scores = [run_score(r, last_n) for r in runs if r['returns'].size]
+        scored = [r for r in runs if r['returns'].size]
+        windows = sorted({metric_steps(r, last_n) for r in scored})
+        if len(windows) > 1:
+            print(f'rpe-report: warning: {name}: its runs\' last {last_n} evaluations span '
+                  f'different steps ({", ".join(f"{a}-{b}" for a, b in windows)})',
+                  file=sys.stderr)
+        scores = [run_score(r, last_n) for r in scored]
         mean, ci, std = mean_ci95(scores)
+        iqm, iqm_lo, iqm_hi = iqm_ci95(scores, reps) if scores else (math.nan, None, None)
         out.append({'env': env, 'algo': algo, 'buffer': buf, 'mode': mode,
                     'label': label(buf, mode), 'n_seeds': len(scores),
                     'mean': mean, 'ci95': ci, 'std': std,
-                    'seeds': [r['seed'] for r in runs if r['returns'].size],
+                    'iqm': iqm, 'iqm_lo': iqm_lo, 'iqm_hi': iqm_hi,
+                    'seeds': [r['seed'] for r in scored],
                     'scores': scores,
+                    'metric_from': min((w[0] for w in windows), default=None),
+                    'metric_to': max((w[1] for w in windows), default=None),
                     'last_step': int(max((r['steps'][-1] for r in runs if r['steps'].size),
                                          default=0)),
                     'evals': min((int(r['returns'].size) for r in runs), default=0)})
@@ -154,7 +153,13 @@ def summarise(groups, last_n: int = LAST_N, baseline: str = BASELINE) -> list[di
     for r in out:
         base = scores_of.get((r['env'], r['algo'], baseline, IN_PROCESS))
         own = (r['buffer'], r['mode']) == (baseline, IN_PROCESS)
-        r['p_vs_baseline'] = None if base is None or own else welch_p(r['scores'], base)
+        test = welch(r['scores'], base) if base is not None and not own else None
+        r['p_vs_baseline'] = test.p if test else None
+        for key in ('diff', 'diff_lo', 'diff_hi', 'hedges_g'):
+            r[key] = getattr(test, key) if test else None
+        poi = poi_ci95(r['scores'], base, reps) if test and r['scores'] and base \
+            else (None, None, None)
+        r['poi'], r['poi_lo'], r['poi_hi'] = poi
         same = scores_of.get((r['env'], r['algo'], r['buffer'], IN_PROCESS))
         r['p_vs_in_process'] = None if same is None or r['mode'] == IN_PROCESS \
             else welch_p(r['scores'], same)
@@ -175,14 +180,36 @@ def _p(value) -> str:
     return 'n/a' if value is None else f'{value:.3f}'
 
 
+def _num(value, fmt: str = '.1f') -> str:
+    return 'n/a' if value is None or not math.isfinite(value) else format(value, fmt)
+
+
+def _interval(point, lo, hi, fmt: str = '.1f') -> str:
+    """'point [lo, hi]', or the point alone with 'n/a' for a missing interval."""
+    if lo is None or hi is None:
+        return f'{_num(point, fmt)} [n/a]'
+    return f'{_num(point, fmt)} [{_num(lo, fmt)}, {_num(hi, fmt)}]'
+
+
+def _steps(r) -> str:
+    return 'n/a' if r['metric_from'] is None else f"{r['metric_from']}-{r['metric_to']}"
+
+
 def markdown(summary: list[dict], last_n: int = LAST_N, at_step: int | None = None,
-             baseline: str = BASELINE) -> str:
+             baseline: str = BASELINE, reps: int = BOOTSTRAP_REPS) -> str:
     cut = f' at or before step {at_step}' if at_step is not None else ''
     lines = ['# rpe-report', '',
-             f'Mean of the last {last_n} evaluations{cut} per seed; mean ± 95% CI across '
-             f'seeds (Student t). One seed: CI n/a. p: Welch t-test of the per-seed scores '
-             f'against {baseline} (in-process), and a stack group against the in-process '
-             f'group of its buffer.', '']
+             f'Score of a run: the mean of its last {last_n} evaluations{cut} (the paper\'s '
+             f'metric; "steps" names the evaluations it averages). Per group: mean ± 95% CI '
+             f'across seeds (Student t; one seed: n/a) and the interquartile mean (IQM) '
+             f'with its 95% stratified-bootstrap CI (rliable: runs resampled with '
+             f'replacement within each group, {reps} resamples, seeded). Against '
+             f'{baseline} (in-process, same env and algorithm): the difference of means '
+             f'with its Welch 95% CI, Welch\'s two-sided p, Hedges\' g, and the '
+             f'probability of improvement P(buffer > {baseline}), that a run of the '
+             f'buffer scores above a run of {baseline}, ties half, with its 95% bootstrap CI '
+             f'(each side\'s runs resampled independently). A stack group is also '
+             f'Welch-tested against the in-process group of its buffer.', '']
     for algo in sorted({r['algo'] for r in summary}):
         rows = [r for r in summary if r['algo'] == algo]
         bufs = list(OrderedDict.fromkeys(r['label'] for r in rows))
@@ -197,32 +224,59 @@ def markdown(summary: list[dict], last_n: int = LAST_N, at_step: int | None = No
                 cells.append(f"{_cell(m[0])} (n={m[0]['n_seeds']})" if m else '')
             lines.append(f'| {env} | ' + ' | '.join(cells) + ' |')
         lines.append('')
+    compared = [r for r in summary if r['diff'] is not None or r['poi'] is not None]
+    if compared:
+        n_base = {(r['env'], r['algo']): r['n_seeds'] for r in summary
+                  if (r['buffer'], r['mode']) == (baseline, IN_PROCESS)}
+        lines += [f'## Against {baseline}', '',
+                  f'| env | algo | buffer | seeds | {baseline} seeds | difference of means '
+                  f'[Welch 95% CI] | Welch p | Hedges\' g | P(buffer > {baseline}) '
+                  f'[bootstrap 95% CI] |',
+                  '| --- | --- | --- | --- | --- | --- | --- | --- | --- |']
+        for r in compared:
+            lines.append(f"| {r['env']} | {r['algo']} | {r['label']} | {r['n_seeds']} | "
+                         f"{n_base[(r['env'], r['algo'])]} | "
+                         f"{_interval(r['diff'], r['diff_lo'], r['diff_hi'])} | "
+                         f"{_p(r['p_vs_baseline'])} | {_num(r['hedges_g'], '.2f')} | "
+                         f"{_interval(r['poi'], r['poi_lo'], r['poi_hi'], '.2f')} |")
+        lines.append('')
     lines += ['## All groups', '',
-              '| env | algo | buffer | seeds | mean | 95% CI | std | last step | evals | '
+              '| env | algo | buffer | seeds | steps | mean | 95% CI | std | '
+              'IQM [bootstrap 95% CI] | last step | evals | '
               f'p vs {baseline} | p vs in-process |',
-              '| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |']
+              '| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |']
     for r in summary:
         ci = 'n/a' if r['ci95'] is None else f"{r['ci95']:.2f}"
         std = 'n/a' if not math.isfinite(r['std']) else f"{r['std']:.2f}"
         lines.append(f"| {r['env']} | {r['algo']} | {r['label']} | {r['n_seeds']} | "
-                     f"{r['mean']:.2f} | {ci} | {std} | {r['last_step']} | {r['evals']} | "
+                     f"{_steps(r)} | {r['mean']:.2f} | {ci} | {std} | "
+                     f"{_interval(r['iqm'], r['iqm_lo'], r['iqm_hi'])} | "
+                     f"{r['last_step']} | {r['evals']} | "
                      f"{_p(r['p_vs_baseline'])} | {_p(r['p_vs_in_process'])} |")
     return '\n'.join(lines) + '\n'
+
+
+CSV_COLUMNS = ('env', 'algo', 'buffer', 'n_seeds', 'mean', 'ci95', 'std', 'last_step',
+               'evals', 'seeds', 'scores', 'mode', 'p_vs_baseline', 'p_vs_in_process',
+               'metric_from', 'metric_to', 'iqm', 'iqm_lo', 'iqm_hi', 'diff', 'diff_lo',
+               'diff_hi', 'hedges_g', 'poi', 'poi_lo', 'poi_hi')
+
+
+def _csv_value(value) -> str:
+    """A number as repr (exact), a missing or non-finite one as ''."""
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return ''
+    return repr(float(value)) if isinstance(value, (float, np.floating)) else str(value)
 
 
 def write_csv(summary: list[dict], path: Path) -> None:
     with open(path, 'w', newline='') as fh:
         w = csv.writer(fh)
-        w.writerow(['env', 'algo', 'buffer', 'n_seeds', 'mean', 'ci95', 'std', 'last_step',
-                    'evals', 'seeds', 'scores', 'mode', 'p_vs_baseline', 'p_vs_in_process'])
+        w.writerow(CSV_COLUMNS)
         for r in summary:
-            w.writerow([r['env'], r['algo'], r['buffer'], r['n_seeds'], repr(r['mean']),
-                        '' if r['ci95'] is None else repr(r['ci95']),
-                        '' if not math.isfinite(r['std']) else repr(r['std']),
-                        r['last_step'], r['evals'], ' '.join(str(s) for s in r['seeds']),
-                        ' '.join(repr(float(s)) for s in r['scores']), r['mode'],
-                        '' if r['p_vs_baseline'] is None else repr(r['p_vs_baseline']),
-                        '' if r['p_vs_in_process'] is None else repr(r['p_vs_in_process'])])
+            row = dict(r, seeds=' '.join(str(s) for s in r['seeds']),
+                       scores=' '.join(repr(float(s)) for s in r['scores']))
+            w.writerow([_csv_value(row[c]) for c in CSV_COLUMNS])
 
 
 def auto_window(n_evals: int, paper_window: int = WINDOW) -> int:
@@ -293,15 +347,20 @@ def plot_env(ax, groups, env: str, window: int | None = None) -> None:
             continue
         w = auto_window(steps.size) if window is None else int(window)
         steps, mean, std = curve(runs, w)
-        line, = ax.plot(steps, mean,
+        line, = ax.plot(steps, mean, zorder=3,
                         label=f'{algo.upper()} {name} (n={len(runs)}; {window_label(w)})')
-        ax.fill_between(steps, mean - std, mean + std, alpha=0.2, color=line.get_color())
+        colour = line.get_color()
+        ax.fill_between(steps, mean - std, mean + std, alpha=0.2, color=colour, zorder=2)
         ps, pm = raw_points(runs)
         ax.plot(ps, pm, linestyle='none', marker='o', markersize=3, alpha=0.6,
-                color=line.get_color())
+                color=colour, zorder=3)
+        for r in runs:                  # every seed's raw evaluations, under the mean
+            trace, = ax.plot(r['steps'], r['returns'], linewidth=0.6, alpha=0.35,
+                             color=colour, zorder=1)
+            trace.set_gid(SEED_TRACE)
     ax.set_title(env)
     ax.set_xlabel('environment steps')
-    ax.set_ylabel('evaluation return (points: raw mean over seeds)')
+    ax.set_ylabel('evaluation return (points: raw mean over seeds; thin lines: each seed)')
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
 
@@ -334,15 +393,15 @@ def cut_at(run: dict, step: int) -> dict:
 
 def report(paths, out_dir=None, last_n: int = LAST_N, plots: bool = True,
            window: int | None = None, at_step: int | None = None,
-           baseline: str = BASELINE) -> dict:
+           baseline: str = BASELINE, reps: int = BOOTSTRAP_REPS) -> dict:
     runs = [load_run(p) for p in find_runs(paths)]
     if not runs:
         raise FileNotFoundError('no run directories (config.yaml + eval.csv) found')
     if at_step is not None:
         runs = [cut_at(r, at_step) for r in runs]
     groups = group_runs(runs)
-    summary = summarise(groups, last_n, baseline)
-    md = markdown(summary, last_n, at_step, baseline)
+    summary = summarise(groups, last_n, baseline, reps)
+    md = markdown(summary, last_n, at_step, baseline, reps)
     out = {'summary': summary, 'markdown': md, 'pngs': []}
     if out_dir is not None:
         out_dir = Path(out_dir)
@@ -367,14 +426,19 @@ def main(argv=None) -> int:
                     help='use only the evaluations at or before this step')
     ap.add_argument('--baseline', default=BASELINE,
                     help='the in-process buffer every group is Welch-tested against')
+    ap.add_argument('--bootstrap-reps', type=int, default=BOOTSTRAP_REPS,
+                    help='bootstrap resamples of the IQM and P(improvement) intervals')
     ap.add_argument('--no-plots', action='store_true')
     args = ap.parse_args(argv)
-    if args.last < 1 or (args.window is not None and args.window < 1):
-        print('rpe-report: --last and --window must be >= 1', file=sys.stderr)
+    if args.last < 1 or (args.window is not None and args.window < 1) \
+            or args.bootstrap_reps < 1:
+        print('rpe-report: --last, --window and --bootstrap-reps must be >= 1',
+              file=sys.stderr)
         return 2
     try:
         res = report(args.runs, args.out, args.last, plots=not args.no_plots,
-                     window=args.window, at_step=args.at_step, baseline=args.baseline)
+                     window=args.window, at_step=args.at_step, baseline=args.baseline,
+                     reps=args.bootstrap_reps)
     except FileNotFoundError as exc:
         print(f'rpe-report: {exc}', file=sys.stderr)
         return 2

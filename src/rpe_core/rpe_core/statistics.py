@@ -1,0 +1,180 @@
+"""Statistics of per-run scores, as ``rpe-report`` reports them.
+
+- ``mean_ci95``: mean and the half-width of its Student-t 95% interval.
+- ``welch``: Welch's two-sided t-test of two samples with the difference of means, its
+  95% CI (Welch-Satterthwaite degrees of freedom) and Hedges' g (bias-corrected
+  standardised difference, pooled sample std).
+- ``iqm``: the interquartile mean (scipy's ``trim_mean`` with 25% cut at each end), the
+  aggregate that rliable (Agarwal et al. 2021, "Deep RL at the Edge of the Statistical
+  Precipice") recommends over the mean and the median for few runs.
+- ``probability_of_improvement``: P(X > Y) for a run X of one method and a run Y of
+  another, ties counted half, the Mann-Whitney U statistic over n m; with several tasks,
+  the mean over tasks (rliable).
+- ``stratified_bootstrap_ci``: rliable's percentile interval, resampling runs with
+  replacement within each task (stratum), each method's runs independently, with a
+  seeded generator, so a report is reproducible.
+"""
+from __future__ import annotations
+
+import math
+from typing import Callable, NamedTuple, Sequence
+
+import numpy as np
+
+BOOTSTRAP_REPS = 10_000
+BOOTSTRAP_SEED = 0
+IQM_CUT = 0.25
+
+
+def t_ppf(q: float, df: float) -> float:
+    """Quantile of Student's t with ``df`` degrees of freedom."""
+    from scipy.stats import t
+    return float(t.ppf(q, df))
+
+
+def mean_ci95(values) -> tuple[float, float | None, float]:
+    """(mean, 95% CI half-width or None when n < 2, sample std ddof=1 or nan)."""
+    v = np.asarray(values, dtype=np.float64)
+    n = v.size
+    if n == 0:
+        return float('nan'), None, float('nan')
+    mean = float(v.mean())
+    if n < 2:
+        return mean, None, float('nan')
+    s = float(v.std(ddof=1))
+    return mean, t_ppf(0.975, n - 1) * s / math.sqrt(n), s
+
+
+class Welch(NamedTuple):
+    """Welch's test of x against y: p (two-sided), diff = mean(x) - mean(y) with its 95%
+    CI, the Welch-Satterthwaite df, and Hedges' g of x against y. Fields are None where
+    undefined (a side with < 2 values; p and the CI when both sides are constant)."""
+    p: float | None
+    diff: float | None
+    diff_lo: float | None
+    diff_hi: float | None
+    df: float | None
+    hedges_g: float | None
+
+
+def hedges_g(x, y) -> float | None:
+    """(mean x - mean y) / pooled sample std, times the exact small-sample correction
+    J(df) = Gamma(df/2) / (sqrt(df/2) Gamma((df-1)/2)), df = n + m - 2 (Hedges 1981;
+    about 1 - 3 / (4 df - 1)). None with < 2 values a side or a zero pooled std."""
+    x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
+    n, m = x.size, y.size
+    if n < 2 or m < 2:
+        return None
+    df = n + m - 2
+    pooled = math.sqrt(((n - 1) * x.var(ddof=1) + (m - 1) * y.var(ddof=1)) / df)
+    if pooled == 0.0:
+        return None
+    from scipy.special import gammaln
+    j = math.exp(gammaln(df / 2) - gammaln((df - 1) / 2)) / math.sqrt(df / 2)
+    return float((x.mean() - y.mean()) / pooled * j)
+
+
+def welch(x, y) -> Welch:
+    x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
+    n, m = x.size, y.size
+    if n < 2 or m < 2:
+        return Welch(None, None, None, None, None, None)
+    diff = float(x.mean() - y.mean())
+    vx, vy = x.var(ddof=1) / n, y.var(ddof=1) / m
+    se = math.sqrt(vx + vy)
+    if se == 0.0:
+        return Welch(None, diff, None, None, None, None)
+    df = (vx + vy) ** 2 / (vx ** 2 / (n - 1) + vy ** 2 / (m - 1))
+    half = t_ppf(0.975, df) * se
+    from scipy.stats import ttest_ind
+    p = float(ttest_ind(x, y, equal_var=False).pvalue)
+    return Welch(p if math.isfinite(p) else None, diff, diff - half, diff + half, float(df),
+                 hedges_g(x, y))
+
+
+def welch_p(a, b) -> float | None:
+    """Two-sided p-value of Welch's t-test, or None when a side has fewer than 2 values
+    (or both are constant)."""
+    return welch(a, b).p
+
+
+def iqm(values, axis=None):
+    """Interquartile mean: the mean of the values left after cutting int(0.25 n) from
+    each end of the sorted sample (scipy.stats.trim_mean, as rliable)."""
+    from scipy.stats import trim_mean
+    return trim_mean(np.asarray(values, dtype=np.float64), IQM_CUT, axis=axis)
+
+
+def probability_of_improvement(x, y) -> float:
+    """P(X > Y) + P(X = Y) / 2 over all pairs of a run of x and a run of y: the
+    Mann-Whitney U of x over n m."""
+    x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
+    return float(_poi(x[None, :], y[None, :])[0])
+
+
+def _poi(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Row-wise P(X > Y) of (reps, n) against (reps, m)."""
+    gt = (x[:, :, None] > y[:, None, :]).mean(axis=(1, 2))
+    eq = (x[:, :, None] == y[:, None, :]).mean(axis=(1, 2))
+    return gt + 0.5 * eq
+
+
+def _resample(rng: np.random.Generator, v: np.ndarray, reps: int) -> np.ndarray:
+    """(reps, n): each row the runs of ``v`` drawn with replacement."""
+    return v[rng.integers(0, v.size, size=(reps, v.size))]
+
+
+def stratified_bootstrap_ci(statistic: Callable[..., np.ndarray],
+                            samples: Sequence[Sequence], reps: int = BOOTSTRAP_REPS,
+                            seed: int = BOOTSTRAP_SEED, level: float = 0.95
+                            ) -> tuple[float, float]:
+    """Percentile ``level`` interval of ``statistic`` under rliable's stratified bootstrap.
+
+    ``samples``: one entry per method, each a list of per-task arrays of run scores (a
+    single array: one task). Each (method, task) stratum's runs are resampled with
+    replacement, independently of the others. ``statistic(*resampled)`` gets, per method,
+    a list over tasks of (reps, n_runs) arrays and returns (reps,) values."""
+    rng = np.random.default_rng(seed)
+    draws = []
+    for method in samples:
+        tasks = [method] if np.ndim(method[0]) == 0 else list(method)
+        draws.append([_resample(rng, np.asarray(t, dtype=np.float64), reps) for t in tasks])
+    values = np.asarray(statistic(*draws), dtype=np.float64)
+    tail = (1.0 - level) / 2 * 100
+    lo, hi = np.percentile(values, [tail, 100 - tail])
+    return float(lo), float(hi)
+
+
+def iqm_ci95(values, reps: int = BOOTSTRAP_REPS, seed: int = BOOTSTRAP_SEED
+             ) -> tuple[float, float | None, float | None]:
+    """(IQM, lower, upper): the 95% stratified-bootstrap interval of the IQM over the
+    runs of one or several tasks (the IQM of all runs pooled, as rliable's aggregate).
+    ``values``: an array of run scores, or a list of such arrays, one per task. The
+    interval is None with fewer than 2 runs."""
+    tasks = [values] if np.ndim(values[0]) == 0 else list(values)
+    pooled = np.concatenate([np.asarray(t, dtype=np.float64) for t in tasks])
+    point = float(iqm(pooled))
+    if pooled.size < 2:
+        return point, None, None
+    lo, hi = stratified_bootstrap_ci(
+        lambda draws: iqm(np.concatenate(draws, axis=1), axis=1), [tasks], reps, seed)
+    return point, lo, hi
+
+
+def poi_ci95(x, y, reps: int = BOOTSTRAP_REPS, seed: int = BOOTSTRAP_SEED
+             ) -> tuple[float, float | None, float | None]:
+    """(P(X > Y), lower, upper), X's and Y's runs resampled independently within each
+    task; with several tasks (lists of per-task arrays, the same tasks in order) P is the
+    mean over tasks. The interval is None when a side has fewer than 2 runs."""
+    xs = [x] if np.ndim(x[0]) == 0 else list(x)
+    ys = [y] if np.ndim(y[0]) == 0 else list(y)
+    if len(xs) != len(ys):
+        raise ValueError(f'{len(xs)} tasks against {len(ys)}')
+    point = float(np.mean([probability_of_improvement(a, b) for a, b in zip(xs, ys)]))
+    if min(len(t) for t in xs + ys) < 2:
+        return point, None, None
+
+    def mean_over_tasks(dx, dy):
+        return np.mean([_poi(a, b) for a, b in zip(dx, dy)], axis=0)
+    lo, hi = stratified_bootstrap_ci(mean_over_tasks, [xs, ys], reps, seed)
+    return point, lo, hi
