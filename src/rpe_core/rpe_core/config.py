@@ -1,7 +1,7 @@
 """Configuration of the agents (``AgentConfig``) and of one training run (``TrainConfig``).
 
 Every default carries its source in the comment beside it:
-  [paper]   the RPE-PER paper (shared/seed/000_*.txt), section Experiments
+  [paper]   the RPE-PER paper (Yamani et al., arXiv:2501.18093), section Experiments
   [TD3]     Fujimoto et al. 2018 and the authors' TD3 code
   [SAC]     Haarnoja et al. 2018 ("SAC: algorithms and applications", automatic entropy)
   [ref]     the RPE-PER authors' reference code (UoA-CARES/RPE-PER)
