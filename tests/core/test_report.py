@@ -353,3 +353,67 @@ def test_curve_png_draws_every_seeds_trace(tmp_path):
         assert t.get_color() in {m.get_color() for m in means}
         assert t.get_linewidth() < means[0].get_linewidth()
     plt.close(fig)
+
+
+def test_holm_adjusted_p_by_hand():
+    from rpe_core import statistics as st
+    # sorted: 0.005 x 4 = 0.02, 0.01 x 3 = 0.03, 0.03 x 2 = 0.06, 0.04 x 1 = 0.04 -> 0.06
+    # (never below the one before), given back in the input order
+    assert st.holm([0.01, 0.04, 0.03, 0.005]) == pytest.approx([0.03, 0.06, 0.06, 0.02])
+    assert st.holm([0.5, 0.9]) == pytest.approx([1.0, 1.0])            # capped at 1
+    assert st.holm([0.02]) == pytest.approx([0.02])                    # a family of one
+    assert st.holm([]) == []
+
+
+def test_comparisons_parse_and_bad_ones_are_refused():
+    c = report.parse_comparison('HalfCheetah-v4/td3/rpe:emcn_uniform')
+    assert c == report.Comparison('HalfCheetah-v4', 'td3', 'rpe', 'emcn_uniform', None)
+    c = report.parse_comparison('ALE/Pong-v5/sac/rpe:uniform@300000')
+    assert (c.env, c.algo, c.at_step) == ('ALE/Pong-v5', 'sac', 300000)
+    for bad in ('rpe:uniform', 'Hopper-v4/td3/rpe', 'Hopper-v4/td3/rpe:uniform@x',
+                'Hopper-v4//rpe:uniform'):
+        with pytest.raises(ValueError, match='ENV/ALGO/BUFFER:BUFFER'):
+            report.parse_comparison(bad)
+    assert report.main(['.', '--family', 'Hopper-v4/td3/rpe']) == 2
+
+
+def test_a_holm_family_of_the_plans_secondary_comparisons(tmp_path):
+    from scipy.stats import ttest_ind
+    from rpe_core import statistics as st
+    uni = [3000.0, 3500.0, 4000.0, 4200.0, 5000.0]
+    emcn = [3100.0, 3600.0, 3900.0, 4600.0, 5200.0]
+    rpe = [4600.0, 5100.0, 5400.0, 6200.0, 7100.0]
+    _fake_grid(tmp_path / 'grid', 'HalfCheetah-v4', 'td3',
+               {'uniform': uni, 'emcn_uniform': emcn, 'rpe': rpe})
+    family = ['HalfCheetah-v4/td3/emcn_uniform:uniform', 'HalfCheetah-v4/td3/rpe:emcn_uniform',
+              'Hopper-v4/td3/rpe:uniform',                # not run: no Hopper runs
+              'HalfCheetah-v4/td3/rpe:uniform@100000']   # cut: evaluations at 10k..100k
+    out = tmp_path / 'out'
+    assert report.main([str(tmp_path / 'grid'), '--out', str(out), '--no-plots',
+                        '--family', *family]) == 0
+    res = report.report([tmp_path / 'grid'], None,
+                        family=[report.parse_comparison(c) for c in family])
+    a1, a2, hopper, cut = res['family']
+    p1 = ttest_ind(emcn, uni, equal_var=False).pvalue
+    p2 = ttest_ind(rpe, emcn, equal_var=False).pvalue
+    assert a1['p'] == pytest.approx(p1) and a2['p'] == pytest.approx(p2)
+    assert a2['diff'] == pytest.approx(np.mean(rpe) - np.mean(emcn))
+    assert hopper['p'] is None and hopper['p_holm'] is None and hopper['rejected'] is None
+    # cut at 100k, the last 10 evaluations are 10k..100k: the ramp -450..0, the same
+    # in every run -> no difference and no p (both sides constant); not run either
+    assert cut['steps'] == [(10000, 100000)] and cut['diff'] == pytest.approx(0.0)
+    assert cut['p'] is None and cut['rejected'] is None
+    # the family is the two comparisons that ran
+    holm = st.holm([p1, p2])
+    assert (a1['p_holm'], a2['p_holm']) == pytest.approx(tuple(holm))
+    assert a1['rejected'] is (holm[0] <= 0.05) and a2['rejected'] is (holm[1] <= 0.05)
+    assert a2['rejected'] and not a1['rejected']
+    md = (out / 'report.md').read_text()
+    assert '## Holm-Bonferroni family' in md and '2 of 4 comparisons could be run' in md
+    assert f"| HalfCheetah-v4 td3: rpe vs emcn_uniform | 110000-200000 | 5 / 5 |" in md
+    assert '| Hopper-v4 td3: rpe vs uniform | n/a | 0 / 0 |' in md
+    with open(out / 'family.csv') as fh:
+        rows = list(csv.DictReader(fh))
+    assert [r['buffer'] for r in rows] == ['emcn_uniform', 'rpe', 'rpe', 'rpe']
+    assert float(rows[1]['p_holm']) == pytest.approx(holm[1]) and rows[1]['rejected'] == 'True'
+    assert rows[2]['p'] == '' and rows[3]['at_step'] == '100000'

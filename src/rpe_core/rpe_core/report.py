@@ -11,7 +11,10 @@ Against the ``--baseline`` buffer (default uniform, in-process, same env and alg
 Welch's two-sided p, the difference of means with its Welch 95% CI, Hedges' g, and the
 probability of improvement P(buffer > baseline) (ties half; the Mann-Whitney U over n m)
 with its bootstrap 95% CI. ``--at-step S`` first cuts every run at step S, to compare runs
-of different lengths at one step count.
+of different lengths at one step count. ``--family ENV/ALGO/X:Y[@STEP] ...`` names a
+pre-registered family of comparisons (any two in-process buffers, each optionally at its
+own cut): Welch's test of each, and Holm-Bonferroni adjusted p-values over the ones that
+could be run (family.csv).
 
 Learning curves: each seed's evaluation returns, smoothed, then mean ± std (ddof=0) across
 seeds at the steps all seeds share; the raw seed means are drawn as points, and every
@@ -44,18 +47,20 @@ import math
 import sys
 from collections import OrderedDict
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
 from .run_dir import RunDir, is_stack_run, read_config, read_csv
-from .statistics import (BOOTSTRAP_REPS, iqm_ci95, mean_ci95, poi_ci95, t_ppf,  # noqa: F401
-                         welch, welch_p)
+from .statistics import (BOOTSTRAP_REPS, holm, iqm_ci95, mean_ci95, poi_ci95,  # noqa: F401
+                         t_ppf, welch, welch_p)
 
 LAST_N = 10
 WINDOW = 10
 BASELINE = 'uniform'
 IN_PROCESS, STACK = 'in-process', 'stack'
 SEED_TRACE = 'seed trace'       # the gid of a seed's line in a curve plot
+FAMILY_ALPHA = 0.05
 
 
 # --- loading runs -----------------------------------------------------------------------
@@ -166,6 +171,59 @@ def summarise(groups, last_n: int = LAST_N, baseline: str = BASELINE,
     return out
 
 
+class Comparison(NamedTuple):
+    """One test of a pre-registered family: in-process ``buffer`` against ``versus`` on
+    (env, algo), each run cut at ``at_step`` (None: the report's own cut)."""
+    env: str
+    algo: str
+    buffer: str
+    versus: str
+    at_step: int | None = None
+
+    @property
+    def name(self) -> str:
+        at = f' at {self.at_step}' if self.at_step is not None else ''
+        return f'{self.env} {self.algo}: {self.buffer} vs {self.versus}{at}'
+
+
+def parse_comparison(text: str) -> Comparison:
+    """``ENV/ALGO/BUFFER:VERSUS[@STEP]``, e.g. ``Hopper-v4/td3/rpe:uniform`` or
+    ``HalfCheetah-v4/td3/rpe:uniform@300000`` (an env id may itself hold '/')."""
+    spec, at, step = text.partition('@')
+    parts = spec.rsplit('/', 2)
+    pair = parts[-1].split(':')
+    if len(parts) != 3 or len(pair) != 2 or not all(parts[:2] + pair) \
+            or (at and not step.isdigit()):
+        raise ValueError(f'{text!r}: a comparison is ENV/ALGO/BUFFER:BUFFER[@STEP], '
+                         f'e.g. HalfCheetah-v4/td3/rpe:uniform')
+    return Comparison(parts[0], parts[1], pair[0], pair[1], int(step) if at else None)
+
+
+def family_tests(groups, family: list[Comparison], last_n: int = LAST_N,
+                 at_step: int | None = None, alpha: float = FAMILY_ALPHA) -> list[dict]:
+    """Welch's test of each comparison of ``family`` on the uncut ``groups``, with Holm's
+    adjusted p over the comparisons that could be run (both sides with >= 2 seeds)."""
+    rows = []
+    for c in family:
+        cut = c.at_step if c.at_step is not None else at_step
+        sides = []
+        for buf in (c.buffer, c.versus):
+            runs = groups.get((c.env, c.algo, buf, IN_PROCESS), [])
+            runs = [r for r in (runs if cut is None else [cut_at(r, cut) for r in runs])
+                    if r['returns'].size]
+            sides.append(([run_score(r, last_n) for r in runs],
+                          {metric_steps(r, last_n) for r in runs}))
+        (x, steps_x), (y, steps_y) = sides
+        rows.append({'comparison': c, 'n': len(x), 'n_versus': len(y),
+                     'steps': sorted(steps_x | steps_y), **welch(x, y)._asdict()})
+    done = [r for r in rows if r['p'] is not None]
+    adjusted = dict(zip(map(id, done), holm([r['p'] for r in done])))
+    for r in rows:
+        r['p_holm'] = adjusted.get(id(r))
+        r['rejected'] = None if r['p_holm'] is None else r['p_holm'] <= alpha
+    return rows
+
+
 # --- output -----------------------------------------------------------------------------
 
 def _cell(row) -> str:
@@ -254,6 +312,39 @@ def markdown(summary: list[dict], last_n: int = LAST_N, at_step: int | None = No
                      f"{r['last_step']} | {r['evals']} | "
                      f"{_p(r['p_vs_baseline'])} | {_p(r['p_vs_in_process'])} |")
     return '\n'.join(lines) + '\n'
+
+
+def family_markdown(rows: list[dict], alpha: float = FAMILY_ALPHA) -> str:
+    m = sum(r['p'] is not None for r in rows)
+    lines = [f'## Holm-Bonferroni family (family-wise alpha = {alpha})', '',
+             f'{m} of {len(rows)} comparisons could be run and form the family (a missing '
+             f'group or a side with fewer than 2 seeds: not run, not counted). Welch\'s '
+             f'two-sided test of the per-run scores; Holm\'s adjusted p; rejected: adjusted '
+             f'p <= {alpha}.', '',
+             '| comparison | steps | seeds | difference of means [Welch 95% CI] | '
+             'Hedges\' g | Welch p | Holm p | rejected |',
+             '| --- | --- | --- | --- | --- | --- | --- | --- |']
+    for r in rows:
+        steps = ', '.join(f'{a}-{b}' for a, b in r['steps']) or 'n/a'
+        verdict = 'not run' if r['rejected'] is None else 'yes' if r['rejected'] else 'no'
+        lines.append(f"| {r['comparison'].name} | {steps} | {r['n']} / {r['n_versus']} | "
+                     f"{_interval(r['diff'], r['diff_lo'], r['diff_hi'])} | "
+                     f"{_num(r['hedges_g'], '.2f')} | {_p(r['p'])} | {_p(r['p_holm'])} | "
+                     f"{verdict} |")
+    return '\n'.join(lines) + '\n'
+
+
+FAMILY_COLUMNS = ('comparison', 'env', 'algo', 'buffer', 'versus', 'at_step', 'n', 'n_versus',
+                  'diff', 'diff_lo', 'diff_hi', 'hedges_g', 'p', 'p_holm', 'rejected')
+
+
+def write_family_csv(rows: list[dict], path: Path) -> None:
+    with open(path, 'w', newline='') as fh:
+        w = csv.writer(fh)
+        w.writerow(FAMILY_COLUMNS)
+        for r in rows:
+            row = dict(r, **r['comparison']._asdict(), comparison=r['comparison'].name)
+            w.writerow([_csv_value(row[c]) for c in FAMILY_COLUMNS])
 
 
 CSV_COLUMNS = ('env', 'algo', 'buffer', 'n_seeds', 'mean', 'ci95', 'std', 'last_step',
@@ -393,21 +484,26 @@ def cut_at(run: dict, step: int) -> dict:
 
 def report(paths, out_dir=None, last_n: int = LAST_N, plots: bool = True,
            window: int | None = None, at_step: int | None = None,
-           baseline: str = BASELINE, reps: int = BOOTSTRAP_REPS) -> dict:
-    runs = [load_run(p) for p in find_runs(paths)]
-    if not runs:
+           baseline: str = BASELINE, reps: int = BOOTSTRAP_REPS,
+           family: list[Comparison] | None = None) -> dict:
+    uncut = [load_run(p) for p in find_runs(paths)]
+    if not uncut:
         raise FileNotFoundError('no run directories (config.yaml + eval.csv) found')
-    if at_step is not None:
-        runs = [cut_at(r, at_step) for r in runs]
+    runs = uncut if at_step is None else [cut_at(r, at_step) for r in uncut]
     groups = group_runs(runs)
     summary = summarise(groups, last_n, baseline, reps)
     md = markdown(summary, last_n, at_step, baseline, reps)
-    out = {'summary': summary, 'markdown': md, 'pngs': []}
+    tests = family_tests(group_runs(uncut), family, last_n, at_step) if family else None
+    if tests is not None:
+        md += '\n' + family_markdown(tests)
+    out = {'summary': summary, 'markdown': md, 'pngs': [], 'family': tests}
     if out_dir is not None:
         out_dir = Path(out_dir)
         out_dir.mkdir(parents=True, exist_ok=True)
         (out_dir / 'report.md').write_text(md)
         write_csv(summary, out_dir / 'report.csv')
+        if tests is not None:
+            write_family_csv(tests, out_dir / 'family.csv')
         if plots:
             out['pngs'] = plot_curves(groups, out_dir, window)
     return out
@@ -428,6 +524,11 @@ def main(argv=None) -> int:
                     help='the in-process buffer every group is Welch-tested against')
     ap.add_argument('--bootstrap-reps', type=int, default=BOOTSTRAP_REPS,
                     help='bootstrap resamples of the IQM and P(improvement) intervals')
+    ap.add_argument('--family', nargs='+', metavar='ENV/ALGO/BUFFER:VERSUS[@STEP]',
+                    default=None,
+                    help='a family of comparisons, Welch-tested with Holm\'s correction at '
+                         f'family-wise alpha {FAMILY_ALPHA} (family.csv; @STEP: cut that '
+                         'comparison\'s runs at STEP instead of --at-step)')
     ap.add_argument('--no-plots', action='store_true')
     args = ap.parse_args(argv)
     if args.last < 1 or (args.window is not None and args.window < 1) \
@@ -436,14 +537,20 @@ def main(argv=None) -> int:
               file=sys.stderr)
         return 2
     try:
+        family = [parse_comparison(c) for c in args.family] if args.family else None
+    except ValueError as exc:
+        print(f'rpe-report: --family: {exc}', file=sys.stderr)
+        return 2
+    try:
         res = report(args.runs, args.out, args.last, plots=not args.no_plots,
                      window=args.window, at_step=args.at_step, baseline=args.baseline,
-                     reps=args.bootstrap_reps)
+                     reps=args.bootstrap_reps, family=family)
     except FileNotFoundError as exc:
         print(f'rpe-report: {exc}', file=sys.stderr)
         return 2
     print(res['markdown'])
-    print(f"wrote {Path(args.out) / 'report.md'}, {Path(args.out) / 'report.csv'}"
+    written = ['report.md', 'report.csv'] + (['family.csv'] if family else [])
+    print('wrote ' + ', '.join(str(Path(args.out) / f) for f in written)
           + ''.join(f', {p}' for p in res['pngs']))
     return 0
 

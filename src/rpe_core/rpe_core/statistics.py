@@ -10,6 +10,7 @@
 - ``probability_of_improvement``: P(X > Y) for a run X of one method and a run Y of
   another, ties counted half, the Mann-Whitney U statistic over n m; with several tasks,
   the mean over tasks (rliable).
+- ``holm``: Holm-Bonferroni adjusted p-values of a family of tests.
 - ``stratified_bootstrap_ci``: rliable's percentile interval, resampling runs with
   replacement within each task (stratum), each method's runs independently, with a
   seeded generator, so a report is reproducible.
@@ -96,6 +97,19 @@ def welch_p(a, b) -> float | None:
     """Two-sided p-value of Welch's t-test, or None when a side has fewer than 2 values
     (or both are constant)."""
     return welch(a, b).p
+
+
+def holm(pvalues) -> list[float]:
+    """Holm-Bonferroni adjusted p-values, in the given order: the i-th smallest of m is
+    multiplied by m - i + 1, made non-decreasing in that order, capped at 1. A test is
+    rejected at family-wise alpha when its adjusted p is <= alpha (Holm 1979)."""
+    p = np.asarray(pvalues, dtype=np.float64)
+    m = p.size
+    order = np.argsort(p, kind='stable')
+    adjusted = np.minimum(1.0, np.maximum.accumulate(p[order] * (m - np.arange(m))))
+    out = np.empty(m)
+    out[order] = adjusted
+    return out.tolist()
 
 
 def iqm(values, axis=None):
