@@ -417,3 +417,7 @@ def test_a_holm_family_of_the_plans_secondary_comparisons(tmp_path):
     assert [r['buffer'] for r in rows] == ['emcn_uniform', 'rpe', 'rpe', 'rpe']
     assert float(rows[1]['p_holm']) == pytest.approx(holm[1]) and rows[1]['rejected'] == 'True'
     assert rows[2]['p'] == '' and rows[3]['at_step'] == '100000'
+    # a cut that no run has reached (runs not yet extended to 300k): not run, no seeds
+    res = report.report([tmp_path / 'grid'], None,
+                        family=[report.parse_comparison('HalfCheetah-v4/td3/rpe:uniform@300000')])
+    assert res['family'][0]['n'] == 0 and res['family'][0]['rejected'] is None

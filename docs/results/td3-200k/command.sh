@@ -25,5 +25,12 @@ nice -n 19 scripts/with-env rpe-sweep $COMMON --algos sac --envs HalfCheetah-v4 
 # Beside the sweep, in the main checkout (STUDY = the worktree's path):
 #   nice -n 19 scripts/commit-finished-runs $STUDY/$G $G --watch 60
 
-# The report (tables, curves, IQM, probability of improvement, Welch p):
-scripts/with-env rpe-report $G --last 10 --out docs/results/td3-200k
+# The report: the primary (TD3 HalfCheetah-v4, rpe against uniform, "Against uniform":
+# the difference with its Welch 95% CI, Welch p, Hedges' g, P(improvement); each arm's
+# mean and t CI, IQM with bootstrap CIs; curves with every seed), all at 200k, and the
+# secondary family (a1) (a2) (b) (c) (d) (e) under Holm (family.csv; a comparison whose runs
+# are missing is "not run" and not counted; (e) counts only runs extended to 300k).
+scripts/with-env rpe-report $G --last 10 --at-step 200000 --out docs/results/td3-200k \
+  --family HalfCheetah-v4/td3/emcn_uniform:uniform HalfCheetah-v4/td3/rpe:emcn_uniform \
+  HalfCheetah-v4/td3/per:uniform Hopper-v4/td3/rpe:uniform HalfCheetah-v4/sac/rpe:uniform \
+  HalfCheetah-v4/td3/rpe:uniform@300000

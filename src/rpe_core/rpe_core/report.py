@@ -202,13 +202,17 @@ def parse_comparison(text: str) -> Comparison:
 def family_tests(groups, family: list[Comparison], last_n: int = LAST_N,
                  at_step: int | None = None, alpha: float = FAMILY_ALPHA) -> list[dict]:
     """Welch's test of each comparison of ``family`` on the uncut ``groups``, with Holm's
-    adjusted p over the comparisons that could be run (both sides with >= 2 seeds)."""
+    adjusted p over the comparisons that could be run (both sides with >= 2 seeds). A
+    comparison with its own ``at_step`` counts only the runs evaluated at that step (a
+    run not yet extended to it is left out, not scored at its shorter end)."""
     rows = []
     for c in family:
         cut = c.at_step if c.at_step is not None else at_step
         sides = []
         for buf in (c.buffer, c.versus):
             runs = groups.get((c.env, c.algo, buf, IN_PROCESS), [])
+            if c.at_step is not None:       # its own cut: only runs that reached it
+                runs = [r for r in runs if np.any(r['steps'] == c.at_step)]
             runs = [r for r in (runs if cut is None else [cut_at(r, cut) for r in runs])
                     if r['returns'].size]
             sides.append(([run_score(r, last_n) for r in runs],
@@ -263,7 +267,8 @@ def markdown(summary: list[dict], last_n: int = LAST_N, at_step: int | None = No
              f'with its 95% stratified-bootstrap CI (rliable: runs resampled with '
              f'replacement within each group, {reps} resamples, seeded). Against '
              f'{baseline} (in-process, same env and algorithm): the difference of means '
-             f'with its Welch 95% CI, Welch\'s two-sided p, Hedges\' g, and the '
+             f'with its Welch 95% CI, Welch\'s two-sided p (not corrected for multiple '
+             f'tests; a --family is, in its own table), Hedges\' g, and the '
              f'probability of improvement P(buffer > {baseline}), that a run of the '
              f'buffer scores above a run of {baseline}, ties half, with its 95% bootstrap CI '
              f'(each side\'s runs resampled independently). A stack group is also '
