@@ -5,7 +5,7 @@ step) for each seed on a task that learns quickly, then compares the learning cu
 per evaluation step, the mean over seeds of each mode, and a Welch t-test on the final
 score (mean of the last ``--last`` evaluations per seed). "Agree within seed noise" means
 the difference of the two modes' means is small against the spread between seeds
-(p-value well above 0.05 is expected; the runs are not bit-identical, see README).
+(p-value well above 0.05 is expected; the runs are not bit-identical, see docs/graph.md).
 
     scripts/with-env python bench/same_science.py [--seeds 0 1 2] [--env Pendulum-v1]
 

@@ -141,16 +141,39 @@ def test_describe_parameters_shows_descriptions_ranges_and_config_defaults(
             assert values['env'] == train.env
 
 
-def test_readme_lists_every_parameter():
-    """README's "Node parameters" tables name every parameter of every node."""
+def _doc_default(cell: str, default) -> bool:
+    """Whether a table's default cell (``10,000``, ``1e+06``, ``true``, `` `''` ``) says
+    ``default``."""
+    text = cell.strip().strip('`').replace(',', '')
+    if isinstance(default, bool):
+        return text == str(default).lower()
+    if isinstance(default, (int, float)):
+        try:
+            return float(text) == float(default)
+        except ValueError:
+            return False
+    return text == ("''" if default == '' else str(default))
+
+
+def test_docs_list_every_parameter_with_its_default():
+    """docs/graph.md's "Node parameters" tables name every parameter of every node, with
+    the default the node declares."""
     import pathlib
 
     from rpe_graph import params
 
-    readme = (pathlib.Path(__file__).resolve().parents[2] / 'README.md').read_text()
-    section = readme.split('### Node parameters', 1)[1].split('\n## ', 1)[0]
+    doc = (pathlib.Path(__file__).resolve().parents[2] / 'docs' / 'graph.md').read_text()
+    section = doc.split('## Node parameters', 1)[1].split('\n## ', 1)[0]
     for node, table in (('sim', params.SIM), ('replay', params.REPLAY),
-                        ('learner', params.LEARNER)):
+                        ('learner', (params.LEARNER_CONFIG,) + tuple(params.LEARNER))):
         part = section.split(f'`{node}`:', 1)[1].split('\n\n`', 1)[0]
-        missing = [p.name for p in table if f'| `{p.name}` |' not in part]
+        rows = {}
+        for line in part.splitlines():
+            cells = [c.strip() for c in line.strip().strip('|').split('|')]
+            if len(cells) >= 2 and cells[0].startswith('`'):
+                rows[cells[0].strip('`')] = cells[1]
+        missing = [p.name for p in table if p.name not in rows]
         assert not missing, (node, missing)
+        wrong = [(p.name, rows[p.name], p.default) for p in table
+                 if not _doc_default(rows[p.name], p.default)]
+        assert not wrong, (node, wrong)

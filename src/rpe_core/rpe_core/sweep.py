@@ -25,7 +25,7 @@ that still fail are listed at the end and in ``OUT/sweep.json``, with their logs
 Ray: without ``--address`` a local Ray instance is started with ``--num-cpus`` CPUs (all
 cores by default), bound to 127.0.0.1, without the dashboard and with usage statistics
 off. ``--address HOST:PORT`` joins an existing cluster (``ray start --head`` on one
-machine, ``ray start --address HOST:PORT`` on the others; see the README); ``OUT`` must
+machine, ``ray start --address HOST:PORT`` on the others; see docs/sweeps.md); ``OUT`` must
 then be a path every machine sees (a shared file system). Each task reserves
 ``--cpus-per-run`` CPUs (default 1), and its rpe-train gets as many torch threads
 (``--threads``, unless it is passed through).

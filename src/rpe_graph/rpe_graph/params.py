@@ -5,7 +5,7 @@ A parameter is named as ``rpe-train``'s flag or config key for the same thing (`
 ``checkpoint_every``, ``threads``, ``out``, ...), and its default is read from
 ``rpe_core.config`` (``TrainConfig()``, ``AgentConfig()``) or from the core class that
 owns it, never restated. ``ros2 run rpe_learner_node train`` passes its flags through
-these names, and README's parameter tables list them.
+these names, and docs/graph.md's parameter tables list them (a test checks the defaults).
 
 ``declare(node, table)`` declares each one with a ``ParameterDescriptor``: a description,
 an ``IntegerRange``/``FloatingPointRange`` where a range exists, the allowed values of a
