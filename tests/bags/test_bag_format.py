@@ -1,6 +1,6 @@
 """The MCAP files the writer produces, checked with independent readers: the mcap
 library's CRC validation (chunk, data-section and summary CRCs), rosbag2's channel and
-metadata records (RIHS01 ``topic_type_hash`` as rosidl computes it, ``ROS_DISTRO``),
+metadata records (RIHS01 ``topic_type_hash`` as rosidl computes it, version 9 metadata),
 rosbags and mcap_ros2 reading a fresh bag back; ``bag info`` from the summary alone."""
 from __future__ import annotations
 
@@ -13,6 +13,7 @@ import zlib
 
 import numpy as np
 import pytest
+import yaml
 
 HERE = pathlib.Path(__file__).resolve().parent
 REPO = HERE.parents[1]
@@ -98,11 +99,13 @@ def test_fresh_bag_crcs_rosbag2_records_and_independent_readers(tmp_path):
             assert reader.get_header().profile == 'ros2'
             (ch,) = reader.get_summary().channels.values()
             assert ch.metadata['topic_type_hash'] == want_hash
-            assert bags.parse_qos_yaml(ch.metadata['offered_qos_profiles'])[0]['depth'] == 1000
+            assert bags.qos_profiles(ch.metadata['offered_qos_profiles'])[0]['depth'] == 1000
             records = [m for m in reader.iter_metadata() if m.name == 'rosbag2']
-        assert [m.metadata['ROS_DISTRO'] for m in records] == ['jazzy']
-        inner = records[0].metadata['serialized_metadata']
-        assert 'storage_identifier: mcap' in inner and f.name in inner
+        # rosbag2 Jazzy's record: serialized_metadata only, ros_distro inside it
+        assert [sorted(m.metadata) for m in records] == [['serialized_metadata']]
+        inner = yaml.safe_load(records[0].metadata['serialized_metadata'])
+        assert inner['version'] == 9 and inner['ros_distro'] == 'jazzy'
+        assert inner['storage_identifier'] == 'mcap' and f.name in inner['relative_file_paths']
     # rosbags and mcap_ros2 read the same messages back
     a, b = _rosbags_messages(tmp_path / 'b'), _mcap_messages(tmp_path / 'b')
     assert len(a) == len(b) == 500

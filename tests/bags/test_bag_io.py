@@ -148,7 +148,7 @@ def test_sample_bag_two_readers_and_ros2_profile():
             assert 'float32[] next_obs' in tdef and 'MSG: std_msgs/Header' in tdef
             for ch in summary.channels.values():
                 assert ch.message_encoding == 'cdr'
-                qos = bags.parse_qos_yaml(ch.metadata['offered_qos_profiles'])
+                qos = bags.qos_profiles(ch.metadata['offered_qos_profiles'])
                 assert qos and {'reliability', 'durability', 'depth'} <= set(qos[0])
             assert {c.compression for c in summary.chunk_indexes} == {'zstd'}
     tmeta = {t['topic_metadata']['name']: t for t in meta['topics_with_message_count']}

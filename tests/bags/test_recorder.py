@@ -100,8 +100,12 @@ def test_record_publish_finalise_two_readers(spawn, tmp_path, sig):
     meta = bags.read_metadata(out)
     tmeta = {t['topic_metadata']['name']: t['topic_metadata']
              for t in meta['topics_with_message_count']}
-    q = bags.parse_qos_yaml(tmeta[f'{NS}/transitions']['offered_qos_profiles'])
-    assert q[0]['reliability'] == 1 and q[0]['durability'] == 2 and 'history' in q[0]
+    (q,) = tmeta[f'{NS}/transitions']['offered_qos_profiles']     # v9: a list of maps
+    assert q['reliability'] == 'reliable' and q['durability'] == 'volatile', q
+    assert q['history'] == 'unknown' and q['depth'] == 0, q
+    # DDS's default deadline/lifespan/lease is infinite: RMW_DURATION_INFINITE
+    assert q['deadline'] == q['lifespan'] == q['liveliness_lease_duration'] == \
+        {'sec': 9223372036, 'nsec': 854775807}, q
 
 
 def test_kill9_keeps_flushed_chunks_then_recover(spawn, tmp_path):

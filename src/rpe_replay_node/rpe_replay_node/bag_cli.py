@@ -65,13 +65,13 @@ def play(bag, rate: float = 1.0, topics=None, loop: bool = False,
             except Exception as exc:  # noqa: BLE001
                 log(f'[play] skipping {topic}: cannot load type {t["type"]!r} ({exc})')
                 continue
-            offered = bags.parse_qos_yaml(t['qos'])
+            offered = bags.qos_profiles(t['qos'])
             q = offered[0] if offered else {}
             qos = QoSProfile(history=HistoryPolicy.KEEP_LAST,
                              depth=max(1000, int(q.get('depth', 0) or 0)))
-            qos.reliability = (ReliabilityPolicy.BEST_EFFORT if q.get('reliability') in (2, 'best_effort')
+            qos.reliability = (ReliabilityPolicy.BEST_EFFORT if q.get('reliability') == 'best_effort'
                                else ReliabilityPolicy.RELIABLE)
-            qos.durability = (DurabilityPolicy.TRANSIENT_LOCAL if q.get('durability') in (1, 'transient_local')
+            qos.durability = (DurabilityPolicy.TRANSIENT_LOCAL if q.get('durability') == 'transient_local'
                               else DurabilityPolicy.VOLATILE)
             pubs[topic] = node.create_publisher(cls, (remap or {}).get(topic, topic), qos)
         if not pubs:

@@ -65,14 +65,17 @@ def default_output(run_name: str | None = None) -> pathlib.Path:
 
 
 def _duration(d) -> dict:
+    """rclpy Duration -> rmw_time_t map, as rosbag2 records it; infinite (2**63 - 1 ns, or
+    negative) is RMW_DURATION_INFINITE."""
     ns = int(getattr(d, 'nanoseconds', 0))
-    if ns >= 2**63 - 1 or ns < 0:   # "infinite" in rmw: rosbag2 stores 0/0 as default
-        return {'sec': 2147483647, 'nsec': 4294967295}
+    if ns >= 2**63 - 1 or ns < 0:
+        sec, nsec = bags.RMW_DURATION_INFINITE
+        return {'sec': sec, 'nsec': nsec}
     return {'sec': ns // 10**9, 'nsec': ns % 10**9}
 
 
 def qos_to_dict(q) -> dict:
-    """rclpy QoSProfile -> dict for rosbags Qos (rmw enum values, like rosbag2 v8)."""
+    """rclpy QoSProfile -> profile dict (rmw enum values; the bag writer stores v9 names)."""
     return {'history': int(q.history), 'depth': int(q.depth),
             'reliability': int(q.reliability), 'durability': int(q.durability),
             'deadline': _duration(q.deadline), 'lifespan': _duration(q.lifespan),

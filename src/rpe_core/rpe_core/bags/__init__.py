@@ -15,17 +15,19 @@ from .export import ACTION_UNITS, export_d4rl, export_minari, split_episodes
 from .load import LoadReport, bag_topics, iter_messages, load_transitions, restore_priorities
 from .maintenance import bag_info, format_info, recover
 from .reader import McapScan, bag_files, iter_scans, read_metadata, read_summary, scan_mcap
-from .typestore import (BAG_VERSION, MCAP_MAGIC, PRIORITY_UPDATE, REPLAY_STATS, ROS_DISTRO,
-                        TRANSITIONS, dump_qos, find_msg_dir, message_definition,
-                        parse_qos_yaml, qos_from_dict, type_hash, typestore)
+from .typestore import (BAG_VERSION, MCAP_MAGIC, PRIORITY_UPDATE, REPLAY_STATS,
+                        RMW_DURATION_INFINITE, ROS_DISTRO, TRANSITIONS, dump_qos, find_msg_dir,
+                        message_definition, qos_from_dict, qos_list, qos_profiles, type_hash,
+                        typestore)
 from .writer import BagWriter, Topic
 
 __all__ = [
     'ACTION_UNITS', 'BAG_VERSION', 'BagError', 'BagWriter', 'LoadReport', 'MCAP_MAGIC',
-    'McapScan', 'PRIORITY_UPDATE', 'REPLAY_STATS', 'ROS_DISTRO', 'TRANSITIONS', 'Topic',
+    'McapScan', 'PRIORITY_UPDATE', 'REPLAY_STATS', 'RMW_DURATION_INFINITE', 'ROS_DISTRO',
+    'TRANSITIONS', 'Topic',
     'bag_files', 'bag_info', 'bag_topics', 'dump_qos', 'export_d4rl', 'export_minari',
     'find_msg_dir', 'format_info', 'iter_messages', 'iter_scans', 'load_transitions',
-    'message_definition', 'parse_qos_yaml', 'qos_from_dict', 'read_metadata',
+    'message_definition', 'qos_from_dict', 'qos_list', 'qos_profiles', 'read_metadata',
     'read_summary', 'recover', 'restore_priorities', 'scan_mcap', 'split_episodes',
     'type_hash', 'typestore',
 ]

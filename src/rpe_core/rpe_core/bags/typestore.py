@@ -1,5 +1,5 @@
 """Message types and QoS of rpe-ros bags: type names, the rosbags type store with our own
-``rpe_interfaces`` definitions, rosbag2's RIHS01 type hashes, and offered-QoS YAML."""
+``rpe_interfaces`` definitions, rosbag2's RIHS01 type hashes, and offered QoS profiles."""
 from __future__ import annotations
 
 import os
@@ -11,7 +11,7 @@ TRANSITIONS = 'rpe_interfaces/msg/Transitions'
 PRIORITY_UPDATE = 'rpe_interfaces/msg/PriorityUpdate'
 REPLAY_STATS = 'rpe_interfaces/msg/ReplayStats'
 MCAP_MAGIC = b'\x89MCAP0\r\n'
-BAG_VERSION = 8            # rosbag2 metadata version of Jazzy
+BAG_VERSION = 9            # what rosbag2 Jazzy writes (rosbag2_storage/bag_metadata.hpp)
 ROS_DISTRO = 'jazzy'
 
 
@@ -90,24 +90,55 @@ def schema_matches(msgtype: str, data: str) -> bool:
     return norm_def(ours) == norm_def(data)
 
 
+# ----------------------------------------------------------------------------- QoS
+# offered_qos_profiles as rosbag2 Jazzy writes them (metadata version 9), from the rosbag2
+# source (jazzy branch):
+# - rosbag2_storage/src/rosbag2_storage/qos.cpp, convert<rclcpp::QoS>::encode: one map per
+#   publisher, keys in the order of QOS_KEYS; from version 9 the four policies are rmw's
+#   names (rmw_qos_*_policy_to_str in rmw/src/qos_string_conversions.c: system_default,
+#   keep_last, keep_all, reliable, best_effort, best_available, transient_local, volatile,
+#   automatic, manual_by_topic) and 'unknown' for UNKNOWN; up to version 8 they were the
+#   enum integers. Durations are rmw_time_t maps {sec, nsec}: unspecified (the default) is
+#   {0, 0}, infinite is RMW_DURATION_INFINITE (rmw/include/rmw/time.h).
+# - rosbag2_storage/include/rosbag2_storage/yaml.hpp, convert<TopicMetadata>: metadata.yaml
+#   holds that list as a YAML sequence from version 9 (a YAML string before).
+# - rosbag2_storage_mcap/src/mcap_storage.cpp, create_topic: the MCAP channel's
+#   ``offered_qos_profiles`` metadata is the same list dumped to a YAML string
+#   (serialize_rclcpp_qos_vector, version 9).
+# Reading, qos.cpp's decode tells the two spellings apart per profile and maps the
+# Foxy-era "infinite" durations of Cyclone DDS, Fast DDS and Connext to
+# RMW_DURATION_INFINITE; qos_from_dict does the same.
+QOS_KEYS = ('history', 'depth', 'reliability', 'durability', 'deadline', 'lifespan',
+            'liveliness', 'liveliness_lease_duration', 'avoid_ros_namespace_conventions')
+RMW_DURATION_INFINITE = (9223372036, 854775807)
+# Fast DDS's and Connext's (Cyclone's was 2**63 - 1 ns, i.e. RMW_DURATION_INFINITE itself)
+_FOXY_INFINITE = {(0x7FFFFFFF, 0xFFFFFFFF), (0x7FFFFFFF, 0x7FFFFFFF)}
+
+
 def qos_from_dict(d: dict):
-    """A rosbags Qos from a plain dict (rclpy QoSProfile values, ints or names)."""
+    """A rosbags Qos from one profile map: v9 names or v8 integers (rmw enum values), as
+    rosbag2 reads them; an unknown name or value is UNKNOWN, a missing policy its default."""
     from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness,
                                     QosReliability, QosTime)
 
     def enum(cls, value, default):
         if value is None:
             return default
-        if isinstance(value, str):
-            return cls[value.upper()]
-        return cls(int(value))
+        try:
+            return cls[value.upper()] if isinstance(value, str) else cls(int(value))
+        except (KeyError, ValueError):
+            return cls.UNKNOWN
 
     def tm(value):
         if value is None:
             return QosTime(0, 0)
         if isinstance(value, dict):
-            return QosTime(int(value.get('sec', 0)), int(value.get('nsec', 0)))
-        return QosTime(int(value[0]), int(value[1]))
+            t = (int(value.get('sec', 0)), int(value.get('nsec', 0)))
+        else:
+            t = (int(value[0]), int(value[1]))
+        if t in _FOXY_INFINITE:
+            t = RMW_DURATION_INFINITE
+        return QosTime(*t)
 
     return Qos(enum(QosHistory, d.get('history'), QosHistory.KEEP_LAST), int(d.get('depth', 10)),
                enum(QosReliability, d.get('reliability'), QosReliability.RELIABLE),
@@ -118,22 +149,65 @@ def qos_from_dict(d: dict):
                bool(d.get('avoid_ros_namespace_conventions', False)))
 
 
-def dump_qos(qos) -> str:
-    """offered_qos_profiles as rosbag2 v8 writes it (a YAML string) from Qos objects or dicts;
-    a string is taken as that YAML already."""
-    if isinstance(qos, str):
-        return qos
-    from rosbags.rosbag2.metadata import dump_qos_v8
-    return dump_qos_v8([q if not isinstance(q, dict) else qos_from_dict(q) for q in qos])
-
-
-def parse_qos_yaml(text: str) -> list[dict]:
-    """offered_qos_profiles (v8 YAML string) -> list of dicts (safe YAML, never code)."""
-    if not text:
-        return []
+def _yaml_load(text: str):
     from ruamel.yaml import YAML
     try:
-        data = YAML(typ='safe').load(text)
-    except Exception:  # noqa: BLE001
+        return YAML(typ='safe').load(text)
+    except Exception:  # noqa: BLE001 - bad YAML in a bag is data, not a crash
+        return None
+
+
+def qos_list(qos) -> list:
+    """rosbags Qos objects from what a bag or a caller holds: Qos objects, profile dicts
+    (v8 or v9), a list of them, or a YAML string of such a list (a channel's
+    ``offered_qos_profiles``, v8 or v9); unreadable entries are left out."""
+    from rosbags.interfaces import Qos
+    if isinstance(qos, str):
+        qos = _yaml_load(qos) if qos.strip() else []
+    if not isinstance(qos, (list, tuple)):
         return []
-    return [d for d in data if isinstance(d, dict)] if isinstance(data, list) else []
+    out = []
+    for q in qos:
+        if isinstance(q, Qos):
+            out.append(q)
+        elif isinstance(q, dict):
+            try:
+                out.append(qos_from_dict(q))
+            except (TypeError, ValueError, AttributeError, IndexError):
+                continue
+    return out
+
+
+def qos_profiles(qos) -> list[dict]:
+    """offered_qos_profiles as rosbag2 Jazzy's metadata.yaml holds them (version 9), from
+    anything ``qos_list`` takes (so also a bag's v8 or v9 YAML; safe YAML, never code)."""
+    return [{'history': q.history.name.lower(), 'depth': int(q.depth),
+             'reliability': q.reliability.name.lower(),
+             'durability': q.durability.name.lower(),
+             'deadline': {'sec': q.deadline.sec, 'nsec': q.deadline.nsec},
+             'lifespan': {'sec': q.lifespan.sec, 'nsec': q.lifespan.nsec},
+             'liveliness': q.liveliness.name.lower(),
+             'liveliness_lease_duration': {'sec': q.liveliness_lease_duration.sec,
+                                           'nsec': q.liveliness_lease_duration.nsec},
+             'avoid_ros_namespace_conventions': bool(q.avoid_ros_namespace_conventions)}
+            for q in qos_list(qos)]
+
+
+def yaml_dump(data, stream) -> None:
+    """Block-style YAML with keys in the order given, as yaml-cpp (rosbag2) writes them."""
+    from ruamel.yaml import YAML
+    yaml = YAML(typ='safe')
+    yaml.default_flow_style = False
+    yaml.sort_base_mapping_type_on_output = False
+    yaml.width = 4096
+    yaml.dump(data, stream)
+
+
+def dump_qos(qos) -> str:
+    """A channel's ``offered_qos_profiles`` as rosbag2 Jazzy writes it: the v9 profile list
+    as a YAML string ('[]' for none). Takes anything ``qos_list`` does."""
+    from io import StringIO
+    out = StringIO()
+    yaml_dump(qos_profiles(qos), out)
+    return out.getvalue().strip()
+

@@ -1,10 +1,14 @@
 """Write rosbag2 bags (metadata.yaml + MCAP files) with the ``mcap`` library's Writer.
 
-Each ``.mcap`` uses the ``ros2`` profile as rosbag2 Jazzy writes it: ``ros2msg`` schemas
-with our own types' full definitions, ``cdr`` channels whose metadata carries
-``offered_qos_profiles`` and ``topic_type_hash`` (RIHS01), zstd-compressed chunks with
-their CRCs, the data-section and summary CRCs, and a ``rosbag2`` metadata record with
-``serialized_metadata`` and ``ROS_DISTRO``. On top of the mcap Writer:
+Each ``.mcap`` uses the ``ros2`` profile as rosbag2 Jazzy writes it
+(rosbag2_storage_mcap/src/mcap_storage.cpp): ``ros2msg`` schemas with our own types' full
+definitions, ``cdr`` channels whose metadata carries ``offered_qos_profiles`` (v9 YAML,
+see ``typestore``) and ``topic_type_hash`` (RIHS01), zstd-compressed chunks with their
+CRCs, the data-section and summary CRCs, and a ``rosbag2`` metadata record whose one key,
+``serialized_metadata``, is the bag's metadata (version 9, ``ros_distro`` included).
+``metadata.yaml`` is version 9 with rosbag2's keys in rosbag2's order
+(rosbag2_storage/include/rosbag2_storage/yaml.hpp, convert<BagMetadata>::encode). On top
+of the mcap Writer:
 
 * **size split**: ``BagWriter`` rolls to a new file ``<name>_<i>.mcap`` when the current
   one passes ``max_bag_size`` and lists all files in ``metadata.yaml``
@@ -25,7 +29,8 @@ from dataclasses import dataclass
 from io import StringIO
 
 from .errors import BagError
-from .typestore import BAG_VERSION, ROS_DISTRO, dump_qos, message_definition, type_hash
+from .typestore import (BAG_VERSION, ROS_DISTRO, dump_qos, message_definition, qos_profiles,
+                        type_hash, yaml_dump)
 
 _MESSAGE_RECORD_OVERHEAD = 31    # opcode 1 + length 8 + channel 2 + sequence 4 + 2 times 8
 
@@ -40,7 +45,8 @@ class Topic:
     msgdef: str              # the schema text
     schema_encoding: str     # ros2msg | ros2idl
     digest: str              # RIHS01 type hash ('' when unknown)
-    qos_text: str            # offered_qos_profiles, rosbag2 v8 YAML
+    qos: list                # offered_qos_profiles, v9 maps (metadata.yaml)
+    qos_text: str            # the same as a YAML string (the MCAP channel's)
 
 
 class _CountingFile:
@@ -121,8 +127,7 @@ class _McapFile:
 
     def close(self, serialized_metadata: str) -> None:
         self.writer.flush()
-        self.writer.add_metadata('rosbag2', {'serialized_metadata': serialized_metadata,
-                                             'ROS_DISTRO': ROS_DISTRO})
+        self.writer.add_metadata('rosbag2', {'serialized_metadata': serialized_metadata})
         self.writer.finish()
         self.stream.close()
 
@@ -182,7 +187,8 @@ class BagWriter:
 
     def add_topic(self, topic: str, msgtype: str, qos=(), msgdef: str | None = None,
                   digest: str | None = None) -> Topic:
-        """Add a connection; ``qos``: rosbags Qos objects, dicts, or a v8 YAML string.
+        """Add a connection; ``qos``: rosbags Qos objects, profile dicts (v8 or v9), or a
+        channel's YAML string (v8 or v9), written as v9.
         ``msgdef``/``digest`` default to this version's definition and RIHS01 hash."""
         for conn in self.connections:
             if conn.topic == topic and conn.msgtype == msgtype:
@@ -192,8 +198,9 @@ class BagWriter:
         if digest is None:
             digest = type_hash(msgtype)
         encoding = 'ros2idl' if msgdef.startswith('=' * 80 + '\nIDL: ') else 'ros2msg'
+        profiles = qos_profiles(qos)
         conn = Topic(len(self.connections) + 1, topic, msgtype, msgdef, encoding, digest,
-                     dump_qos(qos))
+                     profiles, dump_qos(profiles))
         self.connections.append(conn)
         self._file.register(conn)
         return conn
@@ -274,34 +281,32 @@ class BagWriter:
                 for f in files if f['message_count']]
         start = min(starts) if starts else 0
         end = max(ends) if ends else 0
+        # rosbag2's keys in rosbag2's order (yaml.hpp, convert<BagMetadata>::encode)
         return {'rosbag2_bagfile_information': {
             'version': BAG_VERSION,
             'storage_identifier': 'mcap',
-            'relative_file_paths': [f['path'] for f in self.files],
             'duration': {'nanoseconds': max(0, end - start)},
             'starting_time': {'nanoseconds_since_epoch': start},
             'message_count': self.message_count,
             'topics_with_message_count': [
                 {'topic_metadata': {'name': c.topic, 'type': c.msgtype,
                                     'serialization_format': 'cdr',
-                                    'offered_qos_profiles': c.qos_text,
+                                    'offered_qos_profiles': c.qos,
                                     'type_description_hash': c.digest},
                  'message_count': self.counts[c.id]}
                 for c in self.connections],
             'compression_format': '',
             'compression_mode': '',
+            'relative_file_paths': [f['path'] for f in self.files],
             'files': files,
             'custom_data': self.custom_data or None,
             'ros_distro': ROS_DISTRO,
         }}
 
     def _metadata_text(self, inner: bool = False) -> str:
-        from ruamel.yaml import YAML
         meta = self._metadata()
-        yaml = YAML(typ='safe')
-        yaml.default_flow_style = False
         out = StringIO()
-        yaml.dump(meta['rosbag2_bagfile_information'] if inner else meta, out)
+        yaml_dump(meta['rosbag2_bagfile_information'] if inner else meta, out)
         return out.getvalue().strip() if inner else out.getvalue()
 
     def _write_metadata(self) -> None:
