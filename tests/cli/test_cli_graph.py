@@ -188,7 +188,7 @@ def test_interface_show(ros2):
 
 @pytest.mark.parametrize('argv, what', [
     (['launch', 'x.launch.py'], 'ros2 launch'),
-    (['param', 'list'], 'ros2 param'),
+    (['param', 'load', '/x', 'f.yaml'], 'ros2 param load'),
     (['action', 'list'], 'ros2 action'),
     (['doctor'], 'ros2 doctor'),
     (['topic', 'bw', '/x'], 'ros2 topic bw'),
@@ -202,7 +202,7 @@ def test_unavailable_verbs_are_explained(argv, what, ros2):
 
 def test_help_lists_verbs(ros2):
     r = ros2('-h', check=True)
-    for verb in ('run', 'topic', 'node', 'service', 'interface', 'pkg', 'bag'):
+    for verb in ('run', 'topic', 'node', 'service', 'param', 'interface', 'pkg', 'bag'):
         assert re.search(rf'^  {verb}\s', r.stdout, re.M), verb
 
 
