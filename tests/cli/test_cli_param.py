@@ -140,3 +140,26 @@ def test_dump_is_a_parameter_file_the_node_starts_from(spawn, ros2, tmp_path):
     _, restarted = _start(spawn, '--params-file', str(path))
     want = dict(started, **{'foo.bar.str_param': 'changed'})
     assert restarted == want
+
+
+def test_describe_and_dump_the_replay_node(spawn, ros2):
+    """The project's own node: `describe` shows the parameter table's descriptor, `dump`
+    holds every declared parameter with the table's default."""
+    from rpe_graph import params
+    replay = spawn(['ros2', 'run', 'rpe_replay_node', 'replay'], name='replay')
+    wait_for(lambda: 'replay ready' in replay.log() or not replay.alive(), 120,
+             what='the replay node to start')
+    assert replay.alive(), replay.log()
+    table = {p.name: p for p in params.REPLAY}
+    p = table['buffer_size']
+    d = ros2('param', 'describe', '/replay', 'buffer_size', 'buffer', check=True).stdout
+    assert d.startswith('Parameter name: buffer_size\n  Type: integer\n'
+                        f'  Description: {p.description}\n  Constraints:\n'
+                        f'    Read only: true\n    Min value: {p.low}\n'
+                        f'    Max value: {p.high}\n'
+                        'Parameter name: buffer\n'), d
+    assert f"    Additional constraints: one of: {', '.join(table['buffer'].choices)}\n" in d
+    dumped = yaml.safe_load(ros2('param', 'dump', '/replay', check=True).stdout)
+    values = dumped['/replay']['ros__parameters']
+    assert set(table) <= set(values)
+    assert values['buffer_size'] == p.default and values['buffer'] == table['buffer'].default
