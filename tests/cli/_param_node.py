@@ -4,6 +4,7 @@
 
 Prints ``param node ready {json of its parameter values}`` once its services are up.
 """
+import contextlib
 import json
 import sys
 
@@ -35,19 +36,16 @@ DESCRIPTORS = {
 }
 
 
-def main() -> int:
+def main() -> None:
     rclpy.init(args=sys.argv)
     node = rclpy.create_node('param_node', namespace='/cli')
     for name, default in PARAMETERS.items():
         node.declare_parameter(name, default, DESCRIPTORS.get(name, ParameterDescriptor()))
     values = {p.name: p.value for p in node.get_parameters(list(PARAMETERS))}
     print('param node ready ' + json.dumps(values, sort_keys=True), flush=True)
-    try:
+    with contextlib.suppress(KeyboardInterrupt, ExternalShutdownException):
         rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    return 0
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    main()
