@@ -90,6 +90,15 @@ def is_hidden(name: str) -> bool:
     return any(part.startswith('_') for part in name.split('/') if part)
 
 
+def full_node_name(name: str, namespace: str) -> str:
+    return namespace + name if namespace.endswith('/') else f'{namespace}/{name}'
+
+
+def absolute_name(name: str) -> str:
+    """'talker' -> '/talker' (ros2node's get_absolute_node_name)."""
+    return name if name.startswith('/') else '/' + name
+
+
 def split_type(type_name: str, default_kind: str = 'msg') -> tuple[str, str, str]:
     """'pkg/msg/Name' or 'pkg/Name' -> (pkg, kind, Name)."""
     parts = type_name.split('/')

@@ -2,16 +2,12 @@
 from __future__ import annotations
 
 from ros2_lite._parser import dispatch, verb_parser
-from ros2_lite.common import (CliError, add_spin_time, graph_node, is_hidden, list_wait,
-                              named_wait, wait_for_discovery)
-
-
-def _full_name(name: str, namespace: str) -> str:
-    return namespace + name if namespace.endswith('/') else f'{namespace}/{name}'
+from ros2_lite.common import (CliError, absolute_name, add_spin_time, full_node_name,
+                              graph_node, is_hidden, list_wait, named_wait, wait_for_discovery)
 
 
 def _nodes(node, include_hidden: bool) -> list[tuple[str, str, str]]:
-    found = [(_full_name(n, ns), n, ns) for n, ns in node.get_node_names_and_namespaces()]
+    found = [(full_node_name(n, ns), n, ns) for n, ns in node.get_node_names_and_namespaces()]
     return sorted(f for f in found if include_hidden or not is_hidden(f[0]))
 
 
@@ -33,7 +29,7 @@ def do_list(args) -> int:
 
 def do_info(args) -> int:
     with graph_node(args) as node:
-        target = args.node_name if args.node_name.startswith('/') else '/' + args.node_name
+        target = absolute_name(args.node_name)
         wait_for_discovery(node, named_wait(args),
                            until=lambda: any(f == target for f, _, _ in _nodes(node, True)))
         matches = [(n, ns) for f, n, ns in _nodes(node, True) if f == target]

@@ -7,8 +7,8 @@ import sys
 import time
 
 from ros2_lite._parser import dispatch, verb_parser
-from ros2_lite.common import (CliError, add_spin_time, graph_node, is_hidden, list_wait,
-                              named_wait, wait_for_discovery)
+from ros2_lite.common import (CliError, absolute_name, add_spin_time, full_node_name,
+                              graph_node, is_hidden, list_wait, named_wait, wait_for_discovery)
 
 # How long one parameter request may take, retries included. There is no daemon, and on a
 # loaded machine a server may not have matched our response reader yet.
@@ -28,19 +28,9 @@ VALUE_LABELS = {   # ros2 param get's label, by ParameterType
 }
 
 
-def absolute_node_name(name: str | None) -> str | None:
-    if not name:
-        return None
-    return name if name.startswith('/') else '/' + name
-
-
 def node_names(node, include_hidden: bool) -> list[str]:
-    names = []
-    for name, namespace in node.get_node_names_and_namespaces():
-        full = namespace.rstrip('/') + '/' + name
-        if include_hidden or not is_hidden(full):
-            names.append(full)
-    return sorted(set(names))
+    names = {full_node_name(n, ns) for n, ns in node.get_node_names_and_namespaces()}
+    return sorted(n for n in names if include_hidden or not is_hidden(n))
 
 
 def wait_for_node(node, name: str, args) -> None:
@@ -103,7 +93,7 @@ def describe_parameters(node, node_name: str, names: list[str]) -> list:
 def do_list(args) -> int:
     regex = re.compile(args.filter[0]) if args.filter else None
     with graph_node(args) as node:
-        wanted = absolute_node_name(args.node_name)
+        wanted = absolute_name(args.node_name) if args.node_name else None
         if wanted:
             wait_for_node(node, wanted, args)
             names = [wanted]
@@ -135,7 +125,7 @@ def do_list(args) -> int:
 
 def do_get(args) -> int:
     from rclpy.parameter import parameter_value_to_python
-    name = absolute_node_name(args.node_name)
+    name = absolute_name(args.node_name)
     with graph_node(args) as node:
         wait_for_node(node, name, args)
         values = get_parameters(node, name, [args.parameter_name])
@@ -159,7 +149,7 @@ def do_set(args) -> int:
     from rcl_interfaces.msg import Parameter
     from rcl_interfaces.srv import SetParameters
     from rclpy.parameter import get_parameter_value
-    name = absolute_node_name(args.node_name)
+    name = absolute_name(args.node_name)
     with graph_node(args) as node:
         wait_for_node(node, name, args)
         parameter = Parameter(name=args.parameter_name,
@@ -195,7 +185,7 @@ def format_descriptor(d) -> list[str]:
 
 
 def do_describe(args) -> int:
-    name = absolute_node_name(args.node_name)
+    name = absolute_name(args.node_name)
     with graph_node(args) as node:
         wait_for_node(node, name, args)
         descriptors = describe_parameters(node, name, args.parameter_names)
@@ -219,7 +209,7 @@ def nest(flat: dict) -> dict:
 def do_dump(args) -> int:
     import yaml
     from rclpy.parameter import parameter_value_to_python
-    name = absolute_node_name(args.node_name)
+    name = absolute_name(args.node_name)
     with graph_node(args) as node:
         wait_for_node(node, name, args)
         names = list_parameters(node, name)
