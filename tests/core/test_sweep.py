@@ -22,7 +22,13 @@ TRAIN_FLAGS = ['--start-steps', '200', '--eval-every', '200', '--eval-episodes',
 def _sweep_argv(out, buffers=('uniform', 'rpe'), seeds=('0-1',)):
     return ['--envs', 'Pendulum-v1', '--algos', 'td3', '--buffers', *buffers,
             '--seeds', *seeds, '--steps', str(STEPS), '--out', str(out), '--num-cpus', '2',
-            '--refresh', '0.5', *TRAIN_FLAGS]
+            '--refresh', '0.5', '--seeds-per-task', '1', *TRAIN_FLAGS]   # one process per run
+
+
+def test_seeds_per_task_default_is_the_measured_one():
+    assert sweep.build_parser().parse_args(
+        ['--envs', 'A', '--buffers', 'rpe', '--seeds', '0', '--steps', '1', '--out', 'x']
+    ).seeds_per_task == sweep.SEEDS_PER_TASK == 4
 
 
 def test_grid_order_and_commands(tmp_path):

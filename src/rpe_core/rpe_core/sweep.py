@@ -57,6 +57,11 @@ from .domains import acquire_domain
 from .seeds import SEED_DIR, parse_seeds, seed_batchable
 
 SUMMARY = 'summary.json'
+# Seeds batched in one task by default: bench/sweep_speed.py --per-process 1 2 4 8 measured
+# 1.27x / 1.38x / 1.56x K = 1's seed-steps per CPU-second for K = 2 / 4 / 8 (TD3 + RPE-PER,
+# HalfCheetah-v4); 4 takes most of the gain while a task still holds few runs until its
+# slowest seed ends.
+SEEDS_PER_TASK = 4
 LOG = 'sweep.log'
 STATUS = 'sweep.json'
 # rpe-train flags that the sweep sets itself for every run
@@ -413,9 +418,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument('--address', help='join this Ray cluster (HOST:PORT) instead')
     ap.add_argument('--cpus-per-run', type=float, default=1.0,
                     help='CPUs each task reserves; its rpe-train gets as many torch threads')
-    ap.add_argument('--seeds-per-task', type=int, default=1, metavar='N',
-                    help='train up to N new seeds of one TD3 group in one process (rpe-train '
-                         '--seeds, one batched update); default 1: one process per run')
+    ap.add_argument('--seeds-per-task', type=int, default=SEEDS_PER_TASK, metavar='N',
+                    help='train up to N new seeds of one group in one process (rpe-train '
+                         '--seeds, one batched update; groups that cannot batch run one '
+                         f'process per run); default {SEEDS_PER_TASK}; 1: one process per run')
     ap.add_argument('--retries', type=int, default=1, help='extra attempts per failed run')
     ap.add_argument('--stack', action='store_true',
                     help='run each task through the ROS stack (ros2 run rpe_learner_node train), '
