@@ -151,12 +151,34 @@ class Outbox:
         self.pending_lost = 0             # to declare on the next new message
         self.last_resend = -1e18
 
+    # ----------------------------------------------------------------- the stream
+    def start_at(self, seq: int) -> None:
+        """The stream goes on from ``seq``: where a consumer's receipts say it stopped (a
+        restarted or resumed sim), so no step is sent twice or skipped."""
+        self.next_seq = self.cursor = int(seq)
+
+    def declare_lost(self, count: int) -> None:
+        """The next ``count`` steps will never be sent (they could not be encoded): they
+        take their seqs, and the next new message declares them lost, so the consumers
+        step over the gap instead of waiting for a resend."""
+        count = int(count)
+        if self.cursor == self.next_seq:   # while resending, the cursor goes on to them
+            self.cursor += count
+        self.next_seq += count
+        self.pending_lost += count
+        self.lost += count
+
     # ----------------------------------------------------------------- receipts
     def ready(self) -> bool:
         return all(c in self.consumers for c in self.required)
 
     def missing(self) -> list[str]:
         return [c for c in self.required if c not in self.consumers]
+
+    def slowest(self) -> str:
+        """The required consumer furthest behind (one not heard from counts as furthest)."""
+        return min(self.required, key=lambda c: self.consumers[c].receipt
+                   if c in self.consumers else -1)
 
     def floor(self, attr: str = 'receipt') -> int:
         """The smallest receipt (or durable) over the required consumers heard from."""
