@@ -239,3 +239,36 @@ def test_outbox_a_message_added_during_a_resend_waits_its_turn():
     while (m := box.next_resend()) is not None:
         order.append(m.seq)
     assert order == [1, 2, 3, 4] and box.cursor == box.next_seq == 5
+
+
+def test_outbox_declared_losses_go_on_the_next_message_and_the_consumer_steps_over_them():
+    box = Outbox(('replay',), max_in_flight=100)
+    box.on_receipts('replay', 1, 0, 0, now=0.0)
+    first = send(box, 2)                           # steps 0, 1
+    box.declare_lost(3)                            # steps 2..4 could not be encoded
+    assert (box.next_seq, box.cursor, box.lost) == (5, 5, 3)
+    after = send(box, 1)[0]
+    assert (after.seq, after.declared_lost, box.pending_lost) == (5, 3, 0)
+    g = Ledgers()
+    for m in first + [after]:
+        admission = g.admit('a', m.seq, 1, epoch=1, declared_lost=m.declared_lost)
+    assert (admission.lost, admission.take, g['a'].next_seq) == (3, 1, 6)
+
+
+def test_outbox_a_loss_declared_during_a_resend_leaves_the_resend_in_order():
+    box = Outbox(('replay',), max_in_flight=100)
+    box.on_receipts('replay', 1, 0, 0, now=0.0)
+    send(box, 4)
+    box.on_receipts('replay', 2, 1, 1, now=1.0)    # restarted: resend from step 1
+    box.declare_lost(2)                            # steps 4, 5
+    assert box.cursor == 1 and box.next_seq == 6
+    order = []
+    while (m := box.next_resend()) is not None:
+        order.append(m.seq)
+    assert order == [1, 2, 3] and box.cursor == 6 and send(box, 1)[0].declared_lost == 2
+
+
+def test_outbox_starts_the_stream_where_the_receipts_end():
+    box = Outbox(('replay',), start_seq=10)
+    box.start_at(250)
+    assert (box.next_seq, box.cursor) == (250, 250) and send(box, 1)[0].seq == 250

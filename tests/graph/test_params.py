@@ -9,7 +9,8 @@ import pytest
 
 pytestmark = pytest.mark.graph
 
-NODES = {'sim': 'rpe_sim_node', 'replay': 'rpe_replay_node', 'learner': 'rpe_learner_node'}
+NODES = {'sim': 'rpe_sim_node', 'replay': 'rpe_replay_node', 'learner': 'rpe_learner_node',
+         'recorder': 'rpe_replay_node'}
 
 
 def _run(node, *params, timeout=120):
@@ -31,6 +32,9 @@ def _run(node, *params, timeout=120):
     ('learner', 'algo', 'ddpg', "'ddpg' is not one of td3, sac"),
     ('learner', 'seed', '-1', 'out of range [0, inf]'),
     ('learner', 'checkpoint_every', 'often', "expected an integer, got 'often'"),
+    ('recorder', 'compression', 'lz4', "'lz4' is not one of zstd, none"),
+    ('recorder', 'flush_period', '0', 'out of range [0.001, 86400]'),
+    ('recorder', 'throttle', "'[policy]'", 'entries are NAME:SECONDS'),
 ])
 def test_a_bad_value_exits_2_with_one_line_naming_it(ros_domain, node, param, value, says):
     result = _run(node, f'{param}:={value}')
@@ -106,9 +110,11 @@ def test_describe_parameters_shows_descriptions_ranges_and_config_defaults(
           name='sim')
     spawn(['ros2', 'run', 'rpe_learner_node', 'learner', '--ros-args', '-p', f'config:={config}',
            '-p', 'seed:=6'], name='learner')
+    spawn(['ros2', 'run', 'rpe_replay_node', 'recorder', '--ros-args', '-p',
+           f'output:={tmp_path / "bag"}', '-p', 'flush_period:=2'], name='recorder')
     train, agent = TrainConfig(), AgentConfig()
     for node, table in (('replay', params.REPLAY), ('sim', params.SIM),
-                        ('learner', params.LEARNER)):
+                        ('learner', params.LEARNER), ('recorder', params.RECORDER)):
         described = _describe(listener, node)
         assert set(described) == {p.name for p in table}, (node, sorted(described))
         for p in table:
@@ -135,6 +141,9 @@ def test_describe_parameters_shows_descriptions_ranges_and_config_defaults(
             assert values['exploration_noise'] == agent.exploration_noise
             assert values['eval_every'] == train.eval_every
             assert not described['exploration_noise'][0].read_only     # read while running
+        elif node == 'recorder':   # the bag writer's defaults; an integer for a float
+            assert (values['compression'], values['chunk_size']) == ('zstd', 1 << 20)
+            assert values['flush_period'] == 2.0 and values['throttle'] == ['policy:10.0']
         else:   # the file's values, overridden by a parameter
             assert (values['algo'], values['buffer'], values['seed']) == ('sac', 'per', 6)
             assert values['checkpoint_every'] == train.checkpoint_every

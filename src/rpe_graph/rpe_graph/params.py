@@ -170,14 +170,55 @@ LEARNER = (
 )
 
 
+# ---------------------------------------------------------------------------- recorder
+def _recorder_table() -> tuple:
+    from rpe_core.bags import BagWriter
+
+    writer = {k: v.default for k, v in inspect.signature(BagWriter).parameters.items()}
+    return (
+        Param('output', '', 'bag directory (\'\' = bags/<YYYYmmdd-HHMMSS> under $RPE_ROS_ROOT, '
+              'else under .)'),
+        Param('topics', [''], 'topics to record ([] or [\'\']: every rpe_interfaces/* topic and '
+              '/diagnostics in this namespace, rediscovered every discovery_period)'),
+        Param('max_bag_size', int(writer['max_bag_size']), 'bytes per .mcap file before a split; '
+              '0 = no split', 0, INT_MAX),
+        Param('compression', writer['compression'], 'MCAP chunk compression',
+              choices=('zstd', 'none')),
+        Param('chunk_size', int(writer['chunk_size']), 'uncompressed bytes per MCAP chunk',
+              1, INT_MAX),
+        _seconds('flush_period', 1.0, 'a chunk may stay open before it is flushed (what a '
+                 'kill -9 loses at most)'),
+        _seconds('discovery_period', 0.25, 'between looks for new topics'),
+        Param('queue_depth', 10_000, 'subscription history depth per topic', 1, INT_MAX),
+        # The actor is ~290 KB a message and published every few updates: unthrottled, a
+        # 1M-step run would record ~30 GB of policies.
+        Param('throttle', ['policy:10.0'], 'NAME:SECONDS entries: at most one message per '
+              'SECONDS on topics whose last name is NAME, plus the last one at close; '
+              'SECONDS <= 0 records every message'),
+        Param('run_id', '', 'record only this run\'s transitions (\'\' = of every run)'),
+        _seconds('flow_period', 0.25, 'between receipts on recorder/flow'),
+        Param('ledger_file', '', 'ledger of this run\'s previous recorder process (its bag '
+              'part): this one expects exactly the steps that part lacks (\'\' = none)'),
+    )
+
+
+def __getattr__(name: str):
+    """``RECORDER``, built on first use: it reads the bag writer's defaults, and only the
+    recorder needs to import the bag code."""
+    if name == 'RECORDER':
+        globals()['RECORDER'] = table = _recorder_table()
+        return table
+    raise AttributeError(f'module {__name__!r} has no attribute {name!r}')
+
+
 def default(table, name: str):
     """The default of parameter ``name`` in ``table`` (for launchers such as ``train``)."""
     return next(p.default for p in table if p.name == name)
 
 
 def _type_name(value) -> str:
-    return {bool: 'a boolean', int: 'an integer', float: 'a number',
-            str: 'a string'}.get(type(value), type(value).__name__)
+    return {bool: 'a boolean', int: 'an integer', float: 'a number', str: 'a string',
+            list: 'a list'}.get(type(value), type(value).__name__)
 
 
 def declare(node, table, defaults: dict | None = None) -> dict:

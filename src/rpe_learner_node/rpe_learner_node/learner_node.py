@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 import rclpy
 import torch
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
 from rpe_core import wire
 from rpe_core.agents import SACAgent, TD3Agent
@@ -49,6 +49,7 @@ from rpe_core.run_dir import STACK_MODE
 from rpe_interfaces.msg import PolicyParameters, PriorityUpdate, ReplayStats, TrainingStats
 from rpe_interfaces.srv import SampleBatch
 from rpe_graph import graph, params
+from rpe_graph.helpers import Waiting, diagnostic_array, diagnostic_status
 
 KEEP_CHECKPOINTS = 2   # as rpe-train
 # The config-backed parameters: parameter name -> key in TrainConfig.to_dict().
@@ -103,8 +104,7 @@ class LearnerNode(Node):
         self.checkpoint_step = -1    # env steps of the last checkpoint written or loaded
         self.run_id = p['run_id']
         self.scored_on_insert = 0
-        self.waiting_for = ''
-        self._waiting_since: float | None = None
+        self.waiting = Waiting(self.get_logger(), warn_after=10.0)
         self.out = Path(p['out']) if p['out'] else None
         if p['resume'] and self.out is not None:
             self.load_checkpoint()
@@ -241,36 +241,21 @@ class LearnerNode(Node):
         msg.updates_per_s = (self.agent.updates - u0) / max(now - t0, 1e-6)
         msg.requests_in_flight = len(self.inflight)
         msg.failed_requests = sum(self.failed.values())
-        msg.waiting_for = self.waiting_for
+        msg.waiting_for = self.waiting.what
         self.window.clear()
         self.stats_pub.publish(msg)
 
-        status = DiagnosticStatus(name=f'{self.get_name()}: learner',
-                                  hardware_id=self.get_fully_qualified_name())
-        status.level = DiagnosticStatus.OK
-        status.message = ('training' if msg.updates_per_s > 0 else
-                          f'waiting for {self.waiting_for or "batches"}')
         values = {'updates': msg.updates, 'updates_per_s': f'{msg.updates_per_s:.1f}',
                   'policy_version': msg.policy_version, 'critic_loss': msg.critic_loss,
                   'scored_on_insert': self.scored_on_insert}
         values.update({f'failed[{k}]': v for k, v in sorted(self.failed.items())})
-        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
-        self.diag_pub.publish(DiagnosticArray(header=msg.header, status=[status]))
+        status = diagnostic_status(f'{self.get_name()}: learner', self.get_fully_qualified_name(),
+                                   DiagnosticStatus.OK,
+                                   'training' if msg.updates_per_s > 0 else
+                                   f'waiting for {self.waiting.what or "batches"}', values)
+        self.diag_pub.publish(diagnostic_array(msg.header.stamp, status))
 
     # ------------------------------------------------------------------ main loop
-    def _wait(self, what: str) -> None:
-        """Record what the learner waits for ('' = nothing); say so when it lasts."""
-        now = time.monotonic()
-        if not what:
-            self.waiting_for, self._waiting_since = '', None
-            return
-        if self._waiting_since is None:
-            self._waiting_since = now
-        self.waiting_for = what
-        if now - self._waiting_since > 10.0:
-            self.get_logger().warning(f'waiting for {what} ({now - self._waiting_since:.0f} s)',
-                                      throttle_duration_sec=10.0)
-
     def run(self, executor) -> None:
         max_updates = int(self.p['max_updates'])
         depth = max(1, int(self.p['requests_in_flight']))
@@ -279,12 +264,12 @@ class LearnerNode(Node):
             if max_updates and self.agent.updates >= max_updates:
                 break
             now = time.monotonic()
-            if not self.client.service_is_ready():
+            if not self.waiting.for_service(
+                    self.client, f'the {graph.SAMPLE_BATCH} service (no replay node answers)'):
                 # The replay is gone: what it was asked will never be answered.
                 while self.inflight:
                     self.client.remove_pending_request(self.inflight.popleft()[0])
                     self.failed['replay_gone'] += 1
-                self._wait(f'the {graph.SAMPLE_BATCH} service (no replay node answers)')
                 executor.spin_once(timeout_sec=0.05)
                 continue
             if now >= self.backoff_until:
@@ -307,15 +292,15 @@ class LearnerNode(Node):
                 future, _ = self.inflight.popleft()
                 self.client.remove_pending_request(future)
                 self.failed['timeout'] += 1
-                self._wait(f'answers from the replay ({graph.SAMPLE_BATCH} unanswered for '
-                           f'{timeout_s:.0f} s)')
+                self.waiting.update(f'answers from the replay ({graph.SAMPLE_BATCH} unanswered '
+                                    f'for {timeout_s:.0f} s)')
                 continue
             while self.inflight and self.inflight[0][0].done():
                 response = self.inflight.popleft()[0].result()
                 if response is None:
                     continue
                 if response.status == SampleBatch.Response.OK:
-                    self._wait('')
+                    self.waiting.update('')
                     self.train_on(response)
                     break  # one update, then refill the pipeline
                 self.failed[_STATUS.get(response.status, 'error')] += 1
@@ -323,10 +308,10 @@ class LearnerNode(Node):
                                        SampleBatch.Response.NOT_READY):
                     # The limiter frees a batch per insert: retry soon. (No flow
                     # subscription here: its callbacks would cost the update loop more.)
-                    self._wait(f'the replay: {response.message}'
-                               if response.status == SampleBatch.Response.NOT_READY else
-                               'sim steps (the replay holds sampling back to keep the '
-                               'sample-to-insert ratio)')
+                    self.waiting.update(f'the replay: {response.message}'
+                                        if response.status == SampleBatch.Response.NOT_READY else
+                                        'sim steps (the replay holds sampling back to keep the '
+                                        'sample-to-insert ratio)')
                     self.backoff_until = time.monotonic() + 0.002
                 else:
                     self.get_logger().warning(f'sample request failed: {response.message}',

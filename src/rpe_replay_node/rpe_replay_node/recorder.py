@@ -5,21 +5,9 @@ Subscriptions are ``raw=True``: the serialized CDR bytes are written exactly as 
 offered QoS of its publishers (``offered_qos_profiles``); the subscription matches them
 (reliable unless a publisher is best effort, transient-local when every publisher is).
 
-Parameters
-  output            bag directory (default ``bags/<YYYYmmdd-HHMMSS>`` under the project root,
-                    i.e. $RPE_ROS_ROOT/bags, else ./bags)
-  topics            topics to record (default []: every topic whose type is
-                    rpe_interfaces/* plus /diagnostics, in any namespace, rediscovered
-                    every ``discovery_period`` s)
-  max_bag_size      bytes per .mcap file before splitting (0 = no split)
-  compression       zstd | none (MCAP chunk compression)
-  chunk_size        uncompressed bytes per chunk (default 1 MiB)
-  flush_period      s: a chunk older than this is closed and flushed, so that a kill -9
-                    loses at most this much (default 1.0)
-  discovery_period  s (default 0.25)
-
-  run_id            record only this run's transitions ('' = any run)
-  flow_period       s between receipts on ``recorder/flow`` (default 0.25)
+Parameters: ``rpe_graph.params.RECORDER`` (``output``, ``topics``, ``max_bag_size``,
+``compression``, ``chunk_size``, ``flush_period``, ``throttle``, ``run_id``, ...), declared
+with descriptors like every node's.
 
 Transitions are recorded exactly once per step (``rpe_core.delivery``): a resent or
 duplicated message is not written twice, a message after a gap is left for the sim to
@@ -45,7 +33,8 @@ import time
 import rclpy
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rpe_graph import graph
+from rpe_graph import graph, params
+from rpe_graph.helpers import diagnostic_array, diagnostic_status, foreign_run
 
 from rpe_core import wire
 from rpe_core.delivery import Ledgers
@@ -89,44 +78,20 @@ def _msg_class(msgtype: str):
 class Recorder(Node):
     def __init__(self, **kwargs):
         super().__init__('recorder', **kwargs)
-        self.declare_parameter('output', '')
-        self.declare_parameter('topics', [''])
-        self.declare_parameter('max_bag_size', 0)
-        self.declare_parameter('compression', 'zstd')
-        self.declare_parameter('chunk_size', 1 << 20)
-        self.declare_parameter('flush_period', 1.0)
-        self.declare_parameter('discovery_period', 0.25)
-        self.declare_parameter("queue_depth", 10000)
-        # 'NAME:SECONDS': record at most one message per SECONDS on topics whose last name
-        # is NAME (plus the last one, written at close). The actor is ~290 KB a message
-        # and is published every few updates: unthrottled, a 1M-step run would record
-        # ~30 GB of policies. '' entries or SECONDS <= 0 record everything.
-        self.declare_parameter('throttle', ['policy:10.0'])
-        self.declare_parameter('run_id', '')
-        self.declare_parameter('flow_period', 0.25)
-        # The ledger of a previous recorder process of this run (its bag part), so this
-        # one expects exactly the steps that part lacks.
-        self.declare_parameter('ledger_file', '')
-        gp = self.get_parameter
-        self.run_id = str(gp('run_id').value)
-        out = gp('output').value or str(default_output())
-        self.explicit = [t for t in (gp('topics').value or []) if t]
-        self.writer = bags.BagWriter(out, max_bag_size=int(gp('max_bag_size').value),
-                                     compression=str(gp('compression').value),
-                                     chunk_size=int(gp('chunk_size').value),
-                                     custom_data={'recorder': 'rpe_replay_node/recorder'})
-        self.writer.open()
-        self.output = self.writer.path
+        p = params.declare(self, params.RECORDER)
+        self.run_id = str(p['run_id'])
+        out = p['output'] or str(default_output())
+        self.explicit = [t for t in (p['topics'] or []) if t]
         self.subs = {}           # topic -> (subscription, connection)
         self.counts = {}         # topic -> messages
         self.errors = 0
         self.unknown = set()
         self.last_error = ''
         self.closed = False
-        self.flush_period = float(gp('flush_period').value)
-        self.queue_depth = int(gp('queue_depth').value)
+        self.flush_period = p['flush_period']
+        self.queue_depth = p['queue_depth']
         self.throttle = {}
-        for item in gp('throttle').value or []:
+        for item in p['throttle'] or []:
             if not item:
                 continue
             name, _, seconds = item.rpartition(':')
@@ -134,20 +99,26 @@ class Recorder(Node):
                 if float(seconds) > 0:
                     self.throttle[name.strip('/')] = float(seconds)
             except ValueError:
-                raise ValueError(f'throttle entries are NAME:SECONDS, got {item!r}')
+                raise ValueError(f'parameter throttle: entries are NAME:SECONDS, got {item!r}')
         self.held = {}           # topic -> (conn, latest skipped message) of throttled topics
         import json
 
         self.json = json
         self.epoch = time.time_ns() & (2**63 - 1)
         self.ledgers = Ledgers()
-        ledger_file = str(gp('ledger_file').value)
+        ledger_file = p['ledger_file']
         if ledger_file:
             try:
                 with open(ledger_file) as fh:
                     self.ledgers = Ledgers.from_dict(json.load(fh)['ledgers'])
             except (OSError, ValueError, KeyError, TypeError) as exc:
-                raise ValueError(f'ledger_file {ledger_file!r} not readable: {exc}')
+                raise ValueError(f'parameter ledger_file: {ledger_file!r} not readable: {exc}')
+        # Opened once every parameter is known good: a bad one leaves no empty bag behind.
+        self.writer = bags.BagWriter(out, max_bag_size=p['max_bag_size'],
+                                     compression=p['compression'], chunk_size=p['chunk_size'],
+                                     custom_data={'recorder': 'rpe_replay_node/recorder'})
+        self.writer.open()
+        self.output = self.writer.path
         self.delivery = {'corrupt': 0, 'duplicates': 0, 'out_of_order': 0, 'foreign': 0, 'malformed': 0,
                          'lost': 0, 'orphaned': 0}
         self._since_flow = 0
@@ -158,13 +129,12 @@ class Recorder(Node):
                                               graph.LATCHED_QOS)
         self.flow_topic = self.resolve_topic_name(graph.RECORDER_FLOW)
         from diagnostic_msgs.msg import DiagnosticArray
-        self._diag_cls = DiagnosticArray
         self.status_pub = self.create_publisher(DiagnosticArray, graph.RECORDER_STATUS,
                                                 graph.STATS_QOS)
-        self.create_timer(float(gp('discovery_period').value), self.discover)
+        self.create_timer(p['discovery_period'], self.discover)
         self.create_timer(min(self.flush_period, 1.0) / 2, self.maintain)
         self.create_timer(1.0, self.publish_status)
-        self.create_timer(float(gp('flow_period').value), self.publish_flow)
+        self.create_timer(p['flow_period'], self.publish_flow)
         self.get_logger().info(f'recording to {self.output}')
         self.discover()
 
@@ -292,7 +262,7 @@ class Recorder(Node):
                 # the replay rejects this too.
                 counters['malformed'] += 1
                 return
-            if self.run_id and run_id != self.run_id:
+            if foreign_run(run_id, self.run_id) is not None:
                 counters['foreign'] += 1
                 return
             admission = ledgers.admit(sim, seq, count, epoch, lost)
@@ -343,20 +313,16 @@ class Recorder(Node):
     def publish_status(self):
         if self.closed:
             return
-        from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
-        arr = self._diag_cls()
-        arr.header.stamp = self.get_clock().now().to_msg()
-        st = DiagnosticStatus(name='recorder', hardware_id=str(self.output))
-        st.level = DiagnosticStatus.OK if not self.errors else DiagnosticStatus.WARN
-        st.message = self.last_error or 'recording'
+        from diagnostic_msgs.msg import DiagnosticStatus
         values = {'messages': self.writer.message_count, 'bytes': self.writer.bytes_written(),
                   'files': len(self.writer.files), 'topics': len(self.subs),
                   'errors': self.errors}
         values.update({f'count{t}': c for t, c in self.counts.items()})
         values.update({f'delivery[{k}]': v for k, v in self.delivery.items()})
-        st.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
-        arr.status = [st]
-        self.status_pub.publish(arr)
+        status = diagnostic_status('recorder', str(self.output),
+                                   DiagnosticStatus.WARN if self.errors else DiagnosticStatus.OK,
+                                   self.last_error or 'recording', values)
+        self.status_pub.publish(diagnostic_array(self.get_clock().now().to_msg(), status))
 
     def close(self):
         if self.closed:

@@ -27,7 +27,7 @@ import sys
 import time
 
 import yaml
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from rpe_core import wire
@@ -37,6 +37,7 @@ from rpe_core.replay.server import ReplayServer
 from rpe_interfaces.msg import FlowControl, PriorityUpdate, ReplayStats, Transitions
 from rpe_interfaces.srv import SampleBatch
 from rpe_graph import graph, params
+from rpe_graph.helpers import diagnostic_array, diagnostic_status, foreign_run
 
 Response = SampleBatch.Response
 FLOW_EVERY = 4   # batches between flow messages in steady state
@@ -183,10 +184,11 @@ class ReplayNode(Node):
 
     def _foreign(self, what: str, run_id: str) -> bool:
         """A message of another run (misconfigured namespace or domain): counted, unused."""
-        if not self.run_id or run_id == self.run_id:
+        why = foreign_run(run_id, self.run_id)
+        if why is None:
             return False
         self.foreign_messages += 1
-        self._reject('other_run', f'run_id {run_id[:64]!r}, this run is {self.run_id!r}', what)
+        self._reject('other_run', why, what)
         return True
 
     # ------------------------------------------------------------------ callbacks
@@ -345,20 +347,16 @@ class ReplayNode(Node):
         self.publish_diagnostics(msg)
 
     def publish_diagnostics(self, stats: ReplayStats) -> None:
-        status = DiagnosticStatus()
-        status.name = f'{self.get_name()}: replay buffer'
-        status.hardware_id = self.get_fully_qualified_name()
         rejected = stats.rejected_transitions + stats.rejected_requests + \
             stats.rejected_priority_updates
         if stats.lost_transitions:
-            status.level = DiagnosticStatus.ERROR
-            status.message = f'{stats.lost_transitions} transitions lost'
+            level, message = DiagnosticStatus.ERROR, f'{stats.lost_transitions} transitions lost'
         elif stats.size < self.limiter.min_size_to_sample:
-            status.level, status.message = DiagnosticStatus.OK, 'filling (warm-up)'
+            level, message = DiagnosticStatus.OK, 'filling (warm-up)'
         elif rejected:
-            status.level, status.message = DiagnosticStatus.WARN, f'{rejected} rejected inputs'
+            level, message = DiagnosticStatus.WARN, f'{rejected} rejected inputs'
         else:
-            status.level, status.message = DiagnosticStatus.OK, 'serving'
+            level, message = DiagnosticStatus.OK, 'serving'
         values = {'strategy': stats.strategy, 'size': stats.size, 'inserts': stats.inserts,
                   'batches_served': stats.batches_served, 'staged': stats.staged,
                   'waiting_for': stats.waiting_for,
@@ -374,11 +372,9 @@ class ReplayNode(Node):
                   'foreign_messages': stats.foreign_messages}
         values.update({f'rejected[{k}]': v for k, v in sorted(self.rejections.items())})
         values.update({f'receipts[{sim}]': g.next_seq for sim, g in self.server.ledgers.items()})
-        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
-        array = DiagnosticArray()
-        array.header.stamp = stats.header.stamp
-        array.status = [status]
-        self.diag_pub.publish(array)
+        self.diag_pub.publish(diagnostic_array(stats.header.stamp, diagnostic_status(
+            f'{self.get_name()}: replay buffer', self.get_fully_qualified_name(), level, message,
+            values)))
 
 
 def main(args=None) -> int:
