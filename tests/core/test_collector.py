@@ -138,6 +138,23 @@ def test_the_env_is_reset_at_the_next_step_so_a_boundary_can_be_saved_and_resume
         assert (x.reward, x.episode_id, x.index) == (y.reward, y.episode_id, y.index)
 
 
+def test_an_action_chosen_outside_steps_as_the_policy_sources_would():
+    """A learner acting for several collectors at once passes each its action for
+    observation() (reset first, after an episode's end)."""
+    inside = Collector(make_env('InvertedPendulum-v5', seed=2), Constant([0.9]), seed=2,
+                       start_steps=0)
+    outside = Collector(make_env('InvertedPendulum-v5', seed=2), NoPolicy(), seed=2,
+                        start_steps=0)
+    for _ in range(120):
+        obs = outside.observation()
+        a, end_a = inside.step()
+        b, end_b = outside.step(np.asarray([0.9], np.float32))
+        np.testing.assert_array_equal(obs, b.obs)
+        np.testing.assert_array_equal(a.obs, b.obs)
+        assert (a.reward, a.terminated, end_a) == (b.reward, b.terminated, end_b)
+    assert inside.episodes == outside.episodes > 0
+
+
 def test_continuing_a_stream_reseeds_by_the_step():
     env = make_env('Pendulum-v1', seed=5)
     collector = Collector(env, NoPolicy(), seed=5, start_steps=10**6)

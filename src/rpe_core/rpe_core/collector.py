@@ -194,11 +194,21 @@ class Collector:
                     self._warmup_log_prob)
         return self.policy.act(self.obs, self.rng)
 
-    def step(self) -> tuple[Step, EpisodeEnd | None]:
-        """One env step; the episode's summary when it ended with this step."""
+    def observation(self) -> np.ndarray:
+        """The observation the next step acts on (after an episode's end: the env is
+        reset now)."""
         if self.needs_reset:
             self.begin_episode()
-        action, log_prob = self.act()
+        return self.obs
+
+    def step(self, action: np.ndarray | None = None,
+             log_prob: float = float('nan')) -> tuple[Step, EpisodeEnd | None]:
+        """One env step; the episode's summary when it ended with this step. ``action``
+        (with its ``log_prob``): one chosen outside, for ``observation()`` (a learner that
+        acts for several seeds' collectors in one pass); None: ``act()``'s."""
+        self.observation()
+        if action is None:
+            action, log_prob = self.act()
         next_obs, reward, terminated, truncated, _ = self.env.step(action)
         next_obs = np.asarray(next_obs, dtype=np.float32)
         reward, terminated, truncated = float(reward), bool(terminated), bool(truncated)
