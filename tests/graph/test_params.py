@@ -34,7 +34,8 @@ def _run(node, *params, timeout=120):
     ('learner', 'checkpoint_every', 'often', "expected an integer, got 'often'"),
     ('recorder', 'compression', 'lz4', "'lz4' is not one of zstd, none"),
     ('recorder', 'flush_period', '0', 'out of range [0.001, 86400]'),
-    ('recorder', 'throttle', "'[policy]'", 'entries are NAME:SECONDS'),
+    ('recorder', 'throttle', '[policy]', 'entries are NAME:SECONDS, got'),
+    ('recorder', 'throttle', "'policy:1'", "expected a list, got 'policy:1'"),
 ])
 def test_a_bad_value_exits_2_with_one_line_naming_it(ros_domain, node, param, value, says):
     result = _run(node, f'{param}:={value}')
