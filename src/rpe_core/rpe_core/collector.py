@@ -11,7 +11,8 @@ env simulates.
   exploring actions after. Counts steps and episodes, returns and lengths, and keeps
   ``terminated`` (bootstrap from zero) apart from ``truncated`` (a time limit). After an
   episode's end the env is reset at the start of the next step, so a caller can save an
-  exact episode boundary in between.
+  exact episode boundary in between. A learner that acts for several collectors in one
+  pass gives each its action: ``step(action)`` for ``observation()``.
 - Policy sources: ``AgentPolicy`` (an in-process TD3/SAC agent, as ``rpe-train`` acts)
   and ``LatestPolicy`` (the newest valid actor received from a learner, as a sim acts).
 - ``TransitionStream``: K steps per message (an episode's end closes a message), each
