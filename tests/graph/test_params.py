@@ -175,7 +175,8 @@ def test_docs_list_every_parameter_with_its_default():
     doc = (pathlib.Path(__file__).resolve().parents[2] / 'docs' / 'graph.md').read_text()
     section = doc.split('## Node parameters', 1)[1].split('\n## ', 1)[0]
     for node, table in (('sim', params.SIM), ('replay', params.REPLAY),
-                        ('learner', (params.LEARNER_CONFIG,) + tuple(params.LEARNER))):
+                        ('learner', (params.LEARNER_CONFIG,) + tuple(params.LEARNER)),
+                        ('recorder', params.RECORDER)):
         part = section.split(f'`{node}`:', 1)[1].split('\n\n`', 1)[0]
         rows = {}
         for line in part.splitlines():
