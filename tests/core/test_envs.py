@@ -126,3 +126,88 @@ def test_rpe_train_runs_on_a_v4_id(tmp_path):
     assert s['steps'] == 300 and s['updates'] == 100 and s['evaluations'] == 3
     meta = read_config(tmp_path / 'run')['meta']
     assert meta['env_spec']['env_id'] == 'Hopper-v4' and meta['env_spec']['obs_dim'] == 11
+
+
+# --- any Gymnasium env: pkg.module:Id, gym_packages, env_kwargs, wrappers ------------------
+
+def test_package_env_with_dict_observation_needs_flatten():
+    with pytest.raises(ValueError, match='Dict observation space.*flatten_observation'):
+        envs.make_env('_gym_pkg:RpeDictPoint-v0')
+    env = envs.make_env('_gym_pkg:RpeDictPoint-v0', wrappers=('flatten_observation',))
+    spec = envs.env_spec(env)
+    assert (spec.obs_dim, spec.act_dim) == (4, 2)
+    assert spec.action_high == (0.5, 0.5)
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (4,) and np.all(obs[:2] == 0.0)   # Dict keys sorted: goal, position
+    env.close()
+
+
+def test_gym_packages_register_and_env_kwargs_reach_the_env():
+    env = envs.make_env('RpeDictPoint-v0', gym_packages=('_gym_pkg',), env_kwargs={'size': 3},
+                        wrappers=('flatten_observation',))
+    assert envs.env_spec(env).obs_dim == 6 and envs.env_spec(env).act_dim == 3
+    env.close()
+    with pytest.raises(ValueError, match="does not take env_kwargs {'sizes': 3}"):
+        envs.make_env('_gym_pkg:RpeDictPoint-v0', env_kwargs={'sizes': 3})
+    with pytest.raises(ValueError, match="gym package 'no_such_gym_pkg' cannot be imported"):
+        envs.make_env('Pendulum-v1', gym_packages=('no_such_gym_pkg',))
+    with pytest.raises(ValueError, match='no_such_module'):
+        envs.make_env('no_such_module:Thing-v0')
+
+
+def test_time_limit_wrapper_truncates_and_is_the_spec():
+    env = envs.make_env('InvertedPendulum-v5', seed=0, wrappers=('time_limit:7',))
+    assert envs.env_spec(env).max_episode_steps == 7
+    env.reset(seed=0)
+    ends = [env.step(np.zeros(1, dtype=np.float32))[3] for _ in range(7)]
+    assert ends == [False] * 6 + [True]
+    env.close()
+    # a longer limit than the env's own: the env's (1000) still ends episodes first
+    env = envs.make_env('InvertedPendulum-v5', wrappers=('time_limit:5000',))
+    assert envs.env_spec(env).max_episode_steps == 1000
+    env.close()
+
+
+@pytest.mark.parametrize('bad, message', [
+    ('flatten', "unknown wrapper 'flatten'; known: flatten_observation, time_limit:N"),
+    ('time_limit', 'wrapper time_limit needs a positive integer'),
+    ('time_limit:0', 'wrapper time_limit needs a positive integer'),
+    ('flatten_observation:3', 'wrapper flatten_observation takes no argument'),
+])
+def test_bad_wrappers_fail_clearly(bad, message):
+    with pytest.raises(ValueError, match=message):
+        envs.make_env('Pendulum-v1', wrappers=(bad,))
+
+
+@pytest.mark.parametrize('flags, message', [
+    (['--env', 'NoSuchEnv-v9'], "unknown or unavailable Gymnasium environment id 'NoSuchEnv-v9'"),
+    (['--env', 'Pendulum-v1', '--env-kwargs', '{"no_such_kwarg": 1}'],
+     'does not take env_kwargs'),
+    (['--env', 'Pendulum-v1', '--wrappers', 'no_such_wrapper'], "unknown wrapper"),
+    (['--env', 'Pendulum-v1', '--gym-packages', 'no_such_gym_pkg'], 'cannot be imported'),
+])
+def test_rpe_train_exits_2_with_one_line(flags, message, tmp_path, capsys):
+    from rpe_core.training.cli import main
+    assert main(flags + ['--out', str(tmp_path / 'run'), '--no-progress']) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith('rpe-train: ') and message in err
+    assert not (tmp_path / 'run').exists()
+
+
+def test_config_keys_and_flags_share_names(tmp_path):
+    from rpe_core.config import load_config
+    from rpe_core.training.cli import build_parser, config_from_args
+    path = tmp_path / 'c.yaml'
+    path.write_text('env: RpeDictPoint-v0\nenv_kwargs: {size: 3}\ngym_packages: [_gym_pkg]\n'
+                    'wrappers: [flatten_observation, time_limit:50]\n')
+    c = load_config(path)
+    assert c.env_kwargs == {'size': 3} and c.gym_packages == ('_gym_pkg',)
+    assert c.wrappers == ('flatten_observation', 'time_limit:50')
+    assert load_config(None, c.to_dict()).to_dict() == c.to_dict()     # round trip
+    args = build_parser().parse_args(['--out', str(tmp_path / 'o'), '--env', 'RpeDictPoint-v0',
+                                      '--env-kwargs', '{"size": 3}', '--gym-packages', '_gym_pkg',
+                                      '--wrappers', 'flatten_observation', 'time_limit:50'])
+    c2, _, _ = config_from_args(args)
+    assert c2.to_dict() == c.to_dict()
+    spec = envs.get_env_spec(c.env, **envs.env_options(c))
+    assert (spec.obs_dim, spec.act_dim, spec.max_episode_steps) == (6, 3, 50)

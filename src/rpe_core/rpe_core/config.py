@@ -209,6 +209,11 @@ class TrainConfig:
     buffer: str = 'rpe'                   # one of BUFFERS
     preset: str = 'paper'                 # paper | reference: see PRESET_CHOICES
     env: str = 'Hopper-v5'                # [paper] used gym -v4; gymnasium -v5 is its successor
+    # How the env is made (rpe_core.envs.make_env): keyword arguments of the env, modules
+    # imported first (they register envs), wrappers applied in order (envs.WRAPPERS).
+    env_kwargs: dict = field(default_factory=dict)
+    gym_packages: tuple[str, ...] = ()
+    wrappers: tuple[str, ...] = ()
     steps: int = 1_000_000                # [paper] 1M environment steps
     seed: int = 0
     # [choice] random warm-up steps, one value for every method: the reference code used
@@ -230,6 +235,16 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if isinstance(self.agent, dict):
             self.agent = AgentConfig.from_dict(self.agent)
+        for name in ('gym_packages', 'wrappers'):
+            value = getattr(self, name)
+            if value is None:
+                setattr(self, name, ())
+            elif isinstance(value, str):
+                setattr(self, name, (value,))
+            elif _is_iterable(value):
+                setattr(self, name, tuple(value))
+        if self.env_kwargs is None:
+            self.env_kwargs = {}
         self.validate()
         self.apply_preset()
 
@@ -248,6 +263,16 @@ class TrainConfig:
         for name in ('seed', 'start_steps', 'checkpoint_every'):
             v = getattr(self, name)
             _check(_is_int(v) and v >= 0, f'{name} must be an int >= 0, got {v!r}')
+        _check(isinstance(self.env_kwargs, dict)
+               and all(isinstance(k, str) for k in self.env_kwargs),
+               f'env_kwargs must be a mapping of keyword names to values, got '
+               f'{self.env_kwargs!r}')
+        _check(isinstance(self.gym_packages, tuple)
+               and all(isinstance(p, str) and p for p in self.gym_packages),
+               f'gym_packages must be a list of module names, got {self.gym_packages!r}')
+        # (their names are checked where the env is made: envs.parse_wrapper)
+        _check(isinstance(self.wrappers, tuple) and all(isinstance(w, str) for w in self.wrappers),
+               f'wrappers must be a list of names, got {self.wrappers!r}')
         _check(isinstance(self.replay, dict) and all(isinstance(k, str) for k in self.replay),
                f'replay must be a mapping of option names to values, got {self.replay!r}')
         _check(isinstance(self.agent, AgentConfig),
@@ -327,6 +352,9 @@ class TrainConfig:
     def to_dict(self) -> dict:
         d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
         d['replay'] = dict(self.replay)
+        d['env_kwargs'] = dict(self.env_kwargs)
+        d['gym_packages'] = list(self.gym_packages)
+        d['wrappers'] = list(self.wrappers)
         d['agent'] = self.agent.to_dict()
         return d
 
@@ -394,7 +422,13 @@ FIELD_HELP = {
     'buffer': 'the replay strategy',
     'preset': "paper: the paper's stated choices; reference: the authors' code's "
               '(see config.PRESET_CHOICES)',
-    'env': 'Gymnasium id with a Box action space, e.g. Hopper-v5',
+    'env': 'Gymnasium id with a Box action space: Hopper-v5, pkg.module:Id-v0 (imports '
+           'pkg.module), or ros:path/robot.yaml (a robot over ROS topics)',
+    'env_kwargs': 'keyword arguments of the env, a YAML/JSON mapping, e.g. '
+                  '\'{"reset_noise_scale": 0.01}\'',
+    'gym_packages': 'modules to import before making the env (they register its id)',
+    'wrappers': 'wrappers applied in order: flatten_observation (Dict observations), '
+                'time_limit:N',
     'steps': 'environment steps',
     'seed': 'seed of the run (the evaluation env uses seed + 100)',
     'start_steps': 'random warm-up steps before learning',

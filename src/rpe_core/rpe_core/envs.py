@@ -9,6 +9,17 @@ Evaluation protocol (paper, section Experiments, as in Fujimoto's TD3 code): the
 deterministic policy, on a SEPARATE environment instance seeded with
 ``seed + EVAL_SEED_OFFSET`` at each evaluation (so every evaluation sees the same
 sequence of start states and does not depend on the training history), 10 episodes.
+
+Which environments. ``env_id`` is any Gymnasium id with a Box action space: a registered
+one (``Hopper-v5``), one from another package by ``pkg.module:Id-v0`` (Gymnasium imports
+``pkg.module``, which registers ``Id-v0``), or one registered by a module named in
+``gym_packages`` (imported first). ``env_kwargs`` go to ``gymnasium.make``; ``wrappers``
+(:data:`WRAPPERS`) are applied in order, before the action rescaling: e.g.
+``flatten_observation`` for Dict observations (gymnasium-robotics) and ``time_limit:N``.
+``ros:path/robot.yaml`` is a ROS robot or simulator spoken to over its topics
+(``rpe_sim_node.topic_env``, imported only then: it needs rclpy). Such an env is one
+robot: it cannot be made twice, so :attr:`single_instance` envs are evaluated on the
+training instance itself (the caller resets the training episode after an evaluation).
 """
 from __future__ import annotations
 
@@ -19,6 +30,51 @@ import numpy as np
 
 EVAL_SEED_OFFSET = 100
 DEFAULT_EVAL_EPISODES = 10
+ROS_ENV_PREFIX = 'ros:'
+# name -> (argument it takes, or None; what it does): ``name`` or ``name:ARG`` in a list
+WRAPPERS = {
+    'flatten_observation': (None, 'flatten a Dict/Tuple observation into one vector'),
+    'time_limit': ('N', 'truncate episodes after N steps'),
+}
+
+
+class EnvError(RuntimeError):
+    """A running environment failed (e.g. a robot's topic went stale): one line that
+    names what failed. Raised instead of returning anything wrong."""
+
+
+def parse_wrapper(spec) -> tuple[str, int | None]:
+    """``'flatten_observation'`` -> (name, None); ``'time_limit:200'`` -> (name, 200)."""
+    text = str(spec).strip()
+    name, _, arg = text.partition(':')
+    known = ', '.join(n + (f':{a}' if a else '') for n, (a, _) in WRAPPERS.items())
+    if name not in WRAPPERS:
+        raise ValueError(f'unknown wrapper {text!r}; known: {known}')
+    takes = WRAPPERS[name][0]
+    if takes is None:
+        if arg:
+            raise ValueError(f'wrapper {name} takes no argument, got {text!r}')
+        return name, None
+    try:
+        n = int(arg)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise ValueError(f'wrapper {name} needs a positive integer: {name}:{takes}, got '
+                         f'{text!r}')
+    return name, n
+
+
+def env_options(config) -> dict:
+    """The keyword arguments of :func:`make_env` that a TrainConfig sets besides the id."""
+    return {'env_kwargs': dict(config.env_kwargs), 'gym_packages': tuple(config.gym_packages),
+            'wrappers': tuple(config.wrappers)}
+
+
+def single_instance(env) -> bool:
+    """True for an env that is one physical robot (or one external simulator): a second
+    instance would drive the same robot, so evaluation shares the training instance."""
+    return bool(getattr(env.unwrapped, 'single_instance', False))
 
 
 @dataclass(frozen=True)
@@ -85,20 +141,68 @@ def _wrapper_class():
     return _WRAPPER
 
 
-def make_env(env_id: str, seed: int | None = None, **kwargs):
-    """Create ``env_id`` with a [-1, 1] action space (see :class:`NormalizedActions`).
+def _import_gym_packages(packages) -> None:
+    import importlib
+    for name in packages:
+        try:
+            importlib.import_module(str(name))
+        except Exception as exc:   # ImportError, or the package failing while registering
+            raise ValueError(f'gym package {name!r} cannot be imported: '
+                             f'{type(exc).__name__}: {exc}') from None
 
-    Raises ``ValueError`` with a clear message for unknown ids, non-Box action spaces
-    (e.g. discrete) or Box spaces with infinite bounds. When ``seed`` is given, the
-    action space is seeded with it; the env's own RNG is seeded by the first
-    ``env.reset(seed=seed)`` (gymnasium's convention), which the caller does.
-    """
+
+def _make_base_env(env_id: str, env_kwargs: dict, **kwargs):
     gym = _gym()
+    if env_id.startswith(ROS_ENV_PREFIX):
+        try:
+            from rpe_sim_node.topic_env import make_topic_env
+        except ImportError as exc:
+            raise ValueError(f'{env_id!r}: a ros: environment needs rclpy and the '
+                             f'rpe_sim_node package ({exc})') from None
+        return make_topic_env(env_id[len(ROS_ENV_PREFIX):], **env_kwargs)
     try:
-        env = gym.make(env_id, **kwargs)
+        return gym.make(env_id, **env_kwargs, **kwargs)
     except gym.error.Error as exc:  # NameNotFound, VersionNotFound, NamespaceNotFound, ...
         raise ValueError(f'unknown or unavailable Gymnasium environment id {env_id!r}: {exc}') \
             from exc
+    except ModuleNotFoundError as exc:   # pkg.module:Id with a module that is not there
+        raise ValueError(f'environment {env_id!r}: {exc}') from None
+    except TypeError as exc:             # an env kwarg the env does not take
+        if kwargs and not env_kwargs:
+            raise
+        raise ValueError(f'environment {env_id!r} does not take env_kwargs '
+                         f'{env_kwargs}: {exc}') from None
+
+
+def _apply_wrappers(env, wrappers):
+    gym = _gym()
+    for spec in wrappers:
+        name, arg = parse_wrapper(spec)
+        if name == 'flatten_observation':
+            env = gym.wrappers.FlattenObservation(env)
+        elif name == 'time_limit':
+            env = gym.wrappers.TimeLimit(env, max_episode_steps=arg)
+    return env
+
+
+def make_env(env_id: str, seed: int | None = None, *, env_kwargs: dict | None = None,
+             gym_packages=(), wrappers=(), **kwargs):
+    """Create ``env_id`` with a [-1, 1] action space (see :class:`NormalizedActions`).
+
+    ``gym_packages`` are imported first, ``env_kwargs`` go to the env, ``wrappers`` are
+    applied in order (see the module docstring); ``kwargs`` are make's own (render_mode).
+    Raises ``ValueError`` with a clear message for unknown ids, packages, kwargs or
+    wrappers, non-Box action spaces (e.g. discrete) or Box spaces with infinite bounds.
+    When ``seed`` is given, the action space is seeded with it; the env's own RNG is seeded
+    by the first ``env.reset(seed=seed)`` (gymnasium's convention), which the caller does.
+    """
+    gym = _gym()
+    if not isinstance(env_kwargs or {}, dict):
+        raise ValueError(f'env_kwargs must be a mapping, got {env_kwargs!r}')
+    for spec in wrappers:
+        parse_wrapper(spec)            # a bad wrapper fails before the env is made
+    _import_gym_packages(gym_packages)
+    env = _apply_wrappers(_make_base_env(env_id, dict(env_kwargs or {}), **kwargs), wrappers)
     space = env.action_space
     if not isinstance(space, gym.spaces.Box):
         env.close()
@@ -109,6 +213,11 @@ def make_env(env_id: str, seed: int | None = None, **kwargs):
         env.close()
         raise ValueError(f'environment {env_id!r} has unbounded action bounds; cannot rescale '
                          f'[-1, 1] onto them')
+    if not isinstance(env.observation_space, gym.spaces.Box):
+        kind = type(env.observation_space).__name__
+        env.close()
+        raise ValueError(f'environment {env_id!r} has a {kind} observation space: add the '
+                         f'wrapper flatten_observation (--wrappers flatten_observation)')
     if len(space.shape) != 1 or len(env.observation_space.shape or ()) != 1:
         env.close()
         raise ValueError(f'environment {env_id!r}: only flat (1-D) observation and action '
@@ -120,22 +229,39 @@ def make_env(env_id: str, seed: int | None = None, **kwargs):
     return wrapped
 
 
+def _episode_limit(env):
+    """The step limit that ends episodes first: the smallest of the TimeLimit wrappers' and
+    the env's own (``max_episode_steps`` of an env that truncates by itself)."""
+    limits, cur = [], env
+    while cur is not None:
+        if vars(cur).get('_max_episode_steps') is not None:
+            limits.append(int(vars(cur)['_max_episode_steps']))
+        cur = vars(cur).get('env')
+    own = getattr(env.unwrapped, 'max_episode_steps', None)
+    if own is not None:
+        limits.append(int(own))
+    return min(limits) if limits else None
+
+
 def env_spec(env) -> EnvSpec:
     """EnvSpec of an env made by :func:`make_env` (bounds are the underlying env's)."""
     inner_space = env.env.action_space if hasattr(env, '_low') else env.action_space
     spec = getattr(env, 'spec', None)
+    env_id = getattr(env.unwrapped, 'env_id', None) or (spec.id if spec is not None
+                                                         else str(env))
     return EnvSpec(
-        env_id=spec.id if spec is not None else str(env),
+        env_id=env_id,
         obs_dim=int(np.prod(env.observation_space.shape)),
         act_dim=int(np.prod(env.action_space.shape)),
         action_low=tuple(float(x) for x in np.asarray(inner_space.low).ravel()),
         action_high=tuple(float(x) for x in np.asarray(inner_space.high).ravel()),
-        max_episode_steps=getattr(spec, 'max_episode_steps', None) if spec is not None else None,
+        max_episode_steps=_episode_limit(env),
     )
 
 
-def get_env_spec(env_id: str) -> EnvSpec:
-    env = make_env(env_id)
+def get_env_spec(env_id: str, **options) -> EnvSpec:
+    """The spec of ``env_id`` made with :func:`make_env`'s ``options`` (then closed)."""
+    env = make_env(env_id, **options)
     try:
         return env_spec(env)
     finally:

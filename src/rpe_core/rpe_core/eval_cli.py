@@ -137,11 +137,11 @@ def load_policy(path, device: str = 'cpu') -> LoadedPolicy:
 def _agent(config, agent_state: dict, ckpt: Path):
     """An agent of the run's kind with the checkpoint's actor weights (the rest unused)."""
     from .agents import SACAgent, TD3Agent
-    from .envs import get_env_spec
+    from .envs import env_options, get_env_spec
     from .replay.strategies import make_strategy
 
     try:
-        spec = get_env_spec(config.env)
+        spec = get_env_spec(config.env, **env_options(config))
     except Exception as exc:      # unknown id, or the simulator itself does not import
         raise EvalError(f'cannot make {config.env}: {type(exc).__name__}: {exc}') from None
     for key, want in (('algorithm', config.algo), ('obs_dim', spec.obs_dim),
@@ -243,18 +243,22 @@ def select_render_backend() -> str:
     return backend
 
 
-def make_eval_env(env_id: str, seed: int, render: bool, width: int, height: int):
-    """The evaluation env; with ``render`` an rgb_array env whose first frame rendered."""
+def make_eval_env(env_id: str, seed: int, render: bool, width: int, height: int,
+                  options: dict | None = None):
+    """The evaluation env; with ``render`` an rgb_array env whose first frame rendered.
+    ``options``: make_env's env_kwargs, gym_packages and wrappers (envs.env_options)."""
     from .envs import make_env
+    options = options or {}
     if not render:
-        return make_env(env_id, seed=seed)
+        return make_env(env_id, seed=seed, **options)
     backend = select_render_backend()
     try:
-        env = make_env(env_id, seed=seed, render_mode='rgb_array', width=width, height=height)
+        env = make_env(env_id, seed=seed, render_mode='rgb_array', width=width, height=height,
+                       **options)
     except ValueError as exc:
         raise EvalError(str(exc)) from None
     except TypeError:    # not a MuJoCo env: no width/height keywords
-        env = make_env(env_id, seed=seed, render_mode='rgb_array')
+        env = make_env(env_id, seed=seed, render_mode='rgb_array', **options)
     except Exception as exc:
         raise RendererMissing(_render_failure(backend, exc)) from None
     try:
@@ -317,7 +321,8 @@ def evaluate_run(path, episodes: int = DEFAULT_EVAL_EPISODES, seed: int | None =
     policy = load_policy(path, device=device)
     c = policy.config
     seed = c.seed + EVAL_SEED_OFFSET if seed is None else int(seed)
-    env = make_eval_env(c.env, seed, render is not None, width, height)
+    from .envs import env_options
+    env = make_eval_env(c.env, seed, render is not None, width, height, env_options(c))
     recorder = None
     try:
         if render is not None:
@@ -347,12 +352,12 @@ def evaluate_run(path, episodes: int = DEFAULT_EVAL_EPISODES, seed: int | None =
 def export_run(path, out) -> dict:
     """Write the TorchScript actor of ``path`` to ``out``; returns what was written."""
     from . import __version__
-    from .envs import get_env_spec
+    from .envs import env_options, get_env_spec
     from .export import export_actor
 
     policy = load_policy(path)
     c = policy.config
-    spec = get_env_spec(c.env)
+    spec = get_env_spec(c.env, **env_options(c))
     meta = {'env': c.env, 'buffer': c.buffer, 'checkpoint': str(policy.checkpoint),
             'layout': policy.layout, 'step': policy.step, 'updates': policy.updates,
             'rpe_core_version': __version__}

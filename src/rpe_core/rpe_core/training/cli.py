@@ -16,7 +16,7 @@ import yaml
 
 from ..config import (ConfigField, TrainConfig, config_fields, config_from_run_dir,
                       load_config)
-from ..envs import make_env
+from ..envs import EnvError, env_options, make_env
 from ..run_dir import RunDir
 from .loop import RESUMABLE_OVERRIDES, train
 from .rng import available_cores
@@ -58,7 +58,7 @@ def _flag_spec(f: ConfigField) -> dict:
         spec.update(type=_optional_float, metavar='FLOAT|null')
     elif t.startswith('tuple['):
         items = t[len('tuple['):-1].split(',')
-        spec['type'] = {'int': int, 'float': float}.get(items[0], _parse_value)
+        spec['type'] = {'int': int, 'float': float, 'str': str}.get(items[0], _parse_value)
         spec['nargs'] = '+' if items[-1] == '...' else len(items)
     else:                                # anything else: a YAML value, as --set takes
         spec['type'] = _parse_value
@@ -159,7 +159,8 @@ def main(argv=None) -> int:
         except ValueError as exc:
             raise SystemExit(f'rpe-train: {exc}')
     try:
-        make_env(config.env).close()   # fail early and clearly on a bad env id
+        # fail early and clearly on a bad env id, package, kwarg or wrapper
+        make_env(config.env, **env_options(config)).close()
     except ValueError as exc:
         print(f'rpe-train: {exc}', file=sys.stderr)
         return 2
@@ -177,6 +178,9 @@ def main(argv=None) -> int:
     except (FileExistsError, ValueError) as exc:
         print(f'rpe-train: {exc}', file=sys.stderr)
         return 2
+    except EnvError as exc:            # the env failed while running: stop, say what failed
+        print(f'rpe-train: stopped: {exc}', file=sys.stderr)
+        return 1
     if summary['interrupted']:
         return 130
     fr = summary['final_return_mean']

@@ -53,8 +53,8 @@ import torch
 from .. import __version__
 from ..checkpoint import load_checkpoint, save_checkpoint, set_torch_rng_state
 from ..config import TrainConfig
-from ..envs import (EVAL_SEED_OFFSET, env_spec, evaluate_with_lengths, get_env_rng_state,
-                    make_env, set_env_rng_state)
+from ..envs import (EVAL_SEED_OFFSET, env_options, env_spec, evaluate_with_lengths,
+                    get_env_rng_state, make_env, set_env_rng_state, single_instance)
 from ..replay.strategies import option_sources
 from ..run_dir import STACK_MODE, RunDir
 from .factory import make_components
@@ -98,9 +98,13 @@ class Trainer:
         random.seed(c.seed)
         torch.manual_seed(c.seed)
         self.rng = np.random.default_rng(c.seed)
-        self.env = make_env(c.env, seed=c.seed)
+        self.env = make_env(c.env, seed=c.seed, **env_options(c))
         self.spec = env_spec(self.env)
-        self.eval_env = make_env(c.env, seed=c.seed + EVAL_SEED_OFFSET)
+        # One robot (a ros: env) is evaluated on itself; the training episode it was in is
+        # then over and starts again (see _after_evaluation).
+        self.shared_eval_env = single_instance(self.env)
+        self.eval_env = self.env if self.shared_eval_env else \
+            make_env(c.env, seed=c.seed + EVAL_SEED_OFFSET, **env_options(c))
         self.strategy, self.buffer, self.agent = make_components(c, self.spec.obs_dim,
                                                                  self.spec.act_dim)
         self.batch_size = int(c.agent.batch_size)
@@ -284,10 +288,13 @@ class Trainer:
             o, _ = env.reset()
             self.obs = np.asarray(o, dtype=np.float32)
             self.needs_reset = False
-        obs = self.obs
         if self.t == 0 and self.last_eval_step < 0:
             self.evaluate()        # the untrained policy: every curve starts at step 0
             self._bar_postfix(bar)
+            if self.shared_eval_env:
+                o, _ = env.reset()
+                self.obs = np.asarray(o, dtype=np.float32)
+        obs = self.obs
         try:
             while self.t < c.steps:
                 if interrupt_at is not None and self.t >= interrupt_at:
@@ -325,6 +332,14 @@ class Trainer:
                 if t % eval_every == 0:
                     self.evaluate()
                     self._bar_postfix(bar)
+                    if self.shared_eval_env and not (terminated or truncated) and t < c.steps:
+                        # the evaluation moved the robot: the training episode ends here
+                        # (its transitions stay as stored; none spans the evaluation)
+                        self.episodes += 1
+                        self.window.end_episode(self.ep_return, self.ep_len)
+                        self.ep_return, self.ep_len = 0.0, 0
+                        o, _ = env.reset()
+                        next_obs = obs = np.asarray(o, dtype=np.float32)
                 if t % self.log_every == 0:
                     now = time.perf_counter()
                     dt = max(now - t_win, 1e-9)
@@ -390,7 +405,8 @@ class Trainer:
 
     def close(self) -> None:
         self.env.close()
-        self.eval_env.close()
+        if not self.shared_eval_env:
+            self.eval_env.close()
         self.run.close()
 
 
