@@ -28,6 +28,8 @@ def _run(node, *params, timeout=120):
     ('sim', 'exploration_noise', '-0.1', 'out of range [0, inf]'),
     ('sim', 'steps', '1.5', 'expected an integer, got 1.5'),
     ('sim', 'max_in_flight_messages', '100000', 'out of range [1, 500]'),
+    ('sim', 'wrappers', "'[flatten]'", "unknown wrapper 'flatten'"),
+    ('sim', 'env_kwargs', "'[1]'", 'expected a YAML dict'),
     ('learner', 'algo', 'ddpg', "'ddpg' is not one of td3, sac"),
     ('learner', 'seed', '-1', 'out of range [0, inf]'),
     ('learner', 'checkpoint_every', 'often', "expected an integer, got 'often'"),

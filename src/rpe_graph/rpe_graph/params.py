@@ -20,8 +20,11 @@ import inspect
 import sys
 from dataclasses import dataclass
 
+import yaml
+
 from rpe_core import wire
 from rpe_core.config import ALGORITHMS, BUFFERS, AgentConfig, TrainConfig
+from rpe_core.envs import parse_wrapper
 from rpe_core.replay.server import ReplayServer
 
 from . import graph
@@ -69,9 +72,53 @@ def _seconds(name, default, what, low=0.001, live=False):
     return Param(name, float(default), f's {what}', low, 86_400.0, live=live)
 
 
+def _yaml_text(value) -> str:
+    return yaml.safe_dump(list(value) if isinstance(value, tuple) else value,
+                          default_flow_style=True).strip()
+
+
+# How the env is made, as YAML text (a parameter cannot hold a mapping): rpe_core.envs.
+ENV_OPTIONS = (
+    Param('env_kwargs', _yaml_text(_TRAIN.env_kwargs), 'YAML mapping of the env\'s keyword '
+          'arguments, e.g. \'{reset_noise_scale: 0.01}\' (config: env_kwargs)'),
+    Param('gym_packages', _yaml_text(_TRAIN.gym_packages), 'YAML list of modules to import '
+          'before making the env (config: gym_packages)'),
+    Param('wrappers', _yaml_text(_TRAIN.wrappers), 'YAML list of wrappers, e.g. '
+          '\'[flatten_observation, time_limit:200]\' (config: wrappers)'),
+)
+
+
+def env_options(values: dict) -> dict:
+    """make_env's env_kwargs, gym_packages and wrappers from the ENV_OPTIONS parameters;
+    ValueError naming the parameter."""
+    out = {}
+    for name, want in (('env_kwargs', dict), ('gym_packages', list), ('wrappers', list)):
+        try:
+            v = yaml.safe_load(values[name])
+        except yaml.YAMLError as exc:
+            raise ValueError(f'parameter {name}: not YAML ({str(exc).splitlines()[0]})') \
+                from None
+        v = want() if v is None else v
+        if not isinstance(v, want):
+            raise ValueError(f'parameter {name}: expected a YAML {want.__name__}, got {v!r}')
+        out[name] = tuple(str(x) for x in v) if want is list else v
+    for spec in out['wrappers']:
+        try:
+            parse_wrapper(spec)
+        except ValueError as exc:
+            raise ValueError(f'parameter wrappers: {exc}') from None
+    return out
+
+
+def env_option_values(config) -> dict:
+    """The ENV_OPTIONS parameters of a TrainConfig (for launchers)."""
+    return {p.name: _yaml_text(getattr(config, p.name)) for p in ENV_OPTIONS}
+
+
 # ---------------------------------------------------------------------------- sim
 SIM = (
     Param('env', _TRAIN.env, 'Gymnasium id with a Box action space (config: env)'),
+    *ENV_OPTIONS,
     Param('seed', _TRAIN.seed, 'seed of the training env and the exploration noise; the '
           'evaluation env uses seed + 100 (config: seed)', 0, INT_MAX),
     Param('exploration_noise', _AGENT.exploration_noise, 'TD3: std of the Gaussian noise added '

@@ -42,7 +42,7 @@ from rpe_core import wire
 from rpe_core.agents import SACAgent, TD3Agent
 from rpe_core.checkpoint import load_checkpoint, save_checkpoint
 from rpe_core.config import TrainConfig, load_config
-from rpe_core.envs import get_env_spec
+from rpe_core.envs import env_options, get_env_spec
 from rpe_core.replay.api import ROLE_SCORE, SampledBatch, TransitionBatch
 from rpe_core.replay.strategies import make_strategy
 from rpe_core.run_dir import STACK_MODE
@@ -82,7 +82,7 @@ class LearnerNode(Node):
             torch.set_num_threads(int(p['threads']))
         torch.manual_seed(self.config.seed)
         try:
-            spec = get_env_spec(self.config.env)
+            spec = get_env_spec(self.config.env, **env_options(self.config))
         except ValueError as exc:
             raise ValueError(f'parameter env: {exc}') from None
         self.spec = spec

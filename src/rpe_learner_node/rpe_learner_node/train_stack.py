@@ -44,7 +44,7 @@ import yaml
 from ament_index_python.packages import PackageNotFoundError, get_package_prefix
 from rclpy.executors import SingleThreadedExecutor
 from rpe_core.children import die_with_parent
-from rpe_core.envs import EVAL_SEED_OFFSET, get_env_spec
+from rpe_core.envs import EVAL_SEED_OFFSET, env_options, get_env_spec
 from rpe_core.run_dir import STACK_MODE, RunDir, is_stack_run, read_config
 from rpe_core.trainer import build_parser, config_from_args, default_threads
 from rpe_graph import graph, params
@@ -214,7 +214,8 @@ class Stack:
             name = 'sim' if a.sims == 1 else f'sim_{i}'
             self.commands[name] = (lambda name=name, i=i: self._node(
                 'rpe_sim_node', 'sim', name, {
-                    'env': c.env, 'seed': c.seed + 1000 * i + 7919 * self.restarts.get(name, 0),
+                    'env': c.env, **params.env_option_values(c),
+                    'seed': c.seed + 1000 * i + 7919 * self.restarts.get(name, 0),
                     'exploration_noise': c.agent.exploration_noise,
                     'start_steps': math.ceil(c.start_steps / a.sims),
                     'transitions_per_message': a.transitions_per_message,
@@ -345,7 +346,8 @@ def check_namespace_free(namespace: str) -> None:
 
 
 def run_stack(args, config, out: Path, resume: bool) -> int:
-    spec = get_env_spec(config.env)   # fails early and clearly on a bad env id
+    # fails early and clearly on a bad env id, package, kwarg or wrapper
+    spec = get_env_spec(config.env, **env_options(config))
     resume_steps = None
     previous = {}
     if resume:

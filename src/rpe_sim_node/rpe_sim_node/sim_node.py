@@ -61,9 +61,12 @@ class SimNode(Node):
         self.foreign = 0
         self.corrupt = 0
 
-        self.env = make_env(self.env_id, seed=self.seed)
+        # --- how the env is made (env_kwargs, gym_packages, wrappers: rpe_core.envs) ---
+        options = params.env_options(p)
+        self.env = make_env(self.env_id, seed=self.seed, **options)
         self.spec = env_spec(self.env)
-        self.eval_env = make_env(self.env_id, seed=self.seed + EVAL_SEED_OFFSET)
+        self.eval_env = make_env(self.env_id, seed=self.seed + EVAL_SEED_OFFSET, **options)
+        # --- end of the env-options block ---
         self.rng = np.random.default_rng(self.seed)
         obs, _ = self.env.reset(seed=self.seed)
         self.obs = np.asarray(obs, dtype=np.float32)
