@@ -22,6 +22,7 @@ setup(
         'console_scripts': [
             'learner = rpe_learner_node.learner_node:main',
             'train = rpe_learner_node.train_stack:main',
+            'policy_runner = rpe_learner_node.policy_runner:main',
         ],
     },
 )

@@ -12,6 +12,10 @@
   <exec_depend>rpe_interfaces</exec_depend>
   <exec_depend>rpe_core</exec_depend>
   <exec_depend>rpe_graph</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>nav_msgs</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
   <test_depend>python3-pytest</test_depend>
   <export>
     <build_type>ament_python</build_type>

@@ -414,9 +414,10 @@ class TopicRobot:
         self.seq = 0
         self._connected = False
         self._last_step = None
+        self._obs = None                   # the last observation (the reward's obs)
 
     # --- waiting ---------------------------------------------------------------------
-    def _spin_until(self, done, timeout: float) -> bool:
+    def spin_until(self, done, timeout: float) -> bool:
         deadline = time.monotonic() + timeout
         while not done():
             left = deadline - time.monotonic()
@@ -434,15 +435,15 @@ class TopicRobot:
 
         def left():
             return max(0.0, deadline - time.monotonic())
-        if self.reset_client is not None and not self._spin_until(
+        if self.reset_client is not None and not self.spin_until(
                 self.reset_client.service_is_ready, left()):
             raise TopicError(f'reset service {c.reset_service} ({c.reset_type}) is not '
                              f'available within {c.connect_timeout:g} s: is the robot running?')
-        if not self._spin_until(lambda: self.publisher.get_subscription_count() > 0, left()):
+        if not self.spin_until(lambda: self.publisher.get_subscription_count() > 0, left()):
             raise TopicError(f'no subscriber on the action topic {c.action_topic} within '
                              f'{c.connect_timeout:g} s: is the robot running?')
         for sub, slot in zip(self._subs, self.obs_slots + self.extra_slots):
-            if not self._spin_until(lambda sub=sub: sub.get_publisher_count() > 0, left()):
+            if not self.spin_until(lambda sub=sub: sub.get_publisher_count() > 0, left()):
                 raise TopicError(f'no publisher on {slot.topic} ({slot.type}) within '
                                  f'{c.connect_timeout:g} s')
         self._connected = True
@@ -453,7 +454,7 @@ class TopicRobot:
 
         def ok(slot, mark):
             return slot.count > mark and (answered is None or answered(slot))
-        if self._spin_until(lambda: all(ok(s, m) for s, m in zip(slots, marks)), c.timeout):
+        if self.spin_until(lambda: all(ok(s, m) for s, m in zip(slots, marks)), c.timeout):
             return
         for s, m in zip(slots, marks):
             if not ok(s, m):
@@ -488,10 +489,10 @@ class TopicRobot:
         if self.reset_client is not None:
             request = self.reset_client.srv_type.Request()
             future = self.reset_client.call_async(request)
-            if not self._spin_until(future.done, c.timeout):
+            if not self.spin_until(future.done, c.timeout):
                 self.reset_client.remove_pending_request(future)
                 raise TopicError(f'reset service {c.reset_service} did not answer within '
-                                 f'{c.timeout:g} s')
+                                 f'{c.timeout:g} s: did the robot stop?')
             response = future.result()
             if c.reset_type == TRIGGER_SRV and not response.success:
                 raise TopicError(f'reset service {c.reset_service} failed: {response.message}')
@@ -499,7 +500,8 @@ class TopicRobot:
             c.reset_function(self.node)
         self._wait_fresh(self.obs_slots, marks, 'after the reset')
         self._last_step = time.monotonic()
-        return self.observation()
+        self._obs = self.observation()
+        return self._obs
 
     def _action_message(self, action: np.ndarray):
         msg = self._action_cls()
@@ -522,10 +524,14 @@ class TopicRobot:
         self.seq += 1
         self.publisher.publish(self._action_message(a))
 
-    def step(self, action) -> tuple[np.ndarray, float | None, bool]:
-        """Send ``action``, then the answering (lockstep) or newest-after-one-period
-        (period) observation; with topics, the reward and termination (else None, False)."""
+    def step(self, action) -> tuple[np.ndarray, float, bool]:
+        """Send ``action`` (the robot's units); the answering (lockstep) or the newest after
+        one control period (period) observation, the reward and the termination (from
+        their topics or the task's callable)."""
         c = self.config
+        obs = self._obs
+        if obs is None:
+            raise TopicError('step before reset')
         slots = self.obs_slots + self.extra_slots
         marks = [s.count for s in slots]
         if c.mode == 'lockstep':
@@ -545,14 +551,18 @@ class TopicRobot:
         else:
             self.send(action)
             next_at = (self._last_step or time.monotonic()) + c.control_period
-            self._spin_until(lambda: time.monotonic() >= next_at,
+            self.spin_until(lambda: time.monotonic() >= next_at,
                              max(0.0, next_at - time.monotonic()))
             self._check_age(slots)
         self._last_step = time.monotonic()
-        obs = self.observation()
-        reward = float(self._reward_slot.msg.data) if self._reward_slot is not None else None
-        terminated = bool(self._term_slot.msg.data) if self._term_slot is not None else False
-        return obs, reward, terminated
+        next_obs = self._obs = self.observation()
+        if c.reward_function is not None:
+            reward, terminated = c.reward_function(obs, np.asarray(action, dtype=np.float64),
+                                                   next_obs)
+        else:
+            reward = self._reward_slot.msg.data
+            terminated = self._term_slot is not None and self._term_slot.msg.data
+        return next_obs, float(reward), bool(terminated)
 
     def close(self) -> None:
         try:
@@ -585,29 +595,23 @@ def make_topic_env(path, **overrides):
                                                config.action_high.astype(np.float32),
                                                dtype=np.float32)
             self.robot = None              # connected at the first reset
-            self._obs = None
             self._steps = 0
 
         def reset(self, *, seed=None, options=None):
             super().reset(seed=seed)
             if self.robot is None:
                 self.robot = TopicRobot(config)
-            self._obs = self.robot.reset()
             self._steps = 0
-            return self._obs.astype(np.float32), {}
+            return self.robot.reset().astype(np.float32), {}
 
         def step(self, action):
-            if self._obs is None:
+            if self.robot is None:
                 raise TopicError('step before reset')
-            action = np.asarray(action, dtype=np.float64)
             next_obs, reward, terminated = self.robot.step(action)
-            if config.reward_function is not None:
-                reward, terminated = config.reward_function(self._obs, action, next_obs)
-            self._obs = next_obs
             self._steps += 1
             truncated = config.max_episode_steps is not None and \
                 self._steps >= config.max_episode_steps
-            return next_obs.astype(np.float32), float(reward), bool(terminated), truncated, {}
+            return next_obs.astype(np.float32), reward, terminated, truncated, {}
 
         def close(self):
             if self.robot is not None:

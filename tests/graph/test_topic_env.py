@@ -1,0 +1,174 @@
+"""The ROS topic env: a robot made of standard messages (examples/pendulum_robot, its own
+process, MuJoCo for real) becomes `--env ros:robot.yaml` over real DDS.
+
+The learning threshold. The pendulum's task (pendulum_task.py) is InvertedPendulum-v5's:
++1 per step while |hinge| <= 0.2 rad. The test caps episodes at 200 steps
+(``--env-kwargs {max_episode_steps: 200}``), so a return is the number of steps balanced.
+A uniform random policy on this robot, measured over 330 episodes (2,000 steps, seed 0):
+mean return 5.1, largest single episode 24. A policy that balances for 150 of 200 steps on
+average over 10 evaluation episodes is far out of random's reach (every one of ten episodes
+would have to last 6x random's best of 330), so ``THRESHOLD = 150`` on the mean of the
+final evaluation can only be met by a learned controller.
+"""
+from __future__ import annotations
+
+import json
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+pytestmark = [pytest.mark.graph]
+
+REPO = Path(__file__).resolve().parents[2]
+ROBOT_DIR = REPO / 'examples' / 'pendulum_robot'
+ROBOT_YAML = ROBOT_DIR / 'robot.yaml'
+ENV = f'ros:{ROBOT_YAML}'
+LIMIT = 200
+THRESHOLD = 150.0
+# TD3 + RPE-PER, small networks: the budget measured to balance within it (see the test)
+TRAIN = ['--algo', 'td3', '--buffer', 'rpe', '--seed', '0', '--start-steps', '1000',
+         '--batch-size', '128', '--hidden', '64', '64', '--actor-lr', '1e-3',
+         '--critic-lr', '1e-3', '--checkpoint-every', '0', '--no-progress', '--threads', '1']
+
+
+def robot_cmd(*params):
+    cmd = [sys.executable, str(ROBOT_DIR / 'pendulum_robot.py'), '--ros-args']
+    for p in params:
+        cmd += ['-p', p]
+    return cmd
+
+
+def kwargs(**extra):
+    return ['--env-kwargs', json.dumps({'max_episode_steps': LIMIT, **extra})]
+
+
+def eval_rows(out: Path):
+    import csv
+    with open(out / 'eval.csv') as fh:
+        return list(csv.DictReader(fh))
+
+
+@pytest.mark.slow
+def test_td3_rpe_learns_the_robot_and_policy_runner_reaches_the_trained_return(spawn,
+                                                                                tmp_path):
+    robot = spawn(robot_cmd('mode:=lockstep', 'seed:=0'), name='robot')
+    out = tmp_path / 'run'
+    t0 = time.process_time()
+    train = subprocess.run(['rpe-train', '--env', ENV, *kwargs(), '--steps', '6000',
+                            '--eval-every', '2000', '--eval-episodes', '10', '--out', str(out),
+                            *TRAIN], capture_output=True, text=True, timeout=900)
+    assert train.returncode == 0, (train.stderr[-3000:], robot.log()[-2000:])
+    rows = eval_rows(out)
+    assert [int(r['step']) for r in rows] == [0, 2000, 4000, 6000]
+    assert float(rows[0]['return_mean']) < THRESHOLD          # the untrained policy falls
+    final = float(rows[-1]['return_mean'])
+    assert final >= THRESHOLD, rows
+    config = yaml.safe_load((out / 'config.yaml').read_text())
+    assert config['meta']['env_spec']['obs_dim'] == 4 and \
+        config['meta']['env_spec']['max_episode_steps'] == LIMIT
+    # deploy: the exported actor drives the same topics with the same YAML
+    actor = tmp_path / 'actor.pt'
+    export = subprocess.run(['rpe-eval', str(out), '--export', str(actor)],
+                            capture_output=True, text=True, timeout=300)
+    assert export.returncode == 0, export.stderr
+    yaml_200 = tmp_path / 'robot.yaml'
+    d = yaml.safe_load(ROBOT_YAML.read_text())
+    d['max_episode_steps'] = LIMIT
+    d['reward']['function'] = 'pendulum_task:reward'
+    yaml_200.write_text(yaml.safe_dump(d))
+    (tmp_path / 'pendulum_task.py').write_text((ROBOT_DIR / 'pendulum_task.py').read_text())
+    runner = subprocess.run(['ros2', 'run', 'rpe_learner_node', 'policy_runner', '--robot',
+                             str(yaml_200), '--actor', str(actor), '--episodes', '10'],
+                            capture_output=True, text=True, timeout=300)
+    assert runner.returncode == 0, (runner.stderr[-3000:], robot.log()[-2000:])
+    lines = [json.loads(x) for x in runner.stdout.splitlines() if x.startswith('{')]
+    episodes, summary = lines[:-1], lines[-1]
+    assert len(episodes) == 10 and summary['episodes'] == 10
+    assert summary['return_mean'] == pytest.approx(np.mean([e['return'] for e in episodes]))
+    assert summary['return_mean'] >= THRESHOLD, lines
+    assert robot.alive()
+    print(f'final eval {final:.1f}, policy_runner {summary["return_mean"]:.1f}, '
+          f'test CPU (this process) {time.process_time() - t0:.1f} s')
+
+
+def test_killing_the_robot_stops_training_with_a_stale_topic_error(spawn, tmp_path):
+    robot = spawn(robot_cmd('mode:=lockstep'), name='robot')
+    out = tmp_path / 'run'
+    train = spawn(['rpe-train', '--env', ENV, *kwargs(timeout=1.0), '--steps', '1000000',
+                   '--eval-every', '100000', '--eval-episodes', '1', '--out', str(out),
+                   *TRAIN], name='train')
+    deadline = time.monotonic() + 120
+    while not (out / 'eval.csv').exists() or len(eval_rows(out)) < 1:   # stepping now
+        assert train.alive(), train.log()[-3000:]
+        assert time.monotonic() < deadline, train.log()[-3000:]
+        time.sleep(0.2)
+    time.sleep(1.0)
+    robot.stop(signal.SIGKILL)
+    killed = time.monotonic()
+    rc = train.popen.wait(30)
+    waited = time.monotonic() - killed
+    log = train.log()
+    last = [line for line in log.splitlines() if line.strip()][-1]
+    assert rc == 1, log[-3000:]
+    # killed while stepping (most steps) or while resetting (after a fall)
+    assert re.fullmatch(r'rpe-train: stopped: (stale topic /joint_states: no answer within 1 s '
+                        r'after the (action|reset) \(last message \d+\.\d s ago\)|reset service '
+                        r'/reset_simulation did not answer within 1 s): did the robot stop\?',
+                        last), last
+    assert waited < 10, waited                      # one timeout, not a hang
+    assert not (out / 'summary.json').exists()      # no run that looks finished
+
+
+def test_clear_errors_name_the_topic_or_service(spawn, tmp_path):
+    from rpe_core.envs import make_env
+    from rpe_sim_node.topic_env import TopicError
+
+    # no robot: the reset service is named
+    env = make_env(ENV, env_kwargs={'connect_timeout': 1.0})
+    with pytest.raises(TopicError, match=r'reset service /reset_simulation \(std_srvs/srv/'
+                                         r'Empty\) is not available within 1 s'):
+        env.reset()
+    env.close()
+    spawn(robot_cmd('mode:=lockstep'), name='robot')
+    # a joint the robot does not have
+    d = yaml.safe_load(ROBOT_YAML.read_text())
+    d['observation'][0]['joints'] = ['slider', 'elbow']
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text(yaml.safe_dump(d))
+    (tmp_path / 'pendulum_task.py').write_text((ROBOT_DIR / 'pendulum_task.py').read_text())
+    env = make_env(f'ros:{bad}')
+    with pytest.raises(TopicError, match=r"/joint_states: joint 'elbow' is not in the message "
+                                         r"\(joints: \['slider', 'hinge'\]\)"):
+        env.reset()
+    env.close()
+    # the right robot: steps answer in lockstep, stamped 0.04 s of simulation apart
+    env = make_env(ENV, seed=0)
+    obs, _ = env.reset(seed=0)
+    robot = env.unwrapped.robot
+    stamps = []
+    for _ in range(5):
+        obs, reward, terminated, truncated, _ = env.step(np.zeros(1, dtype=np.float32))
+        s = robot.obs_slots[0].stamp
+        stamps.append(s[0] + s[1] * 1e-9)
+        assert obs.shape == (4,) and reward == 1.0 and not terminated
+    np.testing.assert_allclose(np.diff(stamps), 0.04, atol=1e-6)
+    env.close()
+
+
+def test_bad_robot_yaml_exits_2_with_one_line(tmp_path):
+    bad = tmp_path / 'robot.yaml'
+    d = yaml.safe_load(ROBOT_YAML.read_text())
+    d['action']['low'] = [-3.0, -1.0]
+    bad.write_text(yaml.safe_dump(d))
+    result = subprocess.run(['rpe-train', '--env', f'ros:{bad}', '--out', str(tmp_path / 'o'),
+                             '--no-progress'], capture_output=True, text=True, timeout=120)
+    lines = [x for x in result.stderr.splitlines() if x.strip()]
+    assert result.returncode == 2 and len(lines) == 1, result.stderr
+    assert 'action low and high must be finite lists of one length' in lines[0]
