@@ -172,3 +172,84 @@ def test_bad_robot_yaml_exits_2_with_one_line(tmp_path):
     lines = [x for x in result.stderr.splitlines() if x.strip()]
     assert result.returncode == 2 and len(lines) == 1, result.stderr
     assert 'action low and high must be finite lists of one length' in lines[0]
+
+
+def test_period_mode_drives_a_realtime_robot_and_finds_it_stale(spawn):
+    """A robot that steps on its own clock (mode:=realtime, 25 Hz): each step waits one
+    control period and reads the newest state; once the robot is gone the newest state
+    ages past max_age and the step says so."""
+    from rpe_core.envs import make_env
+    from rpe_sim_node.topic_env import TopicError
+
+    robot = spawn(robot_cmd('mode:=realtime'), name='robot')
+    env = make_env(ENV, env_kwargs={'mode': 'period', 'max_age': 0.5}, seed=0)
+    env.reset(seed=0)
+    t0 = time.monotonic()
+    for _ in range(10):
+        obs, reward, terminated, truncated, _ = env.step(np.zeros(1, dtype=np.float32))
+        assert obs.shape == (4,)
+    elapsed = time.monotonic() - t0
+    assert elapsed >= 10 * 0.04 * 0.95, elapsed            # paced by the control period
+    robot.stop(signal.SIGKILL)
+    with pytest.raises(TopicError, match=r'stale topic /joint_states: newest message is '
+                                         r'\d+\.\d\d s old \(max_age 0\.5 s\)'):
+        for _ in range(50):
+            env.step(np.zeros(1, dtype=np.float32))
+    env.close()
+
+
+@pytest.mark.parametrize('change, message', [
+    ({'observation': []}, 'observation must be a non-empty list of topics'),
+    ({'observation': [{'topic': '/odom', 'type': 'nav_msgs/msg/Odometry',
+                       'fields': ['pose.pose.position.w']}]},
+     "nav_msgs/msg/Odometry has no field 'pose.pose.position.w'"),
+    ({'observation': [{'topic': '/x', 'type': 'std_msgs/msg/Float64MultiArray'}]},
+     'a MultiArray source needs size'),
+    ({'action': {'topic': '/cmd_vel', 'type': 'geometry_msgs/msg/Twist', 'low': [-1],
+                 'high': [1]}}, 'a Twist action needs fields'),
+    ({'reward': {}}, 'reward needs topic'),
+    ({'reward': {'function': 'pendulum_task:nothing'}}, "cannot load 'pendulum_task:nothing'"),
+    ({'reset': {'service': '/r', 'type': 'std_srvs/srv/SetBool'}}, 'reset type must be'),
+    ({'mode': 'fast'}, "mode must be one of ('lockstep', 'period')"),
+    ({'match': 'sequence'}, 'match sequence needs a Float64MultiArray action'),
+    ({'timeout': 0}, 'timeout must be a positive number'),
+    ({'speed': 1}, "unknown key(s) ['speed']"),
+])
+def test_robot_yaml_errors_name_the_key(change, message):
+    from rpe_sim_node.topic_env import load_robot_config
+    with pytest.raises(ValueError, match=re.escape(message)):
+        load_robot_config(ROBOT_YAML, change)
+
+
+def test_observation_sources_read_every_supported_message():
+    from geometry_msgs.msg import Twist
+    from nav_msgs.msg import Odometry
+    from sensor_msgs.msg import Imu, JointState
+    from std_msgs.msg import Float32MultiArray
+
+    from rpe_sim_node.topic_env import TopicError, load_robot_config
+    cfg = load_robot_config(ROBOT_YAML, {'observation': [
+        {'topic': '/joint_states', 'type': 'sensor_msgs/msg/JointState',
+         'joints': ['hinge', 'slider'], 'fields': ['velocity']},
+        {'topic': '/odom', 'type': 'nav_msgs/msg/Odometry'},
+        {'topic': '/imu', 'type': 'sensor_msgs/msg/Imu', 'fields': ['angular_velocity.z']},
+        {'topic': '/cmd', 'type': 'geometry_msgs/msg/Twist', 'fields': ['linear.x']},
+        {'topic': '/f', 'type': 'std_msgs/msg/Float32MultiArray', 'size': 2}]})
+    assert cfg.obs_dim == 2 + 13 + 1 + 1 + 2
+    js = JointState(name=['slider', 'hinge'], position=[1.0, 2.0], velocity=[3.0, 4.0])
+    odom = Odometry()
+    odom.pose.pose.position.x, odom.twist.twist.angular.z = 5.0, 6.0
+    imu = Imu()
+    imu.angular_velocity.z = 7.0
+    twist = Twist()
+    twist.linear.x = 8.0
+    values = [s.read(m) for s, m in zip(cfg.observation, (
+        js, odom, imu, twist, Float32MultiArray(data=[9.0, 10.0])))]
+    assert values[0].tolist() == [4.0, 3.0]              # the YAML's joint order
+    assert values[1][0] == 5.0 and values[1][-1] == 6.0 and values[1].size == 13
+    assert values[2].tolist() == [7.0] and values[3].tolist() == [8.0]
+    assert values[4].tolist() == [9.0, 10.0]
+    with pytest.raises(TopicError, match=r'^/f: expected 2 values, got 3$'):
+        cfg.observation[4].read(Float32MultiArray(data=[1.0, 2.0, 3.0]))
+    with pytest.raises(TopicError, match=r"^/joint_states: no velocity for joint 'hinge'"):
+        cfg.observation[0].read(JointState(name=['slider', 'hinge'], velocity=[1.0]))
