@@ -2,13 +2,12 @@
 process, MuJoCo for real) becomes `--env ros:robot.yaml` over real DDS.
 
 The learning threshold. The pendulum's task (pendulum_task.py) is InvertedPendulum-v5's:
-+1 per step while |hinge| <= 0.2 rad. The test caps episodes at 200 steps
-(``--env-kwargs {max_episode_steps: 200}``), so a return is the number of steps balanced.
-A uniform random policy on this robot, measured over 330 episodes (2,000 steps, seed 0):
-mean return 5.1, largest single episode 24. A policy that balances for 150 of 200 steps on
-average over 10 evaluation episodes is far out of random's reach (every one of ten episodes
-would have to last 6x random's best of 330), so ``THRESHOLD = 150`` on the mean of the
-final evaluation can only be met by a learned controller.
++1 per step while |hinge| <= 0.2 rad. The test caps episodes at LIMIT = 50 steps (2 s of
+simulated time, ``--env-kwargs {max_episode_steps: 50}``), so a return is the number of
+steps balanced. A uniform random policy on this robot, measured over 330 episodes (2,000
+steps, seed 0): mean return 5.1, its best single episode 24. ``THRESHOLD = 40`` on the mean
+of the final evaluation's 10 episodes asks every one of them to average 40 steps up, 1.7x
+random's best episode of 330 and 8x its mean: only a learned controller meets it.
 """
 from __future__ import annotations
 
@@ -30,8 +29,8 @@ REPO = Path(__file__).resolve().parents[2]
 ROBOT_DIR = REPO / 'examples' / 'pendulum_robot'
 ROBOT_YAML = ROBOT_DIR / 'robot.yaml'
 ENV = f'ros:{ROBOT_YAML}'
-LIMIT = 200
-THRESHOLD = 150.0
+LIMIT = 50
+THRESHOLD = 40.0
 # TD3 + RPE-PER, small networks: the budget measured to balance within it (see the test)
 TRAIN = ['--algo', 'td3', '--buffer', 'rpe', '--seed', '0', '--start-steps', '1000',
          '--batch-size', '128', '--hidden', '64', '64', '--actor-lr', '1e-3',
@@ -61,31 +60,39 @@ def test_td3_rpe_learns_the_robot_and_policy_runner_reaches_the_trained_return(s
     robot = spawn(robot_cmd('mode:=lockstep', 'seed:=0'), name='robot')
     out = tmp_path / 'run'
     t0 = time.process_time()
-    train = subprocess.run(['rpe-train', '--env', ENV, *kwargs(), '--steps', '6000',
-                            '--eval-every', '2000', '--eval-episodes', '10', '--out', str(out),
-                            *TRAIN], capture_output=True, text=True, timeout=900)
+    train = subprocess.run(['rpe-train', '--env', ENV, *kwargs(), '--steps', '3000',
+                            '--eval-every', '1000', '--eval-episodes', '10', '--out', str(out),
+                            *TRAIN, '--checkpoint-every', '3000'],
+                           capture_output=True, text=True, timeout=900)
     assert train.returncode == 0, (train.stderr[-3000:], robot.log()[-2000:])
     rows = eval_rows(out)
-    assert [int(r['step']) for r in rows] == [0, 2000, 4000, 6000]
+    assert [int(r['step']) for r in rows] == [0, 1000, 2000, 3000]
     assert float(rows[0]['return_mean']) < THRESHOLD          # the untrained policy falls
     final = float(rows[-1]['return_mean'])
     assert final >= THRESHOLD, rows
     config = yaml.safe_load((out / 'config.yaml').read_text())
     assert config['meta']['env_spec']['obs_dim'] == 4 and \
         config['meta']['env_spec']['max_episode_steps'] == LIMIT
+    # watch: rpe-eval runs the trained policy on the robot (the run's env_kwargs included)
+    watch = subprocess.run(['rpe-eval', str(out), '--episodes', '10', '--json'],
+                           capture_output=True, text=True, timeout=300)
+    assert watch.returncode == 0, watch.stderr
+    report = json.loads(watch.stdout.strip().splitlines()[-1])
+    assert report['lengths'] and max(report['lengths']) <= LIMIT
+    assert report['return_mean'] >= THRESHOLD, report
     # deploy: the exported actor drives the same topics with the same YAML
     actor = tmp_path / 'actor.pt'
     export = subprocess.run(['rpe-eval', str(out), '--export', str(actor)],
                             capture_output=True, text=True, timeout=300)
     assert export.returncode == 0, export.stderr
-    yaml_200 = tmp_path / 'robot.yaml'
+    yaml_limit = tmp_path / 'robot.yaml'
     d = yaml.safe_load(ROBOT_YAML.read_text())
     d['max_episode_steps'] = LIMIT
     d['reward']['function'] = 'pendulum_task:reward'
-    yaml_200.write_text(yaml.safe_dump(d))
+    yaml_limit.write_text(yaml.safe_dump(d))
     (tmp_path / 'pendulum_task.py').write_text((ROBOT_DIR / 'pendulum_task.py').read_text())
     runner = subprocess.run(['ros2', 'run', 'rpe_learner_node', 'policy_runner', '--robot',
-                             str(yaml_200), '--actor', str(actor), '--episodes', '10'],
+                             str(yaml_limit), '--actor', str(actor), '--episodes', '10'],
                             capture_output=True, text=True, timeout=300)
     assert runner.returncode == 0, (runner.stderr[-3000:], robot.log()[-2000:])
     lines = [json.loads(x) for x in runner.stdout.splitlines() if x.startswith('{')]

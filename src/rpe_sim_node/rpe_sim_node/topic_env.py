@@ -214,6 +214,20 @@ def _positive(d, key, where, allow_none=False):
     return v
 
 
+def _source_or_function(d, key, source_key, needs, path, where):
+    """(the mapping under ``key``, its loaded ``function`` or None): a section that takes
+    either ``source_key`` (a topic, a service) or a callable."""
+    section = d.get(key)
+    if not isinstance(section, dict) or not (section.get(source_key) or section.get('function')):
+        raise ValueError(f'{path}: {key} needs {needs}')
+    if not section.get('function'):
+        return section, None
+    try:
+        return section, _load_callable(section['function'], where)
+    except ValueError as exc:
+        raise ValueError(f'{path}: {key}: {exc}') from None
+
+
 def parse_robot_config(d: dict, path: str = '<robot.yaml>') -> RobotConfig:
     """The RobotConfig of a YAML mapping; ValueError (one line, naming the key) if bad."""
     where = Path(path).resolve().parent if path and not path.startswith('<') else Path.cwd()
@@ -288,29 +302,17 @@ def parse_robot_config(d: dict, path: str = '<robot.yaml>') -> RobotConfig:
             raise ValueError(f'{path}: Twist action fields are linear.x .. angular.z, got {bad}')
 
     cfg = RobotConfig(sources, str(a['topic']), a_type, low, high, a_fields, path=str(path))
-    r = d.get('reward')
-    if not isinstance(r, dict) or not (r.get('topic') or r.get('function')):
-        raise ValueError(f'{path}: reward needs topic (std_msgs/msg/Float64) or function '
-                         f'(module:function)')
-    if r.get('function'):
-        try:
-            cfg.reward_function = _load_callable(r['function'], where)
-        except ValueError as exc:
-            raise ValueError(f'{path}: reward: {exc}') from None
-    else:
+    r, cfg.reward_function = _source_or_function(
+        d, 'reward', 'topic', 'topic (std_msgs/msg/Float64) or function (module:function)',
+        path, where)
+    if cfg.reward_function is None:
         cfg.reward_topic = str(r['topic'])
         term = d.get('termination') or {}
         cfg.termination_topic = str(term['topic']) if term.get('topic') else None
-    rs = d.get('reset')
-    if not isinstance(rs, dict) or not (rs.get('service') or rs.get('function')):
-        raise ValueError(f'{path}: reset needs service (std_srvs Empty or Trigger) or '
-                         f'function (module:function(node))')
-    if rs.get('function'):
-        try:
-            cfg.reset_function = _load_callable(rs['function'], where)
-        except ValueError as exc:
-            raise ValueError(f'{path}: reset: {exc}') from None
-    else:
+    rs, cfg.reset_function = _source_or_function(
+        d, 'reset', 'service', 'service (std_srvs Empty or Trigger) or function '
+        '(module:function(node))', path, where)
+    if cfg.reset_function is None:
         cfg.reset_service = str(rs['service'])
         cfg.reset_type = rs.get('type', EMPTY_SRV)
         if cfg.reset_type not in (EMPTY_SRV, TRIGGER_SRV):
