@@ -12,6 +12,7 @@ random's best episode of 330 and 8x its mean: only a learned controller meets it
 from __future__ import annotations
 
 import json
+import os
 import re
 import signal
 import subprocess
@@ -59,7 +60,6 @@ def test_td3_rpe_learns_the_robot_and_policy_runner_reaches_the_trained_return(s
                                                                                 tmp_path):
     robot = spawn(robot_cmd('mode:=lockstep', 'seed:=0'), name='robot')
     out = tmp_path / 'run'
-    t0 = time.process_time()
     train = subprocess.run(['rpe-train', '--env', ENV, *kwargs(), '--steps', '3000',
                             '--eval-every', '1000', '--eval-episodes', '10', '--out', str(out),
                             *TRAIN, '--checkpoint-every', '3000'],
@@ -101,8 +101,8 @@ def test_td3_rpe_learns_the_robot_and_policy_runner_reaches_the_trained_return(s
     assert summary['return_mean'] == pytest.approx(np.mean([e['return'] for e in episodes]))
     assert summary['return_mean'] >= THRESHOLD, lines
     assert robot.alive()
-    print(f'final eval {final:.1f}, policy_runner {summary["return_mean"]:.1f}, '
-          f'test CPU (this process) {time.process_time() - t0:.1f} s')
+    print(f'final eval {final:.1f}, rpe-eval {report["return_mean"]:.1f}, policy_runner '
+          f'{summary["return_mean"]:.1f}')
 
 
 def test_killing_the_robot_stops_training_with_a_stale_topic_error(spawn, tmp_path):
@@ -260,3 +260,37 @@ def test_observation_sources_read_every_supported_message():
         cfg.observation[4].read(Float32MultiArray(data=[1.0, 2.0, 3.0]))
     with pytest.raises(TopicError, match=r"^/joint_states: no velocity for joint 'hinge'"):
         cfg.observation[0].read(JointState(name=['slider', 'hinge'], velocity=[1.0]))
+
+
+@pytest.mark.slow
+def test_the_stack_trains_on_the_robot_and_loses_nothing(spawn, tmp_path):
+    """`ros2 run rpe_learner_node train --env ros:robot.yaml`: the sim node steps the robot
+    (its evaluations on the same robot, the interrupted training episode restarted), and
+    the replay buffer and the bag hold every transition, bit for bit."""
+    from rpe_core.bags import load_transitions
+
+    spawn(robot_cmd('mode:=lockstep'), name='robot')
+    out, bag = tmp_path / 'run', tmp_path / 'bag'
+    ns = f'/rpe_robot_{os.getpid()}'
+    proc = spawn(['ros2', 'run', 'rpe_learner_node', 'train', '--env', ENV, *kwargs(),
+                  '--steps', '1200', '--start-steps', '400', '--eval-every', '600',
+                  '--eval-episodes', '2', '--out', str(out), '--bag', str(bag),
+                  '--namespace', ns, *TRAIN, '--checkpoint-every', '1200'], name='train')
+    assert proc.popen.wait(400) == 0, proc.log()[-3000:]
+    rows = eval_rows(out)
+    assert [int(r['step']) for r in rows] == [0, 600, 1200], rows
+    assert all(0 < float(r['return_mean']) <= LIMIT for r in rows)
+    with np.load(out / 'checkpoints' / 'replay.npz', allow_pickle=False) as saved:
+        stored = {k: saved[k] for k in saved.files}
+    arrays, _, report = load_transitions(bag, obs_dim=4, act_dim=1)
+    assert report.skipped == 0
+    assert int(stored['storage/inserts']) == 1200 == len(arrays.reward)
+    for name in ('obs', 'action', 'reward', 'next_obs', 'terminated', 'truncated'):
+        np.testing.assert_array_equal(stored[f'storage/{name}'], getattr(arrays, name),
+                                      err_msg=name)
+    # every transition continues its episode: next_obs of one is obs of the next, except
+    # where an episode ended (terminated, truncated, or cut by an evaluation: then the next
+    # transition starts from a fresh reset, never from the evaluation's states)
+    joined = np.all(arrays.next_obs[:-1] == arrays.obs[1:], axis=1)
+    ended = (arrays.terminated[:-1] + arrays.truncated[:-1]) > 0
+    assert np.all(joined | ended | (np.arange(1199) + 1) % 600 == 0)

@@ -32,7 +32,8 @@ from rclpy.node import Node
 from rclpy.serialization import serialize_message
 from rpe_core import wire
 from rpe_core.delivery import Outbox
-from rpe_core.envs import EVAL_SEED_OFFSET, env_spec, evaluate_with_lengths, make_env
+from rpe_core.envs import (EVAL_SEED_OFFSET, env_spec, evaluate_with_lengths, make_env,
+                           single_instance)
 from rpe_core.policy import NumpyPolicy
 from rpe_core.replay.api import TransitionBatch
 from rpe_interfaces.msg import (EpisodeStats, EvaluationResult, FlowControl, PolicyParameters,
@@ -62,10 +63,14 @@ class SimNode(Node):
         self.corrupt = 0
 
         # --- how the env is made (env_kwargs, gym_packages, wrappers: rpe_core.envs) ---
+        # One robot (a ros: env) is evaluated on itself, and the training episode that the
+        # evaluation interrupted starts again (restart_after_evaluation).
         options = params.env_options(p)
         self.env = make_env(self.env_id, seed=self.seed, **options)
         self.spec = env_spec(self.env)
-        self.eval_env = make_env(self.env_id, seed=self.seed + EVAL_SEED_OFFSET, **options)
+        self.shared_eval_env = single_instance(self.env)
+        self.eval_env = self.env if self.shared_eval_env else \
+            make_env(self.env_id, seed=self.seed + EVAL_SEED_OFFSET, **options)
         # --- end of the env-options block ---
         self.rng = np.random.default_rng(self.seed)
         obs, _ = self.env.reset(seed=self.seed)
@@ -353,6 +358,18 @@ class SimNode(Node):
         self.last_eval_step = self.steps
         self.get_logger().info(f'evaluation at step {self.steps}: {mean:.1f} ± {std:.1f} '
                                f'(policy v{policy.version})')
+        self.restart_after_evaluation()
+
+    def restart_after_evaluation(self) -> None:
+        """A shared eval env (one robot) moved: end the training episode it was in (its
+        steps are sent as they were; none spans the evaluation) and start a new one."""
+        if not self.shared_eval_env:
+            return
+        self.flush()
+        if self.ep_len > 0:
+            self.publish_episode(False)
+        obs, _ = self.env.reset()
+        self.obs = np.asarray(obs, dtype=np.float32)
 
     def publish_stats(self) -> None:
         now = time.monotonic()
