@@ -276,6 +276,22 @@ def test_the_stack_trains_on_the_robot_and_loses_nothing(spawn, tmp_path):
                   '--steps', '1200', '--start-steps', '400', '--eval-every', '600',
                   '--eval-episodes', '2', '--out', str(out), '--bag', str(bag),
                   '--namespace', ns, *TRAIN, '--checkpoint-every', '1200'], name='train')
+    # meanwhile policy_runner follows the live policy topic on a second robot (own topics)
+    spawn(robot_cmd('mode:=lockstep', 'joint_states_topic:=/r2/joint_states',
+                    'command_topic:=/r2/commands', 'reset_service:=/r2/reset'), name='robot2')
+    d = yaml.safe_load(ROBOT_YAML.read_text())
+    d['observation'][0]['topic'], d['action']['topic'] = '/r2/joint_states', '/r2/commands'
+    d['reset']['service'], d['max_episode_steps'], d['connect_timeout'] = '/r2/reset', LIMIT, 300
+    robot2 = tmp_path / 'robot2' / 'robot.yaml'
+    robot2.parent.mkdir()
+    robot2.write_text(yaml.safe_dump(d))
+    (robot2.parent / 'pendulum_task.py').write_text((ROBOT_DIR / 'pendulum_task.py').read_text())
+    runner = subprocess.run(['ros2', 'run', 'rpe_learner_node', 'policy_runner', '--robot',
+                             str(robot2), '--follow-policy', '--namespace', ns,
+                             '--episodes', '2'], capture_output=True, text=True, timeout=400)
+    assert runner.returncode == 0, runner.stderr[-3000:]
+    lines = [json.loads(x) for x in runner.stdout.splitlines() if x.startswith('{')]
+    assert [e['episode'] for e in lines[:-1]] == [0, 1] and lines[-1]['episodes'] == 2
     assert proc.popen.wait(400) == 0, proc.log()[-3000:]
     rows = eval_rows(out)
     assert [int(r['step']) for r in rows] == [0, 600, 1200], rows
@@ -293,4 +309,6 @@ def test_the_stack_trains_on_the_robot_and_loses_nothing(spawn, tmp_path):
     # transition starts from a fresh reset, never from the evaluation's states)
     joined = np.all(arrays.next_obs[:-1] == arrays.obs[1:], axis=1)
     ended = (arrays.terminated[:-1] + arrays.truncated[:-1]) > 0
-    assert np.all(joined | ended | (np.arange(1199) + 1) % 600 == 0)
+    cut = (np.arange(1199) + 1) % 600 == 0
+    assert np.all(joined | ended | cut)
+    assert not np.all(joined | ended)            # the evaluation did cut an episode

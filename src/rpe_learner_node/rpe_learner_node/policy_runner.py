@@ -58,9 +58,12 @@ class LivePolicy:
         topic = f'{namespace.rstrip("/")}/{graph.POLICY}' if namespace else graph.POLICY
 
         def on_policy(msg):
-            params = wire.read_policy(msg)
-            if self.policy is None or params.version > self.policy.version:
-                self.policy = NumpyPolicy.from_parameters(params)
+            try:
+                params = wire.read_policy(msg)
+                if self.policy is None or params.version > self.policy.version:
+                    self.policy = NumpyPolicy.from_parameters(params)   # validates it
+            except ValueError as exc:
+                print(f'policy_runner: policy ignored: {exc}', file=sys.stderr, flush=True)
         graph.create_sealed_subscription(robot.node, PolicyParameters, topic, on_policy,
                                          graph.LATCHED_QOS, lambda reason, detail: None)
 

@@ -387,7 +387,9 @@ class TopicRobot:
         self.context = Context()
         kwargs = {} if domain_id is None else {'domain_id': int(domain_id)}
         rclpy.init(context=self.context, **kwargs)
-        self.node = rclpy.create_node(node_name, context=self.context)
+        # No parameter services or rosout: fewer entities in every wait of a step.
+        self.node = rclpy.create_node(node_name, context=self.context,
+                                      start_parameter_services=False, enable_rosout=False)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         reliable = QoSProfile(depth=10)
