@@ -312,3 +312,12 @@ def test_the_stack_trains_on_the_robot_and_loses_nothing(spawn, tmp_path):
     cut = (np.arange(1199) + 1) % 600 == 0
     assert np.all(joined | ended | cut)
     assert not np.all(joined | ended)            # the evaluation did cut an episode
+
+
+def test_one_robot_is_not_trained_with_several_seeds_at_once(tmp_path):
+    result = subprocess.run(['rpe-train', '--env', ENV, '--seeds', '0', '1', '--out',
+                             str(tmp_path / 'o'), '--no-progress'],
+                            capture_output=True, text=True, timeout=120)
+    lines = [x for x in result.stderr.splitlines() if x.strip()]
+    assert result.returncode == 2 and len(lines) == 1, result.stderr
+    assert lines[0] == f'rpe-train: --seeds needs an env per seed; {ENV} is one robot'

@@ -157,8 +157,10 @@ def build_stack_parser():
 class Stack:
     """The child processes of a run, started, restarted and stopped as one."""
 
-    def __init__(self, args, config, out: Path, namespace: str, run_id: str, bag: Path | None):
+    def __init__(self, args, config, out: Path, namespace: str, run_id: str, bag: Path | None,
+                 spec=None):
         self.args, self.config, self.out = args, config, out
+        self.spec = spec        # the env's EnvSpec: the replay is sized from it
         self.namespace, self.run_id, self.bag = namespace, run_id, bag
         self.logs = out / 'logs'
         self.logs.mkdir(parents=True, exist_ok=True)
@@ -188,6 +190,8 @@ class Stack:
         # Parameters are named as the config keys (rpe_graph.params).
         self.commands['replay'] = lambda: self._node('rpe_replay_node', 'replay', 'replay', {
             'env': c.env, 'buffer': c.buffer, 'replay': replay_options,
+            'obs_dim': self.spec.obs_dim if self.spec else None,
+            'act_dim': self.spec.act_dim if self.spec else None,
             'buffer_size': c.buffer_size, 'seed': c.seed, 'run_id': self.run_id,
             # rpe-train learns once t >= start_steps and the buffer holds a batch.
             'start_steps': max(c.start_steps, c.agent.batch_size), 'stats_period': 0.5,
@@ -376,7 +380,7 @@ def run_stack(args, config, out: Path, resume: bool) -> int:
                         'bag': str(bag) if bag else None,
                         'ros_domain_id': os.environ.get('ROS_DOMAIN_ID', '0')}
     run.write_config(resolved)
-    stack = Stack(args, config, out, namespace, run_id, bag)
+    stack = Stack(args, config, out, namespace, run_id, bag, spec)
     print(f'train: run {run_id} in namespace {namespace} (ROS_DOMAIN_ID='
           f'{os.environ.get("ROS_DOMAIN_ID", "0")})' + (f', bag {bag}' if bag else ''),
           file=sys.stderr)

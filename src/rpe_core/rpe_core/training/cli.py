@@ -16,7 +16,7 @@ import yaml
 
 from ..config import (ConfigField, TrainConfig, config_fields, config_from_run_dir,
                       load_config)
-from ..envs import EnvError, env_options, make_env
+from ..envs import EnvError, env_options, make_env, single_instance
 from ..run_dir import RunDir
 from .loop import RESUMABLE_OVERRIDES, train
 from .rng import available_cores
@@ -160,9 +160,15 @@ def main(argv=None) -> int:
             raise SystemExit(f'rpe-train: {exc}')
     try:
         # fail early and clearly on a bad env id, package, kwarg or wrapper
-        make_env(config.env, **env_options(config)).close()
+        env = make_env(config.env, **env_options(config))
+        one_robot = single_instance(env)
+        env.close()
     except ValueError as exc:
         print(f'rpe-train: {exc}', file=sys.stderr)
+        return 2
+    if seeds is not None and one_robot:
+        print(f'rpe-train: --seeds needs an env per seed; {config.env} is one robot',
+              file=sys.stderr)
         return 2
     if seeds is not None:
         from ..multiseed import main_seed_processes, main_seeds
