@@ -321,3 +321,37 @@ def test_one_robot_is_not_trained_with_several_seeds_at_once(tmp_path):
     lines = [x for x in result.stderr.splitlines() if x.strip()]
     assert result.returncode == 2 and len(lines) == 1, result.stderr
     assert lines[0] == f'rpe-train: --seeds needs an env per seed; {ENV} is one robot'
+
+
+def test_sequence_matched_lockstep_takes_the_answer_to_its_own_action(spawn, tmp_path):
+    """match: sequence: the action carries the step number in layout.data_offset and only
+    the observation echoing it answers (the robot sends a stray, out-of-sequence state
+    first, every step); a Trigger reset service; reward and termination from callables."""
+    from rpe_core.envs import make_env
+
+    spawn([sys.executable, str(REPO / 'tests' / 'graph' / '_sum_robot.py')], name='sum_robot')
+    robot_yaml = tmp_path / 'sum.yaml'
+    robot_yaml.write_text(yaml.safe_dump({
+        'observation': [{'topic': '/sum/state', 'type': 'std_msgs/msg/Float64MultiArray',
+                         'size': 2}],
+        'action': {'topic': '/sum/cmd', 'low': [-1.0], 'high': [1.0]},
+        'reward': {'function': 'sum_task:reward'},
+        'reset': {'service': '/sum/reset', 'type': 'std_srvs/srv/Trigger'},
+        'mode': 'lockstep', 'match': 'sequence', 'max_episode_steps': 20}))
+    (tmp_path / 'sum_task.py').write_text(
+        'def reward(obs, action, next_obs):\n'
+        '    return float(next_obs[0]), bool(next_obs[1] >= 30)\n')
+    env = make_env(f'ros:{robot_yaml}', seed=0)
+    obs, _ = env.reset(seed=0)
+    assert obs.tolist() == [0.0, 0.0]
+    actions = np.random.default_rng(0).uniform(-1, 1, 20)
+    for i, a in enumerate(actions):
+        # the normalised action a is the robot's own here (bounds [-1, 1])
+        obs, reward, terminated, truncated, _ = env.step(np.array([a], dtype=np.float32))
+        assert obs[1] == i + 1, (i, obs)             # the state after exactly i + 1 commands
+        assert obs[0] == pytest.approx(actions[:i + 1].astype(np.float32).sum(), abs=1e-5)
+        assert reward == pytest.approx(float(obs[0]))
+        assert truncated == (i == 19) and not terminated
+    obs, _ = env.reset()
+    assert obs.tolist() == [0.0, 0.0]
+    env.close()

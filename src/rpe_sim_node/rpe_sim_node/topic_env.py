@@ -39,7 +39,9 @@ A callable's module is looked up next to the YAML file first. Modes:
 
 - ``period``: a step publishes the action, waits until one ``control_period`` after the
   previous step, and reads the newest message of every topic; one older than ``max_age``
-  is a stale topic (an error).
+  is a stale topic (an error). What the caller does between steps (rpe-train's updates)
+  runs inside the period; a step that starts after its period is over is counted in
+  ``TopicRobot.overruns`` (the robot then runs slower than its rate).
 - ``lockstep`` (simulators): a step publishes the action and waits for the messages that
   answer it. ``match: stamp``: a message that arrives after the action and whose header
   stamp differs from the one before (topics without a header: any arrival after the
@@ -419,6 +421,7 @@ class TopicRobot:
         self._connected = False
         self._last_step = None
         self._obs = None                   # the last observation (the reward's obs)
+        self.overruns = 0                  # period mode: steps that started a period late
 
     # --- waiting ---------------------------------------------------------------------
     def spin_until(self, done, timeout: float) -> bool:
@@ -553,8 +556,10 @@ class TopicRobot:
             self.send(action)
             self._wait_fresh(slots, marks, 'after the action', answered)
         else:
-            self.send(action)
             next_at = (self._last_step or time.monotonic()) + c.control_period
+            # the caller's work since the last step (learner updates) took the whole period
+            self.overruns += time.monotonic() > next_at
+            self.send(action)
             self.spin_until(lambda: time.monotonic() >= next_at,
                              max(0.0, next_at - time.monotonic()))
             self._check_age(slots)
