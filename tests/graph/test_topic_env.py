@@ -355,3 +355,21 @@ def test_sequence_matched_lockstep_takes_the_answer_to_its_own_action(spawn, tmp
     obs, _ = env.reset()
     assert obs.tolist() == [0.0, 0.0]
     env.close()
+
+
+def test_the_learner_sizes_itself_from_the_recorded_spec(tmp_path):
+    """A run's config.yaml records meta.env_spec; the learner reads its sizes there and
+    makes no env (a robot's env needs the robot, or a simulator this process lacks)."""
+    from rpe_core.envs import EnvSpec, get_env_spec
+    from rpe_learner_node.learner_node import recorded_env_spec
+
+    spec = get_env_spec(ENV)                 # from the YAML alone: no robot is running
+    assert (spec.obs_dim, spec.act_dim, spec.action_high) == (4, 1, (3.0,))
+    path = tmp_path / 'config.yaml'
+    path.write_text(yaml.safe_dump({'env': ENV, 'meta': {'env_spec': spec.to_dict()}}))
+    assert recorded_env_spec(str(path), ENV) == spec == EnvSpec.from_dict(spec.to_dict())
+    assert recorded_env_spec(str(path), 'Hopper-v5') is None          # another env's spec
+    assert recorded_env_spec('', ENV) is None
+    path.write_text(yaml.safe_dump({'meta': {'env_spec': {**spec.to_dict(), 'act_dim': 2}}}))
+    with pytest.raises(ValueError, match='meta.env_spec: not an env spec'):
+        recorded_env_spec(str(path), ENV)

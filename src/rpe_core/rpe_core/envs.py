@@ -93,6 +93,22 @@ class EnvSpec:
                 'action_low': list(self.action_low), 'action_high': list(self.action_high),
                 'max_episode_steps': self.max_episode_steps}
 
+    @classmethod
+    def from_dict(cls, d: dict) -> 'EnvSpec':
+        """The spec of :meth:`to_dict` (a run's ``meta.env_spec``); ValueError if bad."""
+        try:
+            spec = cls(str(d['env_id']), int(d['obs_dim']), int(d['act_dim']),
+                       tuple(float(x) for x in d['action_low']),
+                       tuple(float(x) for x in d['action_high']),
+                       None if d.get('max_episode_steps') is None
+                       else int(d['max_episode_steps']))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ValueError(f'not an env spec ({type(exc).__name__}: {exc}): {d!r}') from None
+        if spec.obs_dim < 1 or spec.act_dim < 1 or len(spec.action_low) != spec.act_dim \
+                or len(spec.action_high) != spec.act_dim:
+            raise ValueError(f'not an env spec (sizes): {d!r}')
+        return spec
+
 
 def action_to_env(action, low, high) -> np.ndarray:
     """A normalised action in [-1, 1] (clipped) -> the env's own units (float64)."""

@@ -42,7 +42,7 @@ from rpe_core import wire
 from rpe_core.agents import SACAgent, TD3Agent
 from rpe_core.checkpoint import load_checkpoint, save_checkpoint
 from rpe_core.config import TrainConfig, load_config
-from rpe_core.envs import env_options, get_env_spec
+from rpe_core.envs import EnvSpec, env_options, get_env_spec
 from rpe_core.replay.api import ROLE_SCORE, SampledBatch, TransitionBatch
 from rpe_core.replay.strategies import make_strategy
 from rpe_core.run_dir import STACK_MODE
@@ -65,6 +65,26 @@ def load_train_config(path: str, overrides: dict | None = None) -> TrainConfig:
         raise ValueError(f'parameter config: {path or "config"}: {exc}') from None
 
 
+def recorded_env_spec(path: str, env_id: str):
+    """The EnvSpec a run's config.yaml records (``meta.env_spec``, written by ``train`` and
+    rpe-train) when it is the spec of ``env_id``; None otherwise. The learner then sizes
+    its networks without making the env (a robot's, or one this process cannot build)."""
+    if not path:
+        return None
+    import yaml
+    try:
+        with open(path, encoding='utf-8') as fh:
+            d = (yaml.safe_load(fh) or {}).get('meta', {}).get('env_spec')
+    except (OSError, AttributeError, yaml.YAMLError):
+        return None
+    if not isinstance(d, dict) or d.get('env_id') != env_id:
+        return None
+    try:
+        return EnvSpec.from_dict(d)
+    except ValueError as exc:
+        raise ValueError(f'parameter config: {path}: meta.env_spec: {exc}') from None
+
+
 class LearnerNode(Node):
     def __init__(self, **kwargs):
         super().__init__('learner', **kwargs)
@@ -81,10 +101,12 @@ class LearnerNode(Node):
         if p['threads'] > 0:
             torch.set_num_threads(int(p['threads']))
         torch.manual_seed(self.config.seed)
-        try:
-            spec = get_env_spec(self.config.env, **env_options(self.config))
-        except ValueError as exc:
-            raise ValueError(f'parameter env: {exc}') from None
+        spec = recorded_env_spec(p['config'], self.config.env)
+        if spec is None:          # no recorded spec: make the env to read its sizes
+            try:
+                spec = get_env_spec(self.config.env, **env_options(self.config))
+            except ValueError as exc:
+                raise ValueError(f'parameter env: {exc}') from None
         self.spec = spec
         # The learner uses the learning half of the strategy only (priorities, losses);
         # its sampling state lives in the replay node.
