@@ -388,3 +388,29 @@ def test_rpe_trains_loop_through_the_collector_is_bit_identical(tmp_path, algo, 
     assert agent.updates == reference_agent.updates == c.steps - c.start_steps
     for a, b in zip(agent.actor.parameters(), reference_agent.actor.parameters()):
         assert torch.equal(a, b)
+
+
+def test_cut_episode_ends_the_running_episode_and_resets_at_the_next_step():
+    """An evaluation on the one robot cuts the training episode: its end is reported, not
+    terminated, and the next step starts a new episode from a reset."""
+    import gymnasium as gym
+
+    from rpe_core.collector import Collector
+
+    class Random:
+        version = 0
+
+        def ready(self):
+            return False
+
+    col = Collector(gym.make('Pendulum-v1'), Random(), seed=0, start_steps=100)
+    assert col.cut_episode() is None and col.needs_reset        # nothing to end yet
+    col.observation()
+    for _ in range(5):
+        step, end = col.step()
+        assert end is None
+    end = col.cut_episode()
+    assert (end.episode_id, end.length, end.terminated, end.env_steps) == (0, 5, False, 5)
+    assert col.needs_reset and col.episodes == 1
+    step, _ = col.step()
+    assert (step.episode_id, step.index) == (1, 0)                # a new episode, from a reset

@@ -178,6 +178,18 @@ class Collector:
         self.ep_return, self.ep_len = 0.0, 0
         self.needs_reset = False
 
+    def cut_episode(self) -> EpisodeEnd | None:
+        """End the running episode where it is, not terminated (the env was used for
+        something else, e.g. an evaluation on the one robot): its steps stay as they were,
+        and the next step starts a new episode from a reset. None when it had no step."""
+        end = None
+        if self.ep_len > 0:
+            end = EpisodeEnd(self.episodes, self.ep_return, self.ep_len, False, self.steps)
+            self.episodes += 1
+        self.ep_return, self.ep_len = 0.0, 0
+        self.needs_reset = True
+        return end
+
     def continue_at(self, steps: int) -> None:
         """Go on as step ``steps`` of a stream another process began (a restarted or
         resumed sim): from a step > 0, a new stream of experience, reseeded by the step,

@@ -37,7 +37,8 @@ from rpe_core import wire
 from rpe_core.collector import (Collector, EpisodeEnd, LatestPolicy, StreamingCollector,
                                 TransitionStream)
 from rpe_core.delivery import Outbox
-from rpe_core.envs import EVAL_SEED_OFFSET, env_spec, evaluate_with_lengths, make_env
+from rpe_core.envs import (EVAL_SEED_OFFSET, env_spec, evaluate_with_lengths, make_env,
+                           single_instance)
 from rpe_interfaces.msg import (EpisodeStats, EvaluationResult, FlowControl, PolicyParameters,
                                 SimStats, Transitions)
 from rpe_graph import graph, params
@@ -79,9 +80,14 @@ class SimNode(Node):
         self.last_eval_step = -1
         self.paused = False
 
-        env = make_env(self.env_id, seed=self.seed)
+        # One robot (a ros: env) is evaluated on itself, and the training episode that the
+        # evaluation interrupted is cut there (restart_after_evaluation).
+        options = params.env_options(p)
+        env = make_env(self.env_id, seed=self.seed, **options)
         self.spec = env_spec(env)
-        self.eval_env = make_env(self.env_id, seed=self.seed + EVAL_SEED_OFFSET)
+        self.shared_eval_env = single_instance(env)
+        self.eval_env = env if self.shared_eval_env else \
+            make_env(self.env_id, seed=self.seed + EVAL_SEED_OFFSET, **options)
         self.policy = LatestPolicy(self.env_id, self.spec.obs_dim, self.spec.act_dim,
                                    exploration_noise=lambda: p['exploration_noise'])
         self.transitions_pub = self.create_publisher(Transitions, graph.TRANSITIONS,
@@ -199,6 +205,18 @@ class SimNode(Node):
         self.last_eval_step = self.steps
         self.get_logger().info(f'evaluation at step {self.steps}: {mean:.1f} ± {std:.1f} '
                                f'(policy v{actor.version})')
+        self.restart_after_evaluation()
+
+    def restart_after_evaluation(self) -> None:
+        """A shared eval env (one robot) moved: the training episode it was in ends where it
+        was (its steps are sent as they were; none spans the evaluation), and the next step
+        starts a new one from a reset."""
+        if not self.shared_eval_env:
+            return
+        self.collector.flush()
+        end = self.collector.collector.cut_episode()
+        if end is not None:
+            self.publish_episode(end)
 
     def publish_stats(self) -> None:
         now = time.monotonic()
