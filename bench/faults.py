@@ -482,13 +482,13 @@ def linkcut(root: Path, steps: int, cut_s: float = 30.0) -> list[dict]:
     try:
         c0 = netns_util.root_counters()
         start(topo.replay, ['rpe_replay_node', 'replay'], 'replay', {
-            'env_id': 'Hopper-v5', 'run_id': run_id, 'capacity': 4 * steps,
-            'min_size_to_sample': 1000, 'buffer_file': str(snapshot), 'snapshot_period': 0.0})
+            'env': 'Hopper-v5', 'run_id': run_id, 'buffer_size': 4 * steps,
+            'start_steps': 1000, 'buffer_file': str(snapshot), 'snapshot_period': 0.0})
         start(topo.replay, ['rpe_learner_node', 'learner'], 'learner', {
-            'config_file': str(config), 'run_id': run_id})
+            'config': str(config), 'run_id': run_id})
         for i, where in enumerate(topo.sims):
             start(where, ['rpe_sim_node', 'sim'], f'sim_{i}', {
-                'env_id': 'Hopper-v5', 'seed': i, 'run_id': run_id, 'max_steps': steps,
+                'env': 'Hopper-v5', 'seed': i, 'run_id': run_id, 'steps': steps,
                 'start_steps': 500, 'eval_every': 0})
         watch = subprocess.Popen(topo.prefix(topo.replay) + [
             str(REPO / 'scripts' / 'with-env'), 'python', str(REPO / 'tests' / 'netns_util.py'),

@@ -154,3 +154,47 @@ def test_readme_lists_every_parameter():
         part = section.split(f'`{node}`:', 1)[1].split('\n\n`', 1)[0]
         missing = [p.name for p in table if f'| `{p.name}` |' not in part]
         assert not missing, (node, missing)
+
+
+@pytest.mark.parametrize('node, given, says', [
+    ('sim', 'env_id:=Walker2d-v5', 'unknown parameter env_id (did you mean env?)'),
+    ('replay', 'capacity:=1000', 'unknown parameter capacity'),
+    ('replay', 'min_size_to_sample:=10', 'unknown parameter min_size_to_sample'),
+    ('learner', 'config_file:=x.yaml', 'unknown parameter config_file (did you mean config?)'),
+    ('sim', 'max_steps:=10', 'unknown parameter max_steps (did you mean steps?)'),
+])
+def test_an_unknown_parameter_exits_2_with_a_suggestion(ros_domain, node, given, says):
+    """rclpy ignores an override that a node does not declare; the nodes refuse it."""
+    result = _run(node, given)
+    assert result.returncode == 2, (result.stdout, result.stderr)
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert lines == [f'{node}: {says}'], lines
+    assert 'Traceback' not in result.stderr + result.stdout
+
+
+def test_an_unknown_name_in_a_parameters_file_is_refused_before_the_recorder_opens_a_bag(
+        ros_domain, tmp_path):
+    import yaml
+
+    bag = tmp_path / 'bag'
+    path = tmp_path / 'params.yaml'
+    path.write_text(yaml.safe_dump({'recorder': {'ros__parameters': {
+        'output': str(bag), 'flush_periode': 0.5}}}))
+    result = subprocess.run(['ros2', 'run', 'rpe_replay_node', 'recorder', '--ros-args',
+                             '--params-file', str(path)], capture_output=True, text=True,
+                            timeout=120)
+    assert result.returncode == 2, (result.stdout, result.stderr)
+    assert result.stderr.strip() == ('recorder: unknown parameter flush_periode '
+                                     '(did you mean flush_period?)'), result.stderr
+    assert not bag.exists()
+
+
+def test_unknown_names_are_named_with_the_closest_declared_one():
+    from rpe_graph.graph import unknown_name
+
+    assert unknown_name({'env'}, {'env', 'seed'}) is None
+    assert unknown_name({'env_id'}, {'env', 'seed'}) == \
+        'unknown parameter env_id (did you mean env?)'
+    assert unknown_name({'recrod'}, {'env', 'record'}, 'launch argument') == \
+        'unknown launch argument recrod (did you mean record?)'
+    assert unknown_name({'zzz'}, {'env'}) == 'unknown parameter zzz'

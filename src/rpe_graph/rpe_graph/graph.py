@@ -3,6 +3,8 @@
 Topic names are relative, so a whole stack can live in a namespace
 (``--ros-args -r __ns:=/robot1``); ``/diagnostics`` is absolute, as ROS tools expect.
 """
+import difflib
+
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 TRANSITIONS = 'transitions'            # rpe_interfaces/msg/Transitions      sim -> replay
@@ -41,12 +43,42 @@ EVALUATION_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
+def unknown_name(given, declared, what: str = 'parameter') -> str | None:
+    """'unknown parameter env_id (did you mean env?)' for the first name of ``given``
+    not in ``declared``, else None."""
+    declared = sorted(declared)
+    for name in sorted(set(given) - set(declared)):
+        # env_id -> env, max_steps -> steps: a declared name the given one extends, else
+        # the closest spelling
+        close = sorted((d for d in declared if name.startswith(d + '_')
+                        or name.endswith('_' + d)), key=len)[-1:] or \
+            difflib.get_close_matches(name, declared, n=1, cutoff=0.5)
+        hint = f' (did you mean {close[0]}?)' if close else ''
+        return f'unknown {what} {name}{hint}'
+    return None
+
+
+def unknown_parameter(node) -> str | None:
+    """The line for the first override (``-p NAME:=VALUE``, a parameters file) that
+    ``node`` does not declare, else None. rclpy ignores such an override silently, so a
+    misspelt name would run with the default."""
+    return unknown_name(node._parameter_overrides, node._parameters)
+
+
+def check_overrides(node) -> None:
+    """Refuse overrides ``node`` does not declare: ValueError (exit 2 in graph.run_node)."""
+    problem = unknown_parameter(node)
+    if problem:
+        raise ValueError(problem)
+
+
 def run_node(label: str, node_class, run=None, on_exit=None, args=None) -> int:
     """The lifecycle every rpe-ros node shares; returns the process exit code.
 
     Builds ``node_class()`` (a ValueError there is a bad parameter: one clear line that
-    names it, exit 2; so is an argument rcl cannot parse), then ``run(node, executor)`` or spins, until SIGINT/SIGTERM (rclpy's handlers shut
-    the context down; a publish that a signal interrupts is not an error), and always
+    names it, exit 2; so is an argument rcl cannot parse, and an override of a parameter
+    the node does not declare), then ``run(node, executor)`` or spins, until
+    SIGINT/SIGTERM (rclpy's handlers shut the context down; a publish that a signal interrupts is not an error), and always
     calls ``on_exit(node)`` (checkpoints, buffer files) before destroying the node.
     """
     import sys
@@ -64,7 +96,15 @@ def run_node(label: str, node_class, run=None, on_exit=None, args=None) -> int:
     node = None
     try:
         try:
-            node = node_class()
+            built = node_class()
+            # Every node refuses an override it does not declare (a misspelt name would
+            # run with the default); this catches a node that did not check itself.
+            try:
+                check_overrides(built)
+            except ValueError:
+                built.destroy_node()   # built with a default in place of the value given
+                raise
+            node = built
         except (ValueError, ParameterException) as exc:   # a bad parameter: one line
             print(f'{label}: {exc}', file=sys.stderr)
             return 2

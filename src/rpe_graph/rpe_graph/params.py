@@ -180,9 +180,11 @@ def _type_name(value) -> str:
             str: 'a string'}.get(type(value), type(value).__name__)
 
 
-def declare(node, table, defaults: dict | None = None) -> dict:
+def declare(node, table, defaults: dict | None = None, complete: bool = True) -> dict:
     """Declare every parameter of ``table`` on ``node``; returns {name: value}, a dict that
-    follows later changes of the ``live`` ones. ``defaults`` replaces table defaults."""
+    follows later changes of the ``live`` ones. ``defaults`` replaces table defaults.
+    ``complete``: these are all of the node's parameters, so an override of any other
+    name is refused (``graph.check_overrides``); False for a first part declared on its own."""
     from rclpy.exceptions import ParameterException
     from rclpy.parameter import Parameter
 
@@ -219,4 +221,6 @@ def declare(node, table, defaults: dict | None = None) -> dict:
                 values[q.name] = q.value
     if live:
         node.add_post_set_parameters_callback(follow)
+    if complete:
+        graph.check_overrides(node)
     return values

@@ -69,7 +69,8 @@ class LearnerNode(Node):
     def __init__(self, **kwargs):
         super().__init__('learner', **kwargs)
         # ``config`` first: the config-backed parameters default to its values.
-        file_config = load_train_config(params.declare(self, (params.LEARNER_CONFIG,))['config'])
+        file_config = load_train_config(
+            params.declare(self, (params.LEARNER_CONFIG,), complete=False)['config'])
         d = file_config.to_dict()
         defaults = {name: (d[k[0]] if len(k) == 1 else d[k[0]][k[1]])
                     for name, k in CONFIG_KEYS.items()}

@@ -107,6 +107,7 @@ class Recorder(Node):
         # The ledger of a previous recorder process of this run (its bag part), so this
         # one expects exactly the steps that part lacks.
         self.declare_parameter('ledger_file', '')
+        graph.check_overrides(self)   # before the bag is created
         gp = self.get_parameter
         self.run_id = str(gp('run_id').value)
         out = gp('output').value or str(default_output())
