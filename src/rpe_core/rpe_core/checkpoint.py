@@ -9,12 +9,21 @@ Contents of ``step_<N>/``:
 - ``state.json``  everything else: step counters, numpy ``Generator`` bit-generator
                   state, Python ``random`` state, the env's ``np_random`` state, episode
                   state, log accumulators. JSON, because PCG64 states are 128-bit ints.
+- ``manifest.json`` the step and the SHA-256 of every file above (``rpe_core.integrity``)
 
 Loading uses ``torch.load(..., weights_only=True)`` only, and ``np.load(allow_pickle=False)``
 inside the buffer. Writes are atomic: everything goes to a hidden temporary directory
 that is renamed to ``step_<N>`` when complete, and ``latest`` (a text file holding
 ``step_<N>``) is replaced atomically afterwards, so a crash mid-save leaves the previous
-checkpoint intact and ``latest`` valid. Older checkpoints beyond ``keep`` are pruned.
+checkpoint intact and ``latest`` valid; every file and directory is fsynced before the
+rename that publishes it. Older checkpoints beyond ``keep`` are pruned.
+
+Nothing is trusted blindly: ``load_checkpoint`` of a run checks the manifest of the
+newest checkpoint first; one that fails (a file truncated or missing, a checksum
+mismatch, no manifest) is refused with an ERROR naming the file, set aside as
+``step_<N>.corrupt`` (never overwritten or pruned), and the previous one is used. When
+every checkpoint is refused it raises ``CorruptFile``, so a caller never starts fresh
+over a corrupt one.
 """
 from __future__ import annotations
 
@@ -22,10 +31,13 @@ import json
 import os
 import re
 import shutil
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
+
+from .integrity import CorruptFile, fsync_dir, quarantine, verify_dir, write_dir_manifest
 
 LATEST = 'latest'
 _STEP_RE = re.compile(r'^step_(\d+)$')
@@ -63,19 +75,6 @@ def set_torch_rng_state(state: dict) -> None:
             torch.cuda.set_rng_state_all(state['cuda'])
         except Exception:  # different GPU count: not exactly reproducible anyway
             pass
-
-
-def _fsync_dir(path: Path) -> None:
-    try:
-        fd = os.open(path, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
 
 
 def list_checkpoints(run_path) -> list[tuple[int, Path]]:
@@ -122,9 +121,12 @@ def save_checkpoint(run_path, step: int, agent_state: dict, buffer, state: dict,
     payload['format'] = 1
     with open(tmp / 'state.json', 'w') as fh:
         json.dump(payload, fh)
-        fh.flush()
-        os.fsync(fh.fileno())
-    _fsync_dir(tmp)
+    write_dir_manifest(tmp, step)   # fsyncs every file, the manifest and the directory
+    if final.exists():
+        try:
+            verify_dir(final)
+        except CorruptFile:   # never overwrite a refused checkpoint: set it aside
+            quarantine(final)
     if final.exists():
         old = d / f'.old_{name}_{os.getpid()}'
         os.rename(final, old)
@@ -132,10 +134,14 @@ def save_checkpoint(run_path, step: int, agent_state: dict, buffer, state: dict,
         shutil.rmtree(old, ignore_errors=True)
     else:
         os.rename(tmp, final)
+    fsync_dir(d)
     ptr_tmp = d / f'.{LATEST}.tmp'
-    ptr_tmp.write_text(name + '\n')
+    with open(ptr_tmp, 'w') as fh:
+        fh.write(name + '\n')
+        fh.flush()
+        os.fsync(fh.fileno())
     os.replace(ptr_tmp, d / LATEST)
-    _fsync_dir(d)
+    fsync_dir(d)
     if keep and keep > 0:
         for s, p in list_checkpoints(run_path)[:-keep]:
             if p != final:
@@ -143,18 +149,51 @@ def save_checkpoint(run_path, step: int, agent_state: dict, buffer, state: dict,
     return final
 
 
-def load_checkpoint(path, map_location='cpu') -> Checkpoint:
-    """Load a checkpoint directory, or the latest checkpoint of a run directory."""
-    path = Path(path)
-    if not (path / 'state.json').is_file():
-        found = latest_checkpoint(path)
-        if found is None:
-            raise FileNotFoundError(f'no checkpoint in {path} (expected '
-                                    f'{checkpoints_dir(path)}/step_<N>/)')
-        path = found
-    with open(path / 'state.json') as fh:
-        state = json.load(fh)
-    agent_state = torch.load(path / 'agent.pt', map_location=map_location, weights_only=True)
-    torch_state = torch.load(path / 'torch.pt', map_location='cpu', weights_only=True)
-    return Checkpoint(path=path, step=int(state['step']), agent_state=agent_state,
+def _report_refused(exc: CorruptFile, moved: Path) -> None:
+    print(f'ERROR: checkpoint refused: {exc}; kept as {moved}', file=sys.stderr, flush=True)
+
+
+def _load_dir(path: Path, map_location) -> Checkpoint:
+    """One checkpoint directory, checked against its manifest first."""
+    verify_dir(path)
+    try:
+        with open(path / 'state.json') as fh:
+            state = json.load(fh)
+        agent_state = torch.load(path / 'agent.pt', map_location=map_location,
+                                 weights_only=True)
+        torch_state = torch.load(path / 'torch.pt', map_location='cpu', weights_only=True)
+        step = int(state['step'])
+    except Exception as exc:   # noqa: BLE001 - intact bytes that still do not load
+        raise CorruptFile(path, f'unloadable ({type(exc).__name__}: {exc})'[:300]) from None
+    return Checkpoint(path=path, step=step, agent_state=agent_state,
                       torch_state=torch_state, state=state)
+
+
+def load_checkpoint(path, map_location='cpu', on_refused=_report_refused) -> Checkpoint:
+    """Load a checkpoint directory, or the newest intact checkpoint of a run directory
+    (``latest`` first, then by step, newest first). In a run directory a refused one goes
+    to ``on_refused(CorruptFile, moved_to)`` (default: an ERROR on stderr) and is renamed
+    to step_<N>.corrupt; CorruptFile when none is intact, FileNotFoundError when there
+    is none."""
+    path = Path(path)
+    if (path / 'state.json').is_file():
+        return _load_dir(path, map_location)
+    candidates = [p for _, p in reversed(list_checkpoints(path))]
+    latest = latest_checkpoint(path)
+    if latest in candidates:
+        candidates.remove(latest)
+        candidates.insert(0, latest)
+    if not candidates:
+        raise FileNotFoundError(f'no checkpoint in {path} (expected '
+                                f'{checkpoints_dir(path)}/step_<N>/)')
+    refused = None
+    for candidate in candidates:
+        try:
+            return _load_dir(candidate, map_location)
+        except CorruptFile as exc:
+            refused = exc
+            moved = quarantine(candidate)
+            if on_refused is not None:
+                on_refused(exc, moved)
+    raise CorruptFile(checkpoints_dir(path), f'no intact checkpoint ({len(candidates)} '
+                      f'refused; the last: {refused})')

@@ -57,14 +57,18 @@ LEDGER_FILE = 'recorder_ledger.json'
 
 
 def saved_inserts(out: Path) -> int | None:
-    """Transitions stored in a run's saved replay buffer (None if there is none)."""
-    import numpy as np
+    """Transitions stored in a run's newest intact replay snapshot (None if there is
+    none). A refused one is named in an ERROR (the replay node sets it aside and uses
+    the previous one, as this count does); ValueError when every one is refused."""
+    from rpe_core.integrity import CorruptFile, read_npz_newest
 
-    path = out / 'checkpoints' / REPLAY_FILE
-    if not path.exists():
-        return None
-    with np.load(path, allow_pickle=False) as f:
-        return int(f['storage/inserts'])
+    def refused(exc):
+        print(f'train: ERROR: snapshot refused: {exc}', file=sys.stderr)
+    try:
+        found = read_npz_newest(out / 'checkpoints' / REPLAY_FILE, refused)
+    except CorruptFile as exc:
+        raise ValueError(f'no intact replay snapshot to resume from ({exc})') from None
+    return None if found is None else int(found[0]['storage/inserts'])
 
 
 _STOP_REQUESTED = threading.Event()

@@ -32,6 +32,7 @@ from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from rpe_core import wire
 from rpe_core.envs import get_env_spec
+from rpe_core.integrity import CorruptFile
 from rpe_core.replay import server as core
 from rpe_core.replay.server import ReplayServer
 from rpe_interfaces.msg import FlowControl, PriorityUpdate, ReplayStats, Transitions
@@ -144,17 +145,25 @@ class ReplayNode(Node):
 
     # ------------------------------------------------------------------ persistence
     def load_buffer(self) -> None:
-        if not os.path.exists(self.buffer_file):
-            return
+        """Restore the newest intact snapshot (buffer_file, else the previous one kept
+        beside it). A refused one is named in an ERROR and set aside (NAME.corrupt); with
+        none intact the node does not start (exit 2): never empty over a corrupt file."""
+        def refused(exc, moved):
+            self.get_logger().error(f'snapshot refused: {exc}; kept as {moved}')
         try:
-            self.server.restore(self.buffer_file)
-        except (OSError, ValueError, KeyError) as exc:
-            self.get_logger().error(f'buffer_file {self.buffer_file!r} not loaded: {exc}')
+            used = self.server.restore_newest(self.buffer_file, refused)
+        except CorruptFile as exc:
+            raise ValueError(f'parameter buffer_file: no intact snapshot ({exc}); refusing '
+                             'to start empty over it') from None
+        except (OSError, ValueError, KeyError) as exc:   # intact, but not for this buffer
+            raise ValueError(f'parameter buffer_file: {self.buffer_file!r} not loaded: '
+                             f'{exc}') from None
+        if used is None:
             return
         self.get_logger().info(
             f'restored {self.buffer.size} transitions ({self.server.received} received, '
             f'{self.server.counters.batches_served} batches, '
-            f'{len(self.server.ledgers)} sims) from {self.buffer_file}')
+            f'{len(self.server.ledgers)} sims) from {used}')
 
     def save_buffer(self) -> None:
         if not self.buffer_file or self.buffer is None:

@@ -10,8 +10,9 @@ It owns everything the replay node does that is not message conversion:
 - sampling and priority updates, with the generation and stale checks of the buffer;
 - the **flow state** the sims pace themselves by (``flow``), and what the server waits
   for (``waiting_for``);
-- **snapshots**: atomic, periodic, restoring buffer, staging, counters and the ledgers,
-  so a restarted replay knows exactly which steps of each sim it holds.
+- **snapshots**: durable, checked (a manifest with a checksum per entry), the last two
+  kept, restoring buffer, staging, counters and the ledgers, so a restarted replay knows
+  exactly which steps of each sim it holds.
 
 The replay node converts messages and calls this; the in-process trainer can use the
 same object with no graph at all.
@@ -20,12 +21,12 @@ from __future__ import annotations
 
 import collections
 import dataclasses
-import os
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from .. import integrity
 from ..delivery import Ledger, Ledgers
 from .api import ROLE_SCORE, SampledBatch, TransitionBatch
 from .buffer import ReplayBuffer
@@ -273,8 +274,10 @@ class ReplayServer:
         return ''
 
     def snapshot(self, path: str) -> int:
-        """Write everything needed to continue to ``path``, atomically; returns the steps
-        received that the snapshot covers. A kill mid-write keeps the previous file."""
+        """Write everything needed to continue to ``path`` durably (``rpe_core.integrity``:
+        a manifest with the step covered and a checksum per entry; temp file, fsync,
+        rename, fsync of the directory), keeping the one it replaces as the previous
+        (``replay.1.npz``); returns the steps received that the snapshot covers."""
         if self.buffer is None:
             return 0
         state = self.buffer.state_dict()
@@ -290,20 +293,31 @@ class ReplayServer:
         if self.staged:
             for f in _FIELDS:
                 state[f'staged/{f}'] = np.concatenate([getattr(b, f) for b, _ in self.staged])
-        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-        tmp = path + '.tmp'
-        with open(tmp, 'wb') as f:
-            np.savez(f, **state)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
+        integrity.save_npz_keeping_previous(path, state, self.received)
         self.ledgers.mark_durable()
         return self.received
 
+    def restore_newest(self, path: str, on_refused=None) -> str | None:
+        """Continue from the newest intact snapshot of ``path`` and its previous one;
+        returns the file used, None when there is none. A refused one (truncated, a key
+        missing, a checksum mismatch) goes to ``on_refused(CorruptFile, moved_to)`` and is
+        renamed to NAME.corrupt, so no later snapshot overwrites it. When every snapshot
+        is refused, CorruptFile is raised: never continue empty over a corrupt file."""
+        def refuse(exc):
+            moved = integrity.quarantine(exc.path)
+            if on_refused is not None:
+                on_refused(exc, moved)
+        found = integrity.read_npz_newest(path, refuse)
+        if found is None:
+            return None
+        self._restore_state(found[0])
+        return str(found[2])
+
     def restore(self, path: str) -> None:
-        """Continue from a snapshot (or a buffer file of older versions, without ledgers)."""
-        with np.load(path, allow_pickle=False) as f:
-            state = {k: f[k] for k in f.files}
+        """Continue from the snapshot ``path`` (CorruptFile if it is not intact)."""
+        self._restore_state(integrity.read_npz(path)[0])
+
+    def _restore_state(self, state: dict) -> None:
         self.buffer = None
         self.ensure_buffer(int(state['obs_dim']), int(state['act_dim']))
         self.buffer.load_state_dict(state)

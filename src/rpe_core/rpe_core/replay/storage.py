@@ -151,6 +151,15 @@ class TransitionStorage:
             raise ValueError(f'checkpoint (capacity, obs_dim, act_dim) = {dims} does not '
                              f'match {(self.capacity, self.obs_dim, self.act_dim)}')
         size = int(state['size'])
+        if not 0 <= size <= self.capacity or not 0 <= int(state['pos']) < self.capacity:
+            raise ValueError(f'checkpoint size {size} / pos {int(state["pos"])} do not fit '
+                             f'capacity {self.capacity}')
+        for name in self._ARRAYS:   # check all before changing any
+            if name in state and len(state[name]) != size:
+                raise ValueError(f'checkpoint {name} holds {len(state[name])} rows, its size '
+                                 f'is {size}')
+            if name not in state and name != 'log_prob':
+                raise ValueError(f'checkpoint has no {name}')
         for name in self._ARRAYS:
             arr = getattr(self, name)
             arr[:] = 0
