@@ -20,14 +20,22 @@ Faults: SIGSTOP/SIGCONT of the replay, learner, recorder and a sim for 1, 5 and 
 kill -9 of each (train restarts it); a 30 s link cut of one of two sims in network
 namespaces (root only; no train: replay, learner and sims as nodes, see
 tests/netns_util.py); 10,000 fuzzed raw payloads on each subscribed topic plus 10,000
-random SampleBatch requests; two concurrent runs on one domain; 8 sims into one replay.
+random SampleBatch requests; two concurrent runs on one domain; 8 sims into one replay;
+a truncated newest replay snapshot or agent checkpoint before ``--resume`` (it must be
+refused by name, set aside, and the previous one used); a second sim with the run's own
+sim name (it must be refused at start and ``train`` must stop non-zero naming it).
+
+A row fails (``failed``: the reasons) when its fault was not injected, when a loss or
+duplicate count is non-zero (a negative one is an accounting error of its own: it would
+cancel a real loss in a sum), or when a run that should finish did not. The bench exits
+1 when any row failed.
 
     scripts/with-env python bench/faults.py --quick          # a subset (~10 min)
     scripts/with-env python bench/faults.py --fault kill-replay --fault fuzz
     scripts/with-env python bench/faults.py                  # everything
 
 The LAST line is one JSON object: per fault its row, plus totals (lost, duplicates, runs
-not finished).
+not finished, rows failed).
 """
 from __future__ import annotations
 
@@ -56,7 +64,8 @@ SMALL = ['--set', 'agent.hidden=[64,64]', '--set', 'agent.batch_size=64']
 NODES = ('replay', 'learner', 'recorder', 'sim')
 STALLS = (1, 5, 30)
 FAULTS = ([f'stall-{n}-{s}s' for n in NODES for s in STALLS] + [f'kill-{n}' for n in NODES]
-          + ['linkcut', 'fuzz', 'two-runs', 'sims8'])
+          + ['linkcut', 'fuzz', 'two-runs', 'sims8', 'corrupt-snapshot', 'corrupt-checkpoint',
+             'second-sim'])
 QUICK = ['stall-replay-5s', 'stall-sim-5s', 'kill-replay', 'kill-learner', 'fuzz',
          'two-runs']
 
@@ -159,18 +168,24 @@ class Monitor:
 
 # --------------------------------------------------------------------------- one run
 class TrainRun:
-    def __init__(self, root: Path, name: str, domain: int, steps: int, extra=()):
+    def __init__(self, root: Path, name: str, domain: int, steps: int, extra=(),
+                 resume: bool = False):
         self.name, self.domain, self.steps = name, domain, steps
         self.out = root / name
         self.namespace = '/rpe/' + name.replace('-', '_')
-        self.log_path = root / f'{name}.train.log'
-        cmd = ['nice', '-n', '10', str(REPO / 'scripts' / 'with-env'), 'ros2', 'run',
-               'rpe_learner_node', 'train', '--algo', 'td3', '--buffer', 'rpe', '--env',
-               'Hopper-v5', '--steps', str(steps), '--start-steps', '1000', '--eval-every',
-               str(steps), '--eval-episodes', '1', '--seed', '1', '--out', str(self.out),
-               '--namespace', self.namespace, '--no-progress', '--checkpoint-every', '500',
-               '--snapshot-period', '5', '--stall-timeout', '30', '--stall-exit', '90',
-               *SMALL, *extra]
+        self.log_path = root / f'{name}.{"resume" if resume else "train"}.log'
+        train = ['nice', '-n', '10', str(REPO / 'scripts' / 'with-env'), 'ros2', 'run',
+                 'rpe_learner_node', 'train']
+        if resume:   # the run's own config, to ``steps``
+            cmd = [*train, '--resume', str(self.out), '--steps', str(steps), '--no-progress',
+                   *extra]
+        else:
+            cmd = [*train, '--algo', 'td3', '--buffer', 'rpe', '--env',
+                   'Hopper-v5', '--steps', str(steps), '--start-steps', '1000', '--eval-every',
+                   str(steps), '--eval-episodes', '1', '--seed', '1', '--out', str(self.out),
+                   '--namespace', self.namespace, '--no-progress', '--checkpoint-every', '500',
+                   '--snapshot-period', '5', '--stall-timeout', '30', '--stall-exit', '90',
+                   *SMALL, *extra]
         env = {**os.environ, 'ROS_DOMAIN_ID': str(domain),
                'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
         self.t0 = time.monotonic()
@@ -282,8 +297,28 @@ def result(run: TrainRun, monitor: Monitor, code, recover_s, fault: str, **extra
     row['finished'] = code == 0 and bool(summary) and not summary.get('interrupted', True)
     row['restarts'] = summary.get('restarts', {})
     row.update(extra)
-    if not row['finished'] or row['lost'] or row['dup'] or row['bag_lost']:
+    judge(row)
+    if row['failed']:
         row['log_tail'] = run.log_tail()
+    return row
+
+
+def judge(row: dict, expect_finished: bool = True) -> dict:
+    """``row['failed']``: why the row fails ([] = it passes). A fault that was not
+    injected fails; so does a loss or duplicate count, and a negative one is an error of
+    its own (it would cancel a real loss in a sum); a run expected to finish must have."""
+    failed = []
+    if row.get('not_injected'):
+        failed.append(f'not injected: {row["not_injected"]}')
+    for key in ('lost', 'bag_lost', 'dup'):
+        value = row.get(key)
+        if value is not None and value < 0:
+            failed.append(f'{key} = {value} < 0: the counts disagree (an accounting error)')
+        elif value:
+            failed.append(f'{key} = {value}')
+    if expect_finished and not row.get('finished'):
+        failed.append(f'did not finish (exit {row.get("exit")})')
+    row['failed'] = failed
     return row
 
 
@@ -301,7 +336,7 @@ def train_fault(root: Path, fault: str, steps: int, inject, extra=()) -> list[di
         if training(monitor):
             ended, notes = inject(run, monitor)
         else:
-            notes = {'note': 'training never started'}
+            notes = {'not_injected': 'training never started'}
         while run.proc.poll() is None and time.monotonic() - run.t0 < 600:
             monitor.spin(0.5)
         code = run.wait(1)
@@ -317,7 +352,7 @@ def stall(node: str, seconds: float):
     def inject(run: TrainRun, monitor: Monitor):
         name = 'sim' if node == 'sim' else node
         if not run.signal(name, signal.SIGSTOP):
-            return None, {'note': f'{name} not found'}
+            return None, {'not_injected': f'{name} not found'}
         try:
             monitor.spin(seconds)
         finally:
@@ -329,7 +364,7 @@ def stall(node: str, seconds: float):
 def kill(node: str):
     def inject(run: TrainRun, monitor: Monitor):
         if not run.signal(node, signal.SIGKILL):
-            return None, {'note': f'{node} not found'}
+            return None, {'not_injected': f'{node} not found'}
         return time.monotonic(), {}
     return inject
 
@@ -454,7 +489,7 @@ def linkcut(root: Path, steps: int, cut_s: float = 30.0) -> list[dict]:
 
     why = netns_util.available()
     if why:
-        return [{'fault': 'linkcut', 'note': f'not run: {why}'}]
+        return [judge({'fault': 'linkcut', 'not_injected': f'not run: {why}'})]
     domain, lock = acquire_domain()
     out = root / 'linkcut'
     out.mkdir(parents=True)
@@ -516,8 +551,8 @@ def linkcut(root: Path, steps: int, cut_s: float = 30.0) -> list[dict]:
             return pred()
 
         if not wait_for(lambda: all(receipts.get(s, 0) >= steps // 4 for s in sims), 180):
-            row['note'] = f'sims did not start: {dict(receipts)}'
-            return [row]
+            row['not_injected'] = f'sims did not start: {dict(receipts)}'
+            return [judge(row)]
         topo.set_link(0, up=False)
         time.sleep(2.0)
         at_cut = dict(receipts)
@@ -551,9 +586,118 @@ def linkcut(root: Path, steps: int, cut_s: float = 30.0) -> list[dict]:
         and row.get('lost') == 0
     row['root_tx_packets'] = sum(d['tx_packets'] for d in traffic.values())
     row['wall_s'] = round(time.monotonic() - t0, 1)
-    if not row['finished']:
+    judge(row)
+    if row['failed']:
         row['log_tail'] = (out / 'replay.log').read_text(errors='replace')[-1500:]
     return [row]
+
+
+def corrupt_then_resume(root: Path, fault: str, steps: int) -> list[dict]:
+    """Train to half the steps, stop with Ctrl-C, damage the newest replay snapshot
+    (truncated) or the newest agent checkpoint (truncated agent.pt), and resume to
+    ``steps``: the damaged file must be refused by name and the previous one used."""
+    from rpe_core.checkpoint import list_checkpoints
+
+    domain, lock = acquire_domain()
+    try:
+        first = TrainRun(root, fault, domain, steps)
+        monitor = Monitor(domain, first.namespace)
+        try:
+            started = training(monitor) and monitor.until(
+                lambda: (first.out / 'checkpoints' / 'replay.1.npz').exists()
+                and len(list_checkpoints(first.out)) >= 2, 300)
+        finally:
+            monitor.close()
+        os.killpg(first.proc.pid, signal.SIGINT)
+        first.wait(120)
+        ckpts = first.out / 'checkpoints'
+        if not started:
+            return [judge({'fault': fault, 'not_injected': 'no two snapshots and checkpoints '
+                           'before the stop', 'log_tail': first.log_tail()})]
+        if fault == 'corrupt-snapshot':
+            damaged = ckpts / 'replay.npz'
+        else:
+            damaged = list_checkpoints(first.out)[-1][1] / 'agent.pt'
+        size = damaged.stat().st_size
+        with open(damaged, 'r+b') as fh:
+            fh.truncate(size // 2)
+        run = TrainRun(root, fault, domain, steps, resume=True)
+        monitor = Monitor(domain, run.namespace)
+        try:
+            while run.proc.poll() is None and time.monotonic() - run.t0 < 600:
+                monitor.spin(0.5)
+            code = run.wait(1)
+            log = run.log_path.read_text(errors='replace') + ''.join(
+                (first.out / 'logs' / f'{n}.log').read_text(errors='replace')
+                for n in ('replay', 'learner') if (first.out / 'logs' / f'{n}.log').exists())
+            refused = f'refused: {damaged}' in log
+            kept = damaged.with_name(damaged.name + '.corrupt').exists() or \
+                damaged.parent.with_name(damaged.parent.name + '.corrupt').exists()
+            row = result(run, monitor, code, None, fault, refused_by_name=refused,
+                         kept_aside=kept)
+        finally:
+            monitor.close()
+        if not refused:
+            row['failed'].append(f'no ERROR naming {damaged}')
+        if not kept:
+            row['failed'].append(f'{damaged} not kept aside as .corrupt')
+        return [row]
+    finally:
+        lock.close()
+
+
+def second_sim(root: Path, steps: int) -> list[dict]:
+    """A second sim with the run's own sim name and run id joins a training run: it must
+    be refused (exit 2, one line) and ``train`` must stop with a non-zero exit naming the
+    duplicate name. The expected end is a refusal, not a finished run."""
+    fault = 'second-sim'
+    domain, lock = acquire_domain()
+    run = TrainRun(root, fault, domain, steps * 20)   # long: it must not end by itself
+    monitor = Monitor(domain, run.namespace)
+    stranger = None
+    try:
+        notes = {}
+        if training(monitor) and run.child('sim') is not None:
+            env = {**os.environ, 'ROS_DOMAIN_ID': str(domain),
+                   'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
+            stranger_log = root / f'{fault}.stranger.log'
+            with open(stranger_log, 'wb') as log:
+                stranger = subprocess.Popen(
+                    [str(REPO / 'scripts' / 'with-env'), 'ros2', 'run', 'rpe_sim_node', 'sim',
+                     '--ros-args', '-r', f'__ns:={run.namespace}', '-r', '__node:=sim',
+                     '-p', 'env:=Hopper-v5', '-p', f'run_id:={run.run_id}'],
+                    stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True)
+        else:
+            notes['not_injected'] = 'training never started'
+        while run.proc.poll() is None and time.monotonic() - run.t0 < 600:
+            monitor.spin(0.5)
+        code = run.wait(1)
+        row = result(run, monitor, code, None, fault, **notes)
+        if stranger is not None:
+            try:
+                row['stranger_exit'] = stranger.wait(60)
+            except subprocess.TimeoutExpired:
+                os.killpg(stranger.pid, signal.SIGKILL)
+                row['stranger_exit'] = stranger.wait()
+            said = stranger_log.read_text(errors='replace')
+            row['stranger_refused'] = 'is already live in this run' in said
+        named = f'two nodes named {run.namespace}/sim are live' in run.log_tail(20_000)
+        row['train_named_it'] = named
+        judge(row, expect_finished=False)
+        if stranger is not None:
+            if row['stranger_exit'] != 2 or not row['stranger_refused']:
+                row['failed'].append(f'the second sim was not refused at start (exit '
+                                     f'{row["stranger_exit"]})')
+            if code in (0, None) or not named:
+                row['failed'].append(f'train did not stop naming the duplicate (exit {code})')
+        if row['failed']:
+            row['log_tail'] = run.log_tail()
+        return [row]
+    finally:
+        if stranger is not None and stranger.poll() is None:
+            os.killpg(stranger.pid, signal.SIGKILL)
+        monitor.close()
+        lock.close()
 
 
 def run_fault(root: Path, fault: str, steps: int) -> list[dict]:
@@ -570,6 +714,10 @@ def run_fault(root: Path, fault: str, steps: int) -> list[dict]:
         return train_fault(root, fault, steps, lambda run, mon: (None, {}), ['--sims', '8'])
     if fault == 'linkcut':
         return linkcut(root, steps // 2)
+    if fault in ('corrupt-snapshot', 'corrupt-checkpoint'):
+        return corrupt_then_resume(root, fault, steps)
+    if fault == 'second-sim':
+        return second_sim(root, steps)
     raise ValueError(f'unknown fault {fault!r}; choose from {FAULTS}')
 
 
@@ -612,14 +760,18 @@ def main(argv=None) -> int:
     if not args.keep:
         import shutil
         shutil.rmtree(root, ignore_errors=True)
-    totals = {'lost': sum(r.get('lost') or 0 for r in rows),
-              'bag_lost': sum(r.get('bag_lost') or 0 for r in rows),
-              'dup': sum(r.get('dup') or 0 for r in rows),
-              'not_finished': [r['fault'] for r in rows if not r.get('finished')]}
+    # Sums of non-negative counts only: a negative one is a failed row of its own.
+    totals = {key: sum(max(0, r.get(key) or 0) for r in rows)
+              for key in ('lost', 'bag_lost', 'dup')}
+    totals['not_finished'] = [r['fault'] for r in rows if not r.get('finished')]
+    totals['failed'] = [r['fault'] for r in rows if r.get('failed')]
     print(json.dumps({'bench': 'faults', 'totals': totals,
                       'rows': [{k: v for k, v in r.items() if k != 'log_tail'}
                                for r in rows]}))
-    return 0
+    for r in rows:
+        if r.get('failed'):
+            print(f'faults: FAILED {r["fault"]}: {"; ".join(r["failed"])}', file=sys.stderr)
+    return 1 if totals['failed'] else 0
 
 
 if __name__ == '__main__':

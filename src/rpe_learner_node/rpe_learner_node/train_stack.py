@@ -47,7 +47,7 @@ from rpe_core.children import die_with_parent
 from rpe_core.envs import EVAL_SEED_OFFSET, get_env_spec
 from rpe_core.run_dir import STACK_MODE, RunDir, is_stack_run, read_config
 from rpe_core.trainer import build_parser, config_from_args, default_threads
-from rpe_graph import graph, params
+from rpe_graph import graph, one_name, params
 
 from .monitor import Monitor, log_train_row
 
@@ -248,11 +248,17 @@ class Stack:
             params['ledger_file'] = str(ledgers[-1])
         return self._node('rpe_replay_node', 'recorder', 'recorder', params)
 
-    def supervise(self) -> str | None:
-        """Restart crashed children (with backoff); returns a reason to give up, if any."""
+    def supervise(self, on_graph=None) -> str | None:
+        """Restart crashed children (with backoff); returns a reason to give up, if any.
+        ``on_graph()``: the node names in the run's namespace; a child is restarted only
+        once its previous process has left it (or after ``one_name.LEAVE_S``), so the new
+        one does not take it for another process with its name."""
         now = time.monotonic()
         for name, proc in self.children.items():
             if name in self.restart_at:
+                if now >= self.restart_at[name] and on_graph is not None and \
+                        name in on_graph() and now < self.restart_at[name] + one_name.LEAVE_S:
+                    continue   # a killed process' participant: wait until it has left
                 if now >= self.restart_at[name]:
                     del self.restart_at[name]
                     self.start(name)
@@ -348,6 +354,24 @@ def check_namespace_free(namespace: str) -> None:
         context.try_shutdown()
 
 
+class NameWatch:
+    """One name, one node: a name of the run taken twice in its namespace stops the run
+    (``train`` never starts a child while its name is on the graph, see
+    ``Stack.supervise``: the second one is another process). Probed every turn of the
+    loop (a local graph query): a refused sim stays on the graph for a few seconds."""
+
+    def __init__(self, namespace: str):
+        self.namespace = namespace
+
+    def check(self, node) -> str | None:
+        twice = [n for n in one_name.duplicate_names(node, self.namespace)
+                 if STACK_NODE.fullmatch(n.rsplit('/', 1)[-1])]
+        if twice:
+            return (f'two nodes named {twice[0]} are live in this run: another process took '
+                    'a name of this run; stopping')
+        return None
+
+
 def run_stack(args, config, out: Path, resume: bool) -> int:
     spec = get_env_spec(config.env)   # fails early and clearly on a bad env id
     resume_steps = None
@@ -404,6 +428,7 @@ def run_stack(args, config, out: Path, resume: bool) -> int:
     final_eval_step = config.steps if args.sims == 1 else None
     last_progress, progress_at, stall_reported = None, time.monotonic(), 0.0
     reason = None
+    names = NameWatch(namespace)
     try:
         stack.launch(resume_steps)
         while True:
@@ -424,7 +449,8 @@ def run_stack(args, config, out: Path, resume: bool) -> int:
             if steps >= next_log and monitor.learner is not None:
                 log_train_row(run, monitor, steps, t0, resume_steps or 0)
                 next_log = (steps // LOG_EVERY + 1) * LOG_EVERY
-            reason = stack.supervise()
+            reason = stack.supervise(lambda: graph.nodes_in_namespace(monitor, namespace)) \
+                or names.check(monitor)
             if reason:
                 print(f'\ntrain: ERROR: {reason}', file=sys.stderr)
                 status = 1

@@ -37,7 +37,7 @@ from rpe_core.replay import server as core
 from rpe_core.replay.server import ReplayServer
 from rpe_interfaces.msg import FlowControl, PriorityUpdate, ReplayStats, Transitions
 from rpe_interfaces.srv import SampleBatch
-from rpe_graph import graph, params
+from rpe_graph import graph, one_name, params
 
 Response = SampleBatch.Response
 FLOW_EVERY = 4   # batches between flow messages in steady state
@@ -87,6 +87,7 @@ class ReplayNode(Node):
         self.rejected_requests = 0
         self.rejected_updates = 0
         self.foreign_messages = 0
+        self.epochs = one_name.EpochWatch()
         self.last_rejection = ''
         self._rate_mark = (time.monotonic(), 0, 0)
         self._last_flow = None
@@ -177,7 +178,9 @@ class ReplayNode(Node):
             self.publish_flow(force=True)   # sims may now forget what the snapshot covers
 
     # ------------------------------------------------------------------ counting
-    def _reject(self, reason: str, detail: str, what: str) -> None:
+    def _reject(self, reason: str, detail: str, what: str, log=None) -> None:
+        """Count a rejected input; ``log``: say so with this logger call instead of a
+        throttled warning (False: say nothing)."""
         self.rejections[f'{what}:{reason}'] += 1
         self.last_rejection = f'{what}: {reason}: {detail}'
         if what == 'transitions':
@@ -186,6 +189,10 @@ class ReplayNode(Node):
             self.rejected_requests += 1
         elif what == 'priorities':
             self.rejected_updates += 1
+        if log is not None:
+            if log:
+                log(detail)
+            return
         # Throttled: a misbehaving publisher must not flood the log.
         self.get_logger().warning(f'rejected {what}: {reason}: {detail}',
                                   throttle_duration_sec=2.0)
@@ -222,6 +229,11 @@ class ReplayNode(Node):
             self._reject(getattr(exc, 'reason', 'invalid'), str(exc), 'transitions')
             return
         if self._foreign('transitions', msg.run_id):
+            return
+        twin = self.epochs.check(msg.sim_id, int(msg.sim_epoch))
+        if twin:   # two live processes under one sim name: never mix their streams
+            self._reject('duplicate_sim', twin, 'transitions',
+                         log=self.epochs.refused[msg.sim_id] == 1 and self.get_logger().error)
             return
         outcome = self.server.insert(msg.sim_id, int(msg.seq), batch, epoch=int(msg.sim_epoch),
                                      declared_lost=int(msg.declared_lost),

@@ -37,13 +37,14 @@ from rpe_core.policy import NumpyPolicy
 from rpe_core.replay.api import TransitionBatch
 from rpe_interfaces.msg import (EpisodeStats, EvaluationResult, FlowControl, PolicyParameters,
                                 SimStats, Transitions)
-from rpe_graph import graph, params
+from rpe_graph import graph, one_name, params
 
 
 class SimNode(Node):
     def __init__(self, **kwargs):
         super().__init__('sim', **kwargs)
         p = params.declare(self, params.SIM)
+        one_name.refuse_taken_name(self)   # one name, one sim
         self.p = p
         self.env_id = p['env']
         self.sim_id = self.get_fully_qualified_name()
