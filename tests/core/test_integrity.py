@@ -168,3 +168,21 @@ def test_every_checkpoint_corrupt_raises_instead_of_starting_fresh(tmp_path, cap
     assert 'ERROR: checkpoint refused' in capsys.readouterr().err
     with pytest.raises(FileNotFoundError):
         load_checkpoint(tmp_path / 'elsewhere')
+
+
+def test_counters_travel_with_the_snapshot(tmp_path):
+    """Loss, declared loss, duplicates and the caller's rejection counts add up across
+    a restart from the snapshot instead of starting again at 0."""
+    path = tmp_path / 'replay.npz'
+    server = _server(40)
+    storage = server.buffer.storage
+    again = TransitionBatch(*(np.asarray(getattr(storage, f)[:10]) for f in
+                              ('obs', 'action', 'reward', 'next_obs', 'terminated', 'truncated')))
+    server.insert('/sim', 30, again, epoch=1)                    # 10 duplicates
+    server.insert('/sim', 45, again, epoch=1, declared_lost=5)   # 5 declared lost
+    assert (server.counters.duplicate_transitions, server.counters.lost_transitions) == (10, 5)
+    server.snapshot(str(path), {'rejected_transitions': 3})
+    restored = ReplayServer(1000, 'per', obs_dim=3, act_dim=2)
+    restored.restore_newest(str(path))
+    assert restored.counters == server.counters
+    assert restored.restored_counters == {'rejected_transitions': 3}

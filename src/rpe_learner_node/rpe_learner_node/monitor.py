@@ -25,6 +25,8 @@ class Monitor(Node):
         self.replay: ReplayStats | None = None
         self.learner: TrainingStats | None = None
         self.sim_stats: dict[str, SimStats] = {}
+        # Counts of a sim's earlier processes (a restart starts its counters at 0).
+        self.sim_before: dict[str, dict[str, int]] = {}
         self.heard: dict[str, float] = {}
         self.evaluations: list[EvaluationResult] = []
         self.last_eval = None
@@ -62,6 +64,23 @@ class Monitor(Node):
         name = msg.sim_id.rsplit('/', 1)[-1]
         self.sim_stats[name] = msg
         self.heard[name] = time.monotonic()
+
+    SIM_COUNTS = ('lost', 'rejected_policies')
+
+    def process_started(self, name: str) -> None:
+        """A new process of child ``name``: its sim counters so far are kept aside."""
+        last = self.sim_stats.pop(name, None)
+        if last is not None:
+            before = self.sim_before.setdefault(name, {})
+            for key in self.SIM_COUNTS:
+                before[key] = before.get(key, 0) + int(getattr(last, key))
+
+    def sim_counts(self, key: str) -> dict[str, int]:
+        """Per sim, ``key`` (a SimStats counter) over all its processes."""
+        names = set(self.sim_stats) | set(self.sim_before)
+        return {n: self.sim_before.get(n, {}).get(key, 0) +
+                (int(getattr(self.sim_stats[n], key)) if n in self.sim_stats else 0)
+                for n in sorted(names)}
 
     def progress(self) -> tuple:
         return (sum(int(m.env_steps) for m in self.sim_stats.values()), self.inserts,

@@ -171,8 +171,11 @@ class Stack:
         self.restarts: dict[str, int] = {}
         self.restart_at: dict[str, float] = {}
         self.bag_parts: list[Path] = []
+        self.on_start = None      # called with a child's name before it (re)starts
 
     def start(self, name: str) -> None:
+        if self.on_start is not None:
+            self.on_start(name)
         log = open(self.logs / f'{name}.log', 'ab')
         # Own session: Ctrl-C reaches the launcher only, which then stops children in order.
         proc = subprocess.Popen(self.commands[name](), stdout=log, stderr=subprocess.STDOUT,
@@ -403,6 +406,9 @@ def run_stack(args, config, out: Path, resume: bool) -> int:
                         'ros_domain_id': os.environ.get('ROS_DOMAIN_ID', '0')}
     run.write_config(resolved)
     stack = Stack(args, config, out, namespace, run_id, bag)
+    # Counts of the run's earlier sessions (a resumed run) add up with this one's; the
+    # replay's own counters travel in its snapshot.
+    before = _read_summary(out) if resume else {}
     print(f'train: run {run_id} in namespace {namespace} (ROS_DOMAIN_ID='
           f'{os.environ.get("ROS_DOMAIN_ID", "0")})' + (f', bag {bag}' if bag else ''),
           file=sys.stderr)
@@ -416,6 +422,7 @@ def run_stack(args, config, out: Path, resume: bool) -> int:
     episodes = rows[-1].get('episodes', float('nan')) if rows else float('nan')
     monitor = Monitor(run, args.sims, namespace,
                       episodes=int(episodes) if math.isfinite(episodes) else 0)
+    stack.on_start = monitor.process_started
     executor = SingleThreadedExecutor()
     executor.add_node(monitor)
     bar = None
@@ -495,10 +502,15 @@ def run_stack(args, config, out: Path, resume: bool) -> int:
                    'final_return_mean': monitor.last_eval[1] if monitor.last_eval else None,
                    'wall_time': time.monotonic() - t0, 'interrupted': status != 0,
                    'namespace': namespace, 'run_id': run_id,
-                   'restarts': dict(stack.restarts), 'error': reason,
+                   'restarts': _added(before.get('restarts'), stack.restarts),
+                   'error': reason,
                    'lost_transitions': int(r.lost_transitions) if r else None,
                    'duplicate_transitions': int(r.duplicate_transitions) if r else None,
-                   'sim_lost': {n: int(m.lost) for n, m in monitor.sim_stats.items()}}
+                   'sim_lost': _added(before.get('sim_lost'), monitor.sim_counts('lost')),
+                   'sim_rejected_policies': _added(before.get('sim_rejected_policies'),
+                                                   monitor.sim_counts('rejected_policies')),
+                   'rejected_transitions': int(r.rejected_transitions) if r else None,
+                   'foreign_messages': int(r.foreign_messages) if r else None}
         run.write_summary(summary)
         run.close()
         monitor.destroy_node()
@@ -512,6 +524,22 @@ def run_stack(args, config, out: Path, resume: bool) -> int:
               f'{summary["updates"]} updates, {summary["evaluations"]} evaluations, final '
               f'return {summary["final_return_mean"]} -> {out}')
     return status
+
+
+def _read_summary(out: Path) -> dict:
+    import json
+    try:
+        return json.loads((out / RunDir.SUMMARY).read_text())
+    except (OSError, ValueError):   # a session killed before it wrote one
+        return {}
+
+
+def _added(before: dict | None, now: dict) -> dict:
+    """Per-name counts of an earlier session plus this one's."""
+    out = {k: int(v) for k, v in (before or {}).items()}
+    for k, v in now.items():
+        out[k] = out.get(k, 0) + int(v)
+    return out
 
 
 def _let_the_learner_finish(executor, monitor, in_flight: int, timeout: float = 10.0) -> None:

@@ -161,6 +161,14 @@ class ReplayNode(Node):
                              f'{exc}') from None
         if used is None:
             return
+        # The counts of the previous processes: they add up across lifetimes.
+        extra = self.server.restored_counters
+        for name in ('rejected_transitions', 'rejected_requests', 'rejected_updates',
+                     'foreign_messages'):
+            setattr(self, name, getattr(self, name) + extra.get(name, 0))
+        for key, value in extra.items():
+            if key.startswith('rejected['):
+                self.rejections[key[len('rejected['):-1]] += value
         self.get_logger().info(
             f'restored {self.buffer.size} transitions ({self.server.received} received, '
             f'{self.server.counters.batches_served} batches, '
@@ -170,7 +178,10 @@ class ReplayNode(Node):
         if not self.buffer_file or self.buffer is None:
             return
         t0 = time.monotonic()
-        covered = self.server.snapshot(self.buffer_file)
+        counters = {name: getattr(self, name) for name in (
+            'rejected_transitions', 'rejected_requests', 'rejected_updates', 'foreign_messages')}
+        counters.update({f'rejected[{k}]': v for k, v in self.rejections.items()})
+        covered = self.server.snapshot(self.buffer_file, counters)
         self.get_logger().info(f'snapshot: {covered} transitions to {self.buffer_file} '
                                f'({time.monotonic() - t0:.2f} s)')
         import rclpy

@@ -93,6 +93,7 @@ class ReplayServer:
         self.buffer: ReplayBuffer | None = None
         self.ledgers = Ledgers()
         self.counters = Counters()
+        self.restored_counters: dict[str, int] = {}   # extra_counters of the last restore
         self.staged: collections.deque = collections.deque()   # (TransitionBatch, log_prob)
         self.staged_count = 0
         # Algorithm 1 in the graph: stored rows not yet scored ride along with the next
@@ -273,11 +274,13 @@ class ReplayServer:
             return 'transitions from sims: the sample-to-insert ratio holds sampling back'
         return ''
 
-    def snapshot(self, path: str) -> int:
+    def snapshot(self, path: str, extra_counters: dict | None = None) -> int:
         """Write everything needed to continue to ``path`` durably (``rpe_core.integrity``:
         a manifest with the step covered and a checksum per entry; temp file, fsync,
         rename, fsync of the directory), keeping the one it replaces as the previous
-        (``replay.1.npz``); returns the steps received that the snapshot covers."""
+        (``replay.1.npz``); returns the steps received that the snapshot covers. Every
+        counter goes with it (and ``extra_counters``, the caller's: ``restored_counters``
+        after a restore), so counts add up across process lifetimes."""
         if self.buffer is None:
             return 0
         state = self.buffer.state_dict()
@@ -290,6 +293,10 @@ class ReplayServer:
                                           dtype=np.int64),
                      ledger_epoch=np.array([g.epoch for g in self.ledgers.values()],
                                            dtype=np.uint64))
+        for name, value in dataclasses.asdict(self.counters).items():
+            state[f'counters/{name}'] = np.array(int(value))
+        for name, value in (extra_counters or {}).items():
+            state[f'extra_counters/{name}'] = np.array(int(value))
         if self.staged:
             for f in _FIELDS:
                 state[f'staged/{f}'] = np.concatenate([getattr(b, f) for b, _ in self.staged])
@@ -323,6 +330,11 @@ class ReplayServer:
         self.buffer.load_state_dict(state)
         self.counters = Counters(batches_served=int(state.get('batches_served', 0)),
                                  sampled_rows=int(state.get('sampled_rows', 0)))
+        for name in dataclasses.asdict(self.counters):
+            if f'counters/{name}' in state:
+                setattr(self.counters, name, int(state[f'counters/{name}']))
+        self.restored_counters = {k.split('/', 1)[1]: int(v) for k, v in state.items()
+                                  if k.startswith('extra_counters/')}
         self.ledgers = Ledgers()
         if 'ledger_ids' in state:
             for sim, nxt, ep in zip(state['ledger_ids'].tolist(), state['ledger_next'].tolist(),
