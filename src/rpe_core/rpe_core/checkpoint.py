@@ -101,9 +101,31 @@ def latest_checkpoint(run_path) -> Path | None:
     return found[-1] if found else None
 
 
+def non_finite_tensors(state, prefix: str = '') -> list[str]:
+    """Paths ('actor/net.0.weight', ...) of the floating tensors in a (nested) state dict
+    that hold NaN or inf."""
+    found = []
+    if isinstance(state, dict):
+        for key, value in state.items():
+            found += non_finite_tensors(value, f'{prefix}{key}/')
+    elif isinstance(state, (list, tuple)):
+        for i, value in enumerate(state):
+            found += non_finite_tensors(value, f'{prefix}{i}/')
+    elif isinstance(state, torch.Tensor) and state.is_floating_point() and \
+            not bool(torch.isfinite(state).all()):
+        found.append(prefix.rstrip('/'))
+    return found
+
+
 def save_checkpoint(run_path, step: int, agent_state: dict, buffer, state: dict,
                     keep: int = 2) -> Path:
-    """Write ``RUN/checkpoints/step_<step>/`` atomically and point ``latest`` at it."""
+    """Write ``RUN/checkpoints/step_<step>/`` atomically and point ``latest`` at it.
+    Non-finite weights are never saved: ValueError naming them, nothing written."""
+    bad = non_finite_tensors(agent_state)
+    if bad:
+        raise ValueError(f'checkpoint step_{int(step)} not saved: non-finite values in '
+                         f'{", ".join(bad[:3])}' + (f' and {len(bad) - 3} more' if len(bad) > 3
+                                                    else ''))
     d = checkpoints_dir(run_path)
     d.mkdir(parents=True, exist_ok=True)
     name = f'step_{int(step)}'

@@ -43,6 +43,11 @@ EVALUATION_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
+# A learner whose loss or weights became non-finite stops with this code (``train``
+# stops the run instead of restarting it).
+EXIT_DIVERGED = 4
+
+
 def unknown_name(given, declared, what: str = 'parameter') -> str | None:
     """'unknown parameter env_id (did you mean env?)' for the first name of ``given``
     not in ``declared``, else None."""

@@ -167,6 +167,13 @@ LEARNER = (
     Param('max_updates', 0, 'stop after this many updates (0 = never)', 0, INT_MAX),
     Param('run_id', '', 'stamped on policies and priority updates'),
     _seconds('request_timeout', 60.0, 'before an unanswered sample request is dropped'),
+    Param('on_divergence', 'exit', 'a non-finite loss or weight: exit (code 4, train stops '
+          'the run) or restore the last good checkpoint (at most max_restores times)',
+          choices=('exit', 'restore')),
+    Param('max_restores', 3, 'restores after a divergence before the learner exits', 0,
+          INT_MAX),
+    Param('debug_poison_update', 0, 'testing only: make the actor\'s weights NaN after this '
+          'update (0 = never)', 0, INT_MAX),
 )
 
 

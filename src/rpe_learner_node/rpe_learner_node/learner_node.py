@@ -40,7 +40,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 from rpe_core import wire
 from rpe_core.agents import SACAgent, TD3Agent
-from rpe_core.checkpoint import load_checkpoint, save_checkpoint
+from rpe_core.checkpoint import load_checkpoint, non_finite_tensors, save_checkpoint
 from rpe_core.config import TrainConfig, load_config
 from rpe_core.envs import get_env_spec
 from rpe_core.replay.api import ROLE_SCORE, SampledBatch, TransitionBatch
@@ -107,6 +107,8 @@ class LearnerNode(Node):
         self.waiting_for = ''
         self._waiting_since: float | None = None
         self.out = Path(p['out']) if p['out'] else None
+        self.diverged = ''           # why updates stopped ('' = they did not)
+        self.restores = 0
         if p['resume'] and self.out is not None:
             self.load_checkpoint()
 
@@ -137,8 +139,8 @@ class LearnerNode(Node):
         """OUT/checkpoints/step_<N>/ in rpe-train's layout (``rpe_core.checkpoint``), N the
         env steps: the replay inserts when the last batch was drawn. The buffer itself is
         the replay node's (OUT/checkpoints/replay.npz), so step_<N>/ holds no buffer.npz."""
-        if self.out is None:
-            return
+        if self.out is None or self.diverged or not self.weights_finite('checkpoint'):
+            return   # never checkpoint non-finite weights
         state = {'mode': STACK_MODE, 'config': self.config.to_dict(),
                  'updates': int(self.agent.updates), 'policy_version': self.policy_version}
         save_checkpoint(self.out, self.last_generation, self.agent.state_dict(), None, state,
@@ -158,7 +160,41 @@ class LearnerNode(Node):
                                f'{self.agent.updates} updates, policy v{self.policy_version}')
 
     # ------------------------------------------------------------------ graph I/O
+    # ------------------------------------------------------------------ divergence
+    def weights_finite(self, before: str) -> bool:
+        """True when every weight is finite; else the divergence is handled, False."""
+        bad = non_finite_tensors(self.agent.state_dict())
+        if bad:
+            self.on_divergence(f'non-finite weights before the {before} ({", ".join(bad[:3])})')
+        return not bad
+
+    def on_divergence(self, what: str) -> None:
+        """Stop updating on a non-finite loss or weight: restore the last good checkpoint
+        (on_divergence:=restore, at most max_restores times), else exit with
+        graph.EXIT_DIVERGED, publishing and checkpointing nothing more."""
+        self.get_logger().error(f'update {self.agent.updates}: {what}: updates stopped')
+        if self.p['on_divergence'] == 'restore' and self.out is not None and \
+                self.restores < self.p['max_restores']:
+            self.restores += 1
+            version = self.policy_version
+            self.checkpoint_step = -1   # set again by a checkpoint loaded
+            try:
+                self.load_checkpoint()
+            except ValueError as exc:   # no intact checkpoint
+                self.get_logger().error(f'no checkpoint to restore: {exc}')
+            else:
+                if self.checkpoint_step >= 0:
+                    self.policy_version = max(version, self.policy_version)   # stays newer
+                    self.get_logger().error(
+                        f'restored the last good checkpoint (step {self.checkpoint_step}, '
+                        f'restore {self.restores} of {self.p["max_restores"]})')
+                    return
+        self.diverged = what
+        raise SystemExit(graph.EXIT_DIVERGED)
+
     def publish_policy(self) -> None:
+        if self.diverged or not self.weights_finite('policy publication'):
+            return   # never publish non-finite weights
         self.policy_version += 1
         msg = PolicyParameters()
         msg.header.stamp = self.get_clock().now().to_msg()
@@ -191,6 +227,20 @@ class LearnerNode(Node):
             return
         batch, to_score = split_rows_to_score(batch)
         result = self.agent.update(batch)
+        poison = self.p['debug_poison_update']
+        if poison and self.agent.updates == poison:
+            with torch.no_grad():
+                next(self.agent.actor.parameters()).fill_(float('nan'))
+        # NaN marks a statistic not computed in this update (TD3's delayed actor), so: the
+        # critic's loss (every update) must be finite, and no statistic may be infinite.
+        # A non-finite gradient shows in the next loss or in the weights, which are
+        # checked before every publication and checkpoint.
+        stats = {k: float(v) for k, v in result.stats.items()}
+        bad = sorted(k for k, v in stats.items() if math.isinf(v) or
+                     (k == 'critic_loss' and not math.isfinite(v)))
+        if bad:
+            self.on_divergence(f'non-finite {", ".join(f"{k}={stats[k]}" for k in bad)}')
+            return
         self.last_generation = batch.generation
         indices, priorities = result.indices, result.priorities
         if to_score is not None:

@@ -274,6 +274,9 @@ class Stack:
             log = self.logs / f'{name}.log'
             if code == 2:
                 return f'{name!r} exited 2 (a bad parameter); see {log}'
+            if code == graph.EXIT_DIVERGED:
+                return (f'{name!r} diverged (a non-finite loss or weight; nothing non-finite '
+                        f'was published or checkpointed); see {log}')
             count = self.restarts.get(name, 0) + 1
             if count > self.args.max_restarts:
                 return (f'{name!r} crashed {count} times (exit code {code}); giving up after '
