@@ -4,14 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from helpers import sealed_hopper_transitions
 
 pytestmark = pytest.mark.graph
 
 
 def test_replay_counts_add_up_across_a_restart(spawn, listener, tmp_path):
-    from rclpy.serialization import serialize_message
-    from rpe_core import wire
-    from rpe_core.replay.api import TransitionBatch
     from rpe_interfaces.msg import ReplayStats, Transitions
     from rpe_graph import graph
 
@@ -24,16 +22,7 @@ def test_replay_counts_add_up_across_a_restart(spawn, listener, tmp_path):
     rng = np.random.default_rng(0)
 
     def send(seq, n=5, declared_lost=0, corrupt=False):
-        batch = TransitionBatch(rng.normal(size=(n, 11)).astype(np.float32),
-                                rng.uniform(-1, 1, (n, 3)).astype(np.float32),
-                                np.zeros(n, np.float32), rng.normal(size=(n, 11)).astype(np.float32),
-                                np.zeros(n, np.float32), np.zeros(n, np.float32))
-        msg = Transitions()
-        wire.fill_transitions(msg, batch, env_id='Hopper-v5', sim_id='/count/sim',
-                              policy_version=0, episode_id=[0] * n, step_index=list(range(n)),
-                              sim_epoch=7, seq=seq, declared_lost=declared_lost)
-        msg.checksum = 0
-        raw = bytearray(wire.seal_transitions(serialize_message(msg)))
+        raw = bytearray(sealed_hopper_transitions(rng, '/count/sim', seq, 7, n, declared_lost))
         if corrupt:
             raw[-8] ^= 0xFF
         pub.publish(bytes(raw))

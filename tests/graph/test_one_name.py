@@ -9,6 +9,7 @@ import time
 
 import numpy as np
 import pytest
+from helpers import sealed_hopper_transitions
 
 pytestmark = [pytest.mark.graph, pytest.mark.slow]
 
@@ -46,9 +47,6 @@ def test_interleaved_epochs_of_one_sim_name_are_refused_at_run_time(spawn, liste
     """A real replay gets one sim name's messages from two epochs, interleaved (two
     processes under one name): the earlier epoch's message after the later one is
     refused, with one ERROR line, and nothing of it is stored."""
-    from rclpy.serialization import serialize_message
-    from rpe_core import wire
-    from rpe_core.replay.api import TransitionBatch
     from rpe_interfaces.msg import ReplayStats, Transitions
     from rpe_graph import graph
 
@@ -61,17 +59,8 @@ def test_interleaved_epochs_of_one_sim_name_are_refused_at_run_time(spawn, liste
                         graph.REPLAY_STATS in listener.latest, 60, 'the replay')
     rng = np.random.default_rng(0)
 
-    def send(epoch, seq, n=5):
-        batch = TransitionBatch(rng.normal(size=(n, 11)).astype(np.float32),
-                                rng.uniform(-1, 1, (n, 3)).astype(np.float32),
-                                np.zeros(n, np.float32), rng.normal(size=(n, 11)).astype(np.float32),
-                                np.zeros(n, np.float32), np.zeros(n, np.float32))
-        msg = Transitions()
-        wire.fill_transitions(msg, batch, env_id='Hopper-v5', sim_id='/twin/sim',
-                              policy_version=0, episode_id=[0] * n, step_index=list(range(n)),
-                              sim_epoch=epoch, seq=seq)
-        msg.checksum = 0
-        pub.publish(wire.seal_transitions(serialize_message(msg)))
+    def send(epoch, seq):
+        pub.publish(sealed_hopper_transitions(rng, '/twin/sim', seq, epoch))
         listener.spin_for(0.3)
 
     send(epoch=111, seq=0)       # the first process
