@@ -25,7 +25,7 @@ def test_a_second_sim_with_a_live_name_is_refused_and_train_exits_non_zero(spawn
                    '--eval-every', '100000', '--eval-episodes', '1', '--out', str(out),
                    '--namespace', ns, '--no-record', *SMALL], name='train')
     deadline = time.monotonic() + 240
-    while not (out / 'train.csv').exists():
+    while not ((out / 'train.csv').exists() and (out / 'config.yaml').exists()):
         assert time.monotonic() < deadline and train.alive(), train.log()[-3000:]
         time.sleep(0.5)
     run_id = yaml.safe_load((out / 'config.yaml').read_text())['meta']['run_id']

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import time
 
-PROBE_S = 2.0     # discovery of the nodes already on the graph (one host: < 1 s mostly)
+PROBE_S = 3.0     # discovery of the nodes already on the graph (one host: < 1 s mostly)
 LEAVE_S = 30.0    # longer than a killed participant's lease (Fast DDS: 20 s)
 
 

@@ -363,18 +363,24 @@ def check_namespace_free(namespace: str) -> None:
 class NameWatch:
     """One name, one node: a name of the run taken twice in its namespace stops the run
     (``train`` never starts a child while its name is on the graph, see
-    ``Stack.supervise``: the second one is another process). Probed every turn of the
-    loop (a local graph query): a refused sim stays on the graph for a few seconds."""
+    ``Stack.supervise``: the second one is another process). It stops once the second
+    one has gone (refused at its start) or after ``hold_s``, not at once: the run's own
+    node must stay for the newcomer's probe to see it and refuse."""
 
-    def __init__(self, namespace: str):
-        self.namespace = namespace
+    def __init__(self, namespace: str, hold_s: float = 10.0):
+        self.namespace, self.hold_s = namespace, hold_s
+        self.first_seen: dict[str, float] = {}
 
     def check(self, node) -> str | None:
-        twice = [n for n in one_name.duplicate_names(node, self.namespace)
-                 if STACK_NODE.fullmatch(n.rsplit('/', 1)[-1])]
-        if twice:
-            return (f'two nodes named {twice[0]} are live in this run: another process took '
-                    'a name of this run; stopping')
+        now = time.monotonic()
+        taken = {n for n in one_name.duplicate_names(node, self.namespace)
+                 if STACK_NODE.fullmatch(n.rsplit('/', 1)[-1])}
+        for name in taken:
+            self.first_seen.setdefault(name, now)
+        for name, t0 in sorted(self.first_seen.items()):
+            if name not in taken or now - t0 >= self.hold_s:
+                return (f'two nodes named {name} are live in this run: another process took '
+                        'a name of this run; stopping')
         return None
 
 
