@@ -673,6 +673,13 @@ def second_sim(root: Path, steps: int) -> list[dict]:
             monitor.spin(0.5)
         code = run.wait(1)
         row = result(run, monitor, code, None, fault, **notes)
+        if row.get('ledger_total') is not None:
+            # Stopped mid-way: the sims' last statistics (1 Hz) lag what they sent before
+            # the stop; the replay's receipts are the steps sent and received.
+            row['sent'] = row['ledger_total']
+            row['lost'] = row['sent'] - row['stored']
+            if row['bag'] is not None:
+                row['bag_lost'] = row['sent'] - row['bag']
         if stranger is not None:
             try:
                 row['stranger_exit'] = stranger.wait(60)
