@@ -214,6 +214,13 @@ LEARNER = (
     Param('max_updates', 0, 'stop after this many updates (0 = never)', 0, INT_MAX),
     Param('run_id', '', 'stamped on policies and priority updates'),
     _seconds('request_timeout', 60.0, 'before an unanswered sample request is dropped'),
+    Param('on_divergence', 'exit', 'a non-finite loss or weight: exit (code 4, train stops '
+          'the run) or restore the last good checkpoint (at most max_restores times)',
+          choices=('exit', 'restore')),
+    Param('max_restores', 3, 'restores after a divergence before the learner exits', 0,
+          INT_MAX),
+    Param('debug_poison_update', 0, 'testing only: make the actor\'s weights NaN after this '
+          'update (0 = never)', 0, INT_MAX),
 )
 
 
@@ -268,9 +275,11 @@ def _type_name(value) -> str:
             list: 'a list'}.get(type(value), type(value).__name__)
 
 
-def declare(node, table, defaults: dict | None = None) -> dict:
+def declare(node, table, defaults: dict | None = None, complete: bool = True) -> dict:
     """Declare every parameter of ``table`` on ``node``; returns {name: value}, a dict that
-    follows later changes of the ``live`` ones. ``defaults`` replaces table defaults."""
+    follows later changes of the ``live`` ones. ``defaults`` replaces table defaults.
+    ``complete``: these are all of the node's parameters, so an override of any other
+    name is refused (``graph.check_overrides``); False for a first part declared on its own."""
     from rclpy.exceptions import ParameterException
     from rclpy.parameter import Parameter
 
@@ -307,4 +316,6 @@ def declare(node, table, defaults: dict | None = None) -> dict:
                 values[q.name] = q.value
     if live:
         node.add_post_set_parameters_callback(follow)
+    if complete:
+        graph.check_overrides(node)
     return values

@@ -47,7 +47,7 @@ from rpe_core.children import die_with_parent
 from rpe_core.envs import EVAL_SEED_OFFSET, env_options, get_env_spec
 from rpe_core.run_dir import STACK_MODE, RunDir, is_stack_run, read_config
 from rpe_core.trainer import build_parser, config_from_args, default_threads
-from rpe_graph import graph, params
+from rpe_graph import graph, one_name, params
 
 from .monitor import Monitor, log_train_row
 
@@ -57,14 +57,18 @@ LEDGER_FILE = 'recorder_ledger.json'
 
 
 def saved_inserts(out: Path) -> int | None:
-    """Transitions stored in a run's saved replay buffer (None if there is none)."""
-    import numpy as np
+    """Transitions stored in a run's newest intact replay snapshot (None if there is
+    none). A refused one is named in an ERROR (the replay node sets it aside and uses
+    the previous one, as this count does); ValueError when every one is refused."""
+    from rpe_core.integrity import CorruptFile, read_npz_newest
 
-    path = out / 'checkpoints' / REPLAY_FILE
-    if not path.exists():
-        return None
-    with np.load(path, allow_pickle=False) as f:
-        return int(f['storage/inserts'])
+    def refused(exc):
+        print(f'train: ERROR: snapshot refused: {exc}', file=sys.stderr)
+    try:
+        found = read_npz_newest(out / 'checkpoints' / REPLAY_FILE, refused)
+    except CorruptFile as exc:
+        raise ValueError(f'no intact replay snapshot to resume from ({exc})') from None
+    return None if found is None else int(found[0]['storage/inserts'])
 
 
 _STOP_REQUESTED = threading.Event()
@@ -169,8 +173,11 @@ class Stack:
         self.restarts: dict[str, int] = {}
         self.restart_at: dict[str, float] = {}
         self.bag_parts: list[Path] = []
+        self.on_start = None      # called with a child's name before it (re)starts
 
     def start(self, name: str) -> None:
+        if self.on_start is not None:
+            self.on_start(name)
         log = open(self.logs / f'{name}.log', 'ab')
         # Own session: Ctrl-C reaches the launcher only, which then stops children in order.
         proc = subprocess.Popen(self.commands[name](), stdout=log, stderr=subprocess.STDOUT,
@@ -249,11 +256,17 @@ class Stack:
             params['ledger_file'] = str(ledgers[-1])
         return self._node('rpe_replay_node', 'recorder', 'recorder', params)
 
-    def supervise(self) -> str | None:
-        """Restart crashed children (with backoff); returns a reason to give up, if any."""
+    def supervise(self, on_graph=None) -> str | None:
+        """Restart crashed children (with backoff); returns a reason to give up, if any.
+        ``on_graph()``: the node names in the run's namespace; a child is restarted only
+        once its previous process has left it (or after ``one_name.LEAVE_S``), so the new
+        one does not take it for another process with its name."""
         now = time.monotonic()
         for name, proc in self.children.items():
             if name in self.restart_at:
+                if now >= self.restart_at[name] and on_graph is not None and \
+                        name in on_graph() and now < self.restart_at[name] + one_name.LEAVE_S:
+                    continue   # a killed process' participant: wait until it has left
                 if now >= self.restart_at[name]:
                     del self.restart_at[name]
                     self.start(name)
@@ -266,6 +279,9 @@ class Stack:
             log = self.logs / f'{name}.log'
             if code == 2:
                 return f'{name!r} exited 2 (a bad parameter); see {log}'
+            if code == graph.EXIT_DIVERGED:
+                return (f'{name!r} diverged (a non-finite loss or weight; nothing non-finite '
+                        f'was published or checkpointed); see {log}')
             count = self.restarts.get(name, 0) + 1
             if count > self.args.max_restarts:
                 return (f'{name!r} crashed {count} times (exit code {code}); giving up after '
@@ -349,6 +365,30 @@ def check_namespace_free(namespace: str) -> None:
         context.try_shutdown()
 
 
+class NameWatch:
+    """One name, one node: a name of the run taken twice in its namespace stops the run
+    (``train`` never starts a child while its name is on the graph, see
+    ``Stack.supervise``: the second one is another process). It stops once the second
+    one has gone (refused at its start) or after ``hold_s``, not at once: the run's own
+    node must stay for the newcomer's probe to see it and refuse."""
+
+    def __init__(self, namespace: str, hold_s: float = 10.0):
+        self.namespace, self.hold_s = namespace, hold_s
+        self.first_seen: dict[str, float] = {}
+
+    def check(self, node) -> str | None:
+        now = time.monotonic()
+        taken = {n for n in one_name.duplicate_names(node, self.namespace)
+                 if STACK_NODE.fullmatch(n.rsplit('/', 1)[-1])}
+        for name in taken:
+            self.first_seen.setdefault(name, now)
+        for name, t0 in sorted(self.first_seen.items()):
+            if name not in taken or now - t0 >= self.hold_s:
+                return (f'two nodes named {name} are live in this run: another process took '
+                        'a name of this run; stopping')
+        return None
+
+
 def run_stack(args, config, out: Path, resume: bool) -> int:
     # fails early and clearly on a bad env id, package, kwarg or wrapper
     spec = get_env_spec(config.env, **env_options(config))
@@ -381,6 +421,9 @@ def run_stack(args, config, out: Path, resume: bool) -> int:
                         'ros_domain_id': os.environ.get('ROS_DOMAIN_ID', '0')}
     run.write_config(resolved)
     stack = Stack(args, config, out, namespace, run_id, bag, spec)
+    # Counts of the run's earlier sessions (a resumed run) add up with this one's; the
+    # replay's own counters travel in its snapshot.
+    before = _read_summary(out) if resume else {}
     print(f'train: run {run_id} in namespace {namespace} (ROS_DOMAIN_ID='
           f'{os.environ.get("ROS_DOMAIN_ID", "0")})' + (f', bag {bag}' if bag else ''),
           file=sys.stderr)
@@ -394,6 +437,7 @@ def run_stack(args, config, out: Path, resume: bool) -> int:
     episodes = rows[-1].get('episodes', float('nan')) if rows else float('nan')
     monitor = Monitor(run, args.sims, namespace,
                       episodes=int(episodes) if math.isfinite(episodes) else 0)
+    stack.on_start = monitor.process_started
     executor = SingleThreadedExecutor()
     executor.add_node(monitor)
     bar = None
@@ -406,6 +450,7 @@ def run_stack(args, config, out: Path, resume: bool) -> int:
     final_eval_step = config.steps if args.sims == 1 else None
     last_progress, progress_at, stall_reported = None, time.monotonic(), 0.0
     reason = None
+    names = NameWatch(namespace)
     try:
         stack.launch(resume_steps)
         while True:
@@ -426,7 +471,8 @@ def run_stack(args, config, out: Path, resume: bool) -> int:
             if steps >= next_log and monitor.learner is not None:
                 log_train_row(run, monitor, steps, t0, resume_steps or 0)
                 next_log = (steps // LOG_EVERY + 1) * LOG_EVERY
-            reason = stack.supervise()
+            reason = stack.supervise(lambda: graph.nodes_in_namespace(monitor, namespace)) \
+                or names.check(monitor)
             if reason:
                 print(f'\ntrain: ERROR: {reason}', file=sys.stderr)
                 status = 1
@@ -471,10 +517,15 @@ def run_stack(args, config, out: Path, resume: bool) -> int:
                    'final_return_mean': monitor.last_eval[1] if monitor.last_eval else None,
                    'wall_time': time.monotonic() - t0, 'interrupted': status != 0,
                    'namespace': namespace, 'run_id': run_id,
-                   'restarts': dict(stack.restarts), 'error': reason,
+                   'restarts': _added(before.get('restarts'), stack.restarts),
+                   'error': reason,
                    'lost_transitions': int(r.lost_transitions) if r else None,
                    'duplicate_transitions': int(r.duplicate_transitions) if r else None,
-                   'sim_lost': {n: int(m.lost) for n, m in monitor.sim_stats.items()}}
+                   'sim_lost': _added(before.get('sim_lost'), monitor.sim_counts('lost')),
+                   'sim_rejected_policies': _added(before.get('sim_rejected_policies'),
+                                                   monitor.sim_counts('rejected_policies')),
+                   'rejected_transitions': int(r.rejected_transitions) if r else None,
+                   'foreign_messages': int(r.foreign_messages) if r else None}
         run.write_summary(summary)
         run.close()
         monitor.destroy_node()
@@ -488,6 +539,22 @@ def run_stack(args, config, out: Path, resume: bool) -> int:
               f'{summary["updates"]} updates, {summary["evaluations"]} evaluations, final '
               f'return {summary["final_return_mean"]} -> {out}')
     return status
+
+
+def _read_summary(out: Path) -> dict:
+    import json
+    try:
+        return json.loads((out / RunDir.SUMMARY).read_text())
+    except (OSError, ValueError):   # a session killed before it wrote one
+        return {}
+
+
+def _added(before: dict | None, now: dict) -> dict:
+    """Per-name counts of an earlier session plus this one's."""
+    out = {k: int(v) for k, v in (before or {}).items()}
+    for k, v in now.items():
+        out[k] = out.get(k, 0) + int(v)
+    return out
 
 
 def _let_the_learner_finish(executor, monitor, in_flight: int, timeout: float = 10.0) -> None:

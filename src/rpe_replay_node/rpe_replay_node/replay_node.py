@@ -32,11 +32,12 @@ from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from rpe_core import wire
 from rpe_core.envs import get_env_spec
+from rpe_core.integrity import CorruptFile
 from rpe_core.replay import server as core
 from rpe_core.replay.server import ReplayServer
 from rpe_interfaces.msg import FlowControl, PriorityUpdate, ReplayStats, Transitions
 from rpe_interfaces.srv import SampleBatch
-from rpe_graph import graph, params
+from rpe_graph import graph, one_name, params
 from rpe_graph.helpers import diagnostic_array, diagnostic_status, foreign_run
 
 Response = SampleBatch.Response
@@ -87,6 +88,7 @@ class ReplayNode(Node):
         self.rejected_requests = 0
         self.rejected_updates = 0
         self.foreign_messages = 0
+        self.epochs = one_name.EpochWatch()
         self.last_rejection = ''
         self._rate_mark = (time.monotonic(), 0, 0)
         self._last_flow = None
@@ -145,23 +147,42 @@ class ReplayNode(Node):
 
     # ------------------------------------------------------------------ persistence
     def load_buffer(self) -> None:
-        if not os.path.exists(self.buffer_file):
-            return
+        """Restore the newest intact snapshot (buffer_file, else the previous one kept
+        beside it). A refused one is named in an ERROR and set aside (NAME.corrupt); with
+        none intact the node does not start (exit 2): never empty over a corrupt file."""
+        def refused(exc, moved):
+            self.get_logger().error(f'snapshot refused: {exc}; kept as {moved}')
         try:
-            self.server.restore(self.buffer_file)
-        except (OSError, ValueError, KeyError) as exc:
-            self.get_logger().error(f'buffer_file {self.buffer_file!r} not loaded: {exc}')
+            used = self.server.restore_newest(self.buffer_file, refused)
+        except CorruptFile as exc:
+            raise ValueError(f'parameter buffer_file: no intact snapshot ({exc}); refusing '
+                             'to start empty over it') from None
+        except (OSError, ValueError, KeyError) as exc:   # intact, but not for this buffer
+            raise ValueError(f'parameter buffer_file: {self.buffer_file!r} not loaded: '
+                             f'{exc}') from None
+        if used is None:
             return
+        # The counts of the previous processes: they add up across lifetimes.
+        extra = self.server.restored_counters
+        for name in ('rejected_transitions', 'rejected_requests', 'rejected_updates',
+                     'foreign_messages'):
+            setattr(self, name, getattr(self, name) + extra.get(name, 0))
+        for key, value in extra.items():
+            if key.startswith('rejected['):
+                self.rejections[key[len('rejected['):-1]] += value
         self.get_logger().info(
             f'restored {self.buffer.size} transitions ({self.server.received} received, '
             f'{self.server.counters.batches_served} batches, '
-            f'{len(self.server.ledgers)} sims) from {self.buffer_file}')
+            f'{len(self.server.ledgers)} sims) from {used}')
 
     def save_buffer(self) -> None:
         if not self.buffer_file or self.buffer is None:
             return
         t0 = time.monotonic()
-        covered = self.server.snapshot(self.buffer_file)
+        counters = {name: getattr(self, name) for name in (
+            'rejected_transitions', 'rejected_requests', 'rejected_updates', 'foreign_messages')}
+        counters.update({f'rejected[{k}]': v for k, v in self.rejections.items()})
+        covered = self.server.snapshot(self.buffer_file, counters)
         self.get_logger().info(f'snapshot: {covered} transitions to {self.buffer_file} '
                                f'({time.monotonic() - t0:.2f} s)')
         import rclpy
@@ -169,7 +190,9 @@ class ReplayNode(Node):
             self.publish_flow(force=True)   # sims may now forget what the snapshot covers
 
     # ------------------------------------------------------------------ counting
-    def _reject(self, reason: str, detail: str, what: str) -> None:
+    def _reject(self, reason: str, detail: str, what: str, log=None) -> None:
+        """Count a rejected input; ``log``: say so with this logger call instead of a
+        throttled warning (False: say nothing)."""
         self.rejections[f'{what}:{reason}'] += 1
         self.last_rejection = f'{what}: {reason}: {detail}'
         if what == 'transitions':
@@ -178,6 +201,10 @@ class ReplayNode(Node):
             self.rejected_requests += 1
         elif what == 'priorities':
             self.rejected_updates += 1
+        if log is not None:
+            if log:
+                log(detail)
+            return
         # Throttled: a misbehaving publisher must not flood the log.
         self.get_logger().warning(f'rejected {what}: {reason}: {detail}',
                                   throttle_duration_sec=2.0)
@@ -215,6 +242,11 @@ class ReplayNode(Node):
             self._reject(getattr(exc, 'reason', 'invalid'), str(exc), 'transitions')
             return
         if self._foreign('transitions', msg.run_id):
+            return
+        twin = self.epochs.check(msg.sim_id, int(msg.sim_epoch))
+        if twin:   # two live processes under one sim name: never mix their streams
+            self._reject('duplicate_sim', twin, 'transitions',
+                         log=self.epochs.refused[msg.sim_id] == 1 and self.get_logger().error)
             return
         outcome = self.server.insert(msg.sim_id, int(msg.seq), batch, epoch=int(msg.sim_epoch),
                                      declared_lost=int(msg.declared_lost),

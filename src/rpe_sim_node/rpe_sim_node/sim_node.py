@@ -41,7 +41,7 @@ from rpe_core.envs import (EVAL_SEED_OFFSET, env_spec, evaluate_with_lengths, ma
                            single_instance)
 from rpe_interfaces.msg import (EpisodeStats, EvaluationResult, FlowControl, PolicyParameters,
                                 SimStats, Transitions)
-from rpe_graph import graph, params
+from rpe_graph import graph, one_name, params
 from rpe_graph.helpers import Waiting, foreign_run
 
 
@@ -67,6 +67,7 @@ class SimNode(Node):
     def __init__(self, **kwargs):
         super().__init__('sim', **kwargs)
         p = params.declare(self, params.SIM)
+        one_name.refuse_taken_name(self)   # one name, one sim
         self.p = p
         self.env_id = p['env']
         self.sim_id = self.get_fully_qualified_name()

@@ -10,8 +10,9 @@ It owns everything the replay node does that is not message conversion:
 - sampling and priority updates, with the generation and stale checks of the buffer;
 - the **flow state** the sims pace themselves by (``flow``), and what the server waits
   for (``waiting_for``);
-- **snapshots**: atomic, periodic, restoring buffer, staging, counters and the ledgers,
-  so a restarted replay knows exactly which steps of each sim it holds.
+- **snapshots**: durable, checked (a manifest with a checksum per entry), the last two
+  kept, restoring buffer, staging, counters and the ledgers, so a restarted replay knows
+  exactly which steps of each sim it holds.
 
 The replay node converts messages and calls this; the in-process trainer can use the
 same object with no graph at all.
@@ -20,12 +21,12 @@ from __future__ import annotations
 
 import collections
 import dataclasses
-import os
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from .. import integrity
 from ..delivery import Ledger, Ledgers
 from .api import ROLE_SCORE, SampledBatch, TransitionBatch
 from .buffer import ReplayBuffer
@@ -92,6 +93,7 @@ class ReplayServer:
         self.buffer: ReplayBuffer | None = None
         self.ledgers = Ledgers()
         self.counters = Counters()
+        self.restored_counters: dict[str, int] = {}   # extra_counters of the last restore
         self.staged: collections.deque = collections.deque()   # (TransitionBatch, log_prob)
         self.staged_count = 0
         # Algorithm 1 in the graph: stored rows not yet scored ride along with the next
@@ -272,9 +274,13 @@ class ReplayServer:
             return 'transitions from sims: the sample-to-insert ratio holds sampling back'
         return ''
 
-    def snapshot(self, path: str) -> int:
-        """Write everything needed to continue to ``path``, atomically; returns the steps
-        received that the snapshot covers. A kill mid-write keeps the previous file."""
+    def snapshot(self, path: str, extra_counters: dict | None = None) -> int:
+        """Write everything needed to continue to ``path`` durably (``rpe_core.integrity``:
+        a manifest with the step covered and a checksum per entry; temp file, fsync,
+        rename, fsync of the directory), keeping the one it replaces as the previous
+        (``replay.1.npz``); returns the steps received that the snapshot covers. Every
+        counter goes with it (and ``extra_counters``, the caller's: ``restored_counters``
+        after a restore), so counts add up across process lifetimes."""
         if self.buffer is None:
             return 0
         state = self.buffer.state_dict()
@@ -287,28 +293,48 @@ class ReplayServer:
                                           dtype=np.int64),
                      ledger_epoch=np.array([g.epoch for g in self.ledgers.values()],
                                            dtype=np.uint64))
+        for name, value in dataclasses.asdict(self.counters).items():
+            state[f'counters/{name}'] = np.array(int(value))
+        for name, value in (extra_counters or {}).items():
+            state[f'extra_counters/{name}'] = np.array(int(value))
         if self.staged:
             for f in _FIELDS:
                 state[f'staged/{f}'] = np.concatenate([getattr(b, f) for b, _ in self.staged])
-        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-        tmp = path + '.tmp'
-        with open(tmp, 'wb') as f:
-            np.savez(f, **state)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
+        integrity.save_npz_keeping_previous(path, state, self.received)
         self.ledgers.mark_durable()
         return self.received
 
+    def restore_newest(self, path: str, on_refused=None) -> str | None:
+        """Continue from the newest intact snapshot of ``path`` and its previous one;
+        returns the file used, None when there is none. A refused one (truncated, a key
+        missing, a checksum mismatch) goes to ``on_refused(CorruptFile, moved_to)`` and is
+        renamed to NAME.corrupt, so no later snapshot overwrites it. When every snapshot
+        is refused, CorruptFile is raised: never continue empty over a corrupt file."""
+        def refuse(exc):
+            moved = integrity.quarantine(exc.path)
+            if on_refused is not None:
+                on_refused(exc, moved)
+        found = integrity.read_npz_newest(path, refuse)
+        if found is None:
+            return None
+        self._restore_state(found[0])
+        return str(found[2])
+
     def restore(self, path: str) -> None:
-        """Continue from a snapshot (or a buffer file of older versions, without ledgers)."""
-        with np.load(path, allow_pickle=False) as f:
-            state = {k: f[k] for k in f.files}
+        """Continue from the snapshot ``path`` (CorruptFile if it is not intact)."""
+        self._restore_state(integrity.read_npz(path)[0])
+
+    def _restore_state(self, state: dict) -> None:
         self.buffer = None
         self.ensure_buffer(int(state['obs_dim']), int(state['act_dim']))
         self.buffer.load_state_dict(state)
         self.counters = Counters(batches_served=int(state.get('batches_served', 0)),
                                  sampled_rows=int(state.get('sampled_rows', 0)))
+        for name in dataclasses.asdict(self.counters):
+            if f'counters/{name}' in state:
+                setattr(self.counters, name, int(state[f'counters/{name}']))
+        self.restored_counters = {k.split('/', 1)[1]: int(v) for k, v in state.items()
+                                  if k.startswith('extra_counters/')}
         self.ledgers = Ledgers()
         if 'ledger_ids' in state:
             for sim, nxt, ep in zip(state['ledger_ids'].tolist(), state['ledger_next'].tolist(),
