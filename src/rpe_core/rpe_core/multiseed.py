@@ -2,9 +2,9 @@
 
 Each seed is a full single-seed run -- its own env and eval env, replay buffer, sum tree,
 strategy, numpy Generator, torch generator and run directory -- held by an ordinary
-``Trainer``; only the networks are shared storage: ``SeedBatchedTD3`` (batched.py) trains
-the S agents in lockstep with one batched matmul per layer. The loop below is
-``Trainer.train``'s, run for every seed at each step:
+``SeedRun``; only the networks are shared storage: ``SeedBatchedTD3`` (batched.py) trains
+the S agents in lockstep with one batched matmul per layer. The loop is the single-seed
+one (``training.loop.train_runs``), run for every seed at each step:
 
     act (one batched actor pass; warm-up and noise from each seed's own Generator)
     -> env.step and store, per seed -> (RPE-PER) score the new transitions in one pass
@@ -26,16 +26,14 @@ from __future__ import annotations
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
-
-import numpy as np
 
 from .children import die_with_parent
 from .config import SEED_BATCHED_BUFFERS, TrainConfig
 from .run_dir import RunDir
 from .seeds import seed_batchable, seed_dir
-from .training.loop import LOG_EVERY, Trainer
+from .training.loop import LOG_EVERY, train_runs
+from .training.seed_run import SeedRun
 
 
 def check_seed_batch(config: TrainConfig, seeds, out: Path) -> None:
@@ -101,7 +99,8 @@ def main_seed_processes(argv: list[str], config: TrainConfig, seeds, out: Path,
 
 
 class MultiSeedTrainer:
-    """S ``Trainer``s (one per seed) stepped in lockstep around one ``SeedBatchedTD3``."""
+    """S ``SeedRun``s (one per seed) stepped in lockstep around one ``SeedBatchedTD3`` by
+    the one training loop (``training.loop.train_runs``)."""
 
     def __init__(self, config: TrainConfig, seeds, out_dir, progress: bool = True,
                  threads: int | None = None, log_every: int = LOG_EVERY,
@@ -112,144 +111,31 @@ class MultiSeedTrainer:
         self.seeds = list(seeds)
         self.out = Path(out_dir)
         check_seed_batch(config, self.seeds, self.out)   # before anything is created
-        self.trainers: list[Trainer] = []
+        self.runs: list[SeedRun] = []
         try:
             for s in self.seeds:
                 c = TrainConfig.from_dict({**config.to_dict(), 'seed': int(s)})
-                self.trainers.append(Trainer(c, seed_dir(self.out, s), progress=progress,
-                                             threads=threads, log_every=log_every,
-                                             keep_checkpoints=keep_checkpoints))
-            self.agent = SeedBatchedTD3([tr.agent for tr in self.trainers])
+                self.runs.append(SeedRun(c, seed_dir(self.out, s), progress=progress,
+                                         threads=threads, log_every=log_every,
+                                         keep_checkpoints=keep_checkpoints,
+                                         seed_batch=self.seeds))
+            self.agent = SeedBatchedTD3([r.agent for r in self.runs])
         except BaseException:
             self.close()
             raise
         self.config = config
-        self.log_every = int(log_every)
-        for tr in self.trainers:              # config.yaml records the batch
-            d = tr._resolved_config()
-            d['meta']['seed_batch'] = list(self.seeds)
-            tr.run.write_config(d)
-        self.t = 0
-
-    def _learning(self, t: int) -> bool:
-        c = self.config
-        return t >= c.start_steps and all(tr.buffer.size >= tr.batch_size for tr in self.trainers)
 
     def train(self, interrupt_at: int | None = None) -> list[dict]:
         """Run every seed to ``config.steps``; returns the per-seed summaries."""
-        c, trs, agent = self.config, self.trainers, self.agent
-        act_dim = trs[0].spec.act_dim
-        score_on_insert = bool(getattr(trs[0].strategy, 'score_on_insert', False))
-        bs, ups, ckpt_every = trs[0].batch_size, c.updates_per_step, c.checkpoint_every
-        rngs = [tr.rng for tr in trs]
-        obs = [tr.obs for tr in trs]
-        bar = trs[0]._bar() if len(trs) else None
-        if bar is not None:
-            bar.set_description(f'{c.algo}/{c.buffer} {c.env} seeds {self.seeds}')
-        bar_pending = 0
-        t_win, t_win_step, t_win_upd = time.perf_counter(), self.t, agent.updates
-        interrupted = False
-        if self.t == 0 and all(tr.last_eval_step < 0 for tr in trs):
-            agent.export_all()     # the untrained policies: every curve starts at step 0
-            for tr in trs:
-                tr.evaluate()
-        try:
-            while self.t < c.steps:
-                if interrupt_at is not None and self.t >= interrupt_at:
-                    interrupted = True
-                    break
-                t = self.t
-                if t < c.start_steps:
-                    actions = [r.uniform(-1.0, 1.0, size=act_dim).astype(np.float32)
-                               for r in rngs]
-                else:
-                    actions = agent.act(obs, explore=True, rngs=rngs)
-                steps = []
-                for k, tr in enumerate(trs):
-                    next_obs, reward, terminated, truncated, _ = tr.env.step(actions[k])
-                    next_obs = np.asarray(next_obs, dtype=np.float32)
-                    idx = tr.buffer.add(obs[k], actions[k], float(reward), next_obs,
-                                        bool(terminated), bool(truncated))
-                    steps.append((idx, next_obs, terminated, truncated))
-                    tr.ep_return += float(reward)
-                    tr.ep_len += 1
-                if score_on_insert and t >= c.start_steps:
-                    # RPE-PER's Algorithm 1: each seed scores its new transition
-                    datas = [tr.buffer.storage.get(idx) for tr, (idx, *_) in zip(trs, steps)]
-                    for tr, (idx, *_), pri in zip(trs, steps, agent.score(datas)):
-                        tr.buffer.update_priorities(idx, pri, tr.buffer.inserts)
-                if self._learning(t):
-                    for _ in range(ups):
-                        batches = [tr.buffer.sample(bs, tr.rng) for tr in trs]
-                        for tr, res in zip(trs, agent.update(batches)):
-                            if res.priorities is not None:
-                                tr.buffer.update_priorities(res.indices, res.priorities,
-                                                            res.generation)
-                            tr.window.add(res.stats)
-                self.t = t = t + 1
-                for tr in trs:
-                    tr.t = t
-                if t % c.eval_every == 0:
-                    agent.export_all()
-                    for tr in trs:
-                        tr.evaluate()
-                    trs[0]._bar_postfix(bar)
-                if t % self.log_every == 0:
-                    now = time.perf_counter()
-                    dt = max(now - t_win, 1e-9)
-                    for tr in trs:
-                        tr._log_train((t - t_win_step) / dt, (agent.updates - t_win_upd) / dt)
-                    t_win, t_win_step, t_win_upd = now, t, agent.updates
-                for k, (tr, (_, next_obs, terminated, truncated)) in enumerate(zip(trs, steps)):
-                    obs[k] = next_obs
-                    if ckpt_every > 0 and tr.next_ckpt is not None and t >= tr.next_ckpt:
-                        tr.ckpt_pending = True
-                        tr.next_ckpt = (t // ckpt_every + 1) * ckpt_every
-                    if terminated or truncated:
-                        tr.episodes += 1
-                        tr.window.end_episode(tr.ep_return, tr.ep_len)
-                        tr.ep_return, tr.ep_len = 0.0, 0
-                        if t >= c.steps:
-                            tr.needs_reset = True
-                        else:
-                            if tr.ckpt_pending:
-                                agent.export(k)
-                                tr._save_checkpoint(at_boundary=True)
-                                tr.ckpt_pending = False
-                            o, _ = tr.env.reset()
-                            obs[k] = np.asarray(o, dtype=np.float32)
-                    tr.obs = obs[k]
-                if bar is not None:
-                    bar_pending += 1
-                    if bar_pending >= 100:
-                        bar.update(bar_pending)
-                        bar_pending = 0
-        except KeyboardInterrupt:
-            interrupted = True
-            print(f'\nrpe-train: interrupted at step {self.t}; each seed continues alone with '
-                  f'`rpe-train --resume {self.out}/seed_K`', file=sys.stderr)
-        finally:
-            if bar is not None:
-                bar.update(bar_pending)
-                bar.close()
-        agent.export_all()
-        summaries = []
-        for tr in trs:
-            if not interrupted:
-                if tr.last_eval_step != tr.t:
-                    tr.evaluate()
-                if ckpt_every > 0 and tr.last_ckpt_step != tr.t:
-                    tr._save_checkpoint(at_boundary=tr.needs_reset)
-            s = tr.summary(interrupted)
-            s['seed_batch'] = list(self.seeds)
-            if not interrupted:
-                tr.run.write_summary(s)
-            summaries.append(s)
-        return summaries
+        c = self.config
+        return train_runs(self.runs, self.agent, interrupt_at=interrupt_at,
+                          desc=f'{c.algo}/{c.buffer} {c.env} seeds {self.seeds}',
+                          resume_hint=f'each seed continues alone with '
+                                      f'`rpe-train --resume {self.out}/seed_K`')
 
     def close(self) -> None:
-        for tr in self.trainers:
-            tr.close()
+        for r in self.runs:
+            r.close()
 
 
 def train_seeds(config: TrainConfig, seeds, out_dir, progress: bool = True,

@@ -76,15 +76,22 @@ class CriticErrors:
 class ReplayStrategy(ABC):
     """One replay strategy: how to sample, how to weight, how to score, which TD loss.
 
-    Sampling half (replay side): ``on_insert``, ``sample``, ``update_priorities``.
+    Sampling half (replay side): ``on_insert``, ``sample``, ``update_priorities``,
+    ``get_priorities``.
     Learning half (learner side): ``compute_priorities``, ``td_loss``, and the flags
     ``uses_model_heads`` / ``q_target_uses_predicted_reward`` that pick the critic.
+    The loops read the capabilities ``score_on_insert`` and ``needs_log_prob``.
     """
 
     name: str = ''
     prioritised: bool = True          # False: priorities are ignored (uniform)
     uses_model_heads: bool = False    # critic predicts reward + next state (EMCN / MaCN)
     q_target_uses_predicted_reward: bool = False  # MaCN (MaPER): y uses R(s,a), not r
+    # RPE-PER's Algorithm 1: the learner scores each transition when it is stored (its
+    # priority is then compute_priorities of the reward head's error, not the running max).
+    score_on_insert: bool = False
+    # Each stored transition carries the behaviour policy's log pi(a|s) (entropy_rpe).
+    needs_log_prob: bool = False
 
     @abstractmethod
     def on_insert(self, indices: np.ndarray) -> None:
@@ -98,6 +105,10 @@ class ReplayStrategy(ABC):
     @abstractmethod
     def update_priorities(self, indices: np.ndarray, priorities: np.ndarray) -> None:
         """Set final priorities (already exponentiated by alpha) for ``indices``."""
+
+    @abstractmethod
+    def get_priorities(self, indices: np.ndarray) -> np.ndarray:
+        """The current final priorities of ``indices`` (all 1 when uniform)."""
 
     @abstractmethod
     def compute_priorities(self, errors: CriticErrors) -> np.ndarray:

@@ -210,7 +210,7 @@ class ReplayServer:
         self.counters.batches_served += 1
         self.counters.sampled_rows += batch_size
         self.store_staged()
-        if getattr(self.buffer.strategy, 'score_on_insert', False):
+        if self.buffer.strategy.score_on_insert:
             batch = self._with_rows_to_score(batch)
         return SampleResult(OK, batch=batch)
 

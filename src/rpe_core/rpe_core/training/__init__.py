@@ -1,4 +1,5 @@
-"""Training in one place: the in-process loop (``loop``), the rpe-train CLI (``cli``),
+"""Training in one place: the in-process loop over S >= 1 seeds (``loop``), one seed's run
+(``seed_run``), what the loop asks of a learner (``learner``), the rpe-train CLI (``cli``),
 offline training from a bag (``offline``), and their parts: the component factory
 (``factory``), the RNG and determinism helpers (``rng``) and the stats window (``stats``).
 

@@ -1,0 +1,320 @@
+"""One seed's run: its env, replay buffer, RNG, episode, evaluation and checkpoint
+bookkeeping, and its run directory. ``loop.train_runs`` steps S >= 1 of them in lockstep.
+
+The phases of one environment step, as the loop calls them:
+    ``warmup_action`` (or the learner acts) -> ``store`` -> (learner scores) ->
+    ``ready_to_learn`` -> ``sample`` / ``record`` -> ``advance`` -> ``evaluate`` /
+    ``log_train`` on their steps -> ``end_step`` (checkpoint at an episode end, reset);
+and once at the end ``finish``.
+"""
+from __future__ import annotations
+
+import math
+import random
+import warnings
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .. import __version__
+from ..checkpoint import load_checkpoint, save_checkpoint, set_torch_rng_state
+from ..config import TrainConfig
+from ..envs import (EVAL_SEED_OFFSET, env_spec, evaluate_with_lengths, get_env_rng_state,
+                    make_env, set_env_rng_state)
+from ..replay.strategies import option_sources
+from ..run_dir import STACK_MODE, RunDir
+from .factory import make_components
+from .rng import generator_state, python_rng_state, set_python_rng_state, setup_determinism
+from .stats import StatsWindow
+
+LOG_EVERY = 1000
+RESUMABLE_OVERRIDES = ('steps',)   # config fields that --resume may change
+
+
+class SeedRun:
+    """State of one seed's training run (see the module docstring)."""
+
+    def __init__(self, config: TrainConfig, out_dir, resume: bool = False,
+                 progress: bool = True, threads: int | None = None, log_every: int = LOG_EVERY,
+                 keep_checkpoints: int = 2, seed_batch: list | None = None):
+        config.validate()
+        self.config = config
+        self.out = Path(out_dir)
+        self.progress = progress
+        self.log_every = int(log_every)
+        self.keep = int(keep_checkpoints)
+        # the seeds trained together with this one (rpe-train --seeds), None: alone
+        self.seed_batch = None if seed_batch is None else list(seed_batch)
+        setup_determinism(threads)
+        self.threads = torch.get_num_threads()
+
+        ckpt = None
+        if resume:
+            try:
+                ckpt = load_checkpoint(self.out)
+            except FileNotFoundError:
+                warnings.warn(f'--resume: no checkpoint in {self.out}; starting from step 0')
+            if ckpt is not None and ckpt.state.get('mode') == STACK_MODE:
+                raise ValueError(f'{self.out} is a ROS stack run (its buffer is the replay '
+                                 f'node\'s checkpoints/replay.npz); continue it with ros2 run '
+                                 f'rpe_learner_node train --resume {self.out}')
+        elif (self.out / RunDir.EVAL).exists() or (self.out / 'checkpoints').exists():
+            raise FileExistsError(f'{self.out} already holds a run; use --resume {self.out} to '
+                                  f'continue it, or choose another --out')
+
+        c = config
+        random.seed(c.seed)
+        torch.manual_seed(c.seed)
+        self.rng = np.random.default_rng(c.seed)
+        self.env = make_env(c.env, seed=c.seed)
+        self.spec = env_spec(self.env)
+        self.eval_env = make_env(c.env, seed=c.seed + EVAL_SEED_OFFSET)
+        self.strategy, self.buffer, self.agent = make_components(c, self.spec.obs_dim,
+                                                                 self.spec.act_dim)
+        self.batch_size = int(c.agent.batch_size)
+        # entropy_rpe: the log pi(a|s) of a uniform warm-up action in [-1, 1]^A
+        self.warmup_log_prob = (-self.spec.act_dim * math.log(2.0)
+                                if self.strategy.needs_log_prob else None)
+        self.t = 0
+        self.episodes = 0
+        self.ep_return = 0.0
+        self.ep_len = 0
+        self.last_eval_step = -1
+        self.last_eval = None
+        self.window = StatsWindow()
+        self.next_ckpt = c.checkpoint_every if c.checkpoint_every > 0 else None
+        self.ckpt_pending = False
+        self.last_ckpt_step = -1
+        self.resumed_from = None
+        self.needs_reset = False     # an episode ended and env.reset() is still due
+        self.episode_over = False    # the last stored transition ended its episode
+        obs, _ = self.env.reset(seed=c.seed)
+        self.obs = np.asarray(obs, dtype=np.float32)
+        wall_offset = self._restore(ckpt) if ckpt is not None else 0.0
+        # the run directory is touched only once everything above succeeded
+        # resuming without a checkpoint starts over: no logged row survives (-1)
+        self.run = RunDir(self.out, resume_step=(ckpt.step if ckpt else -1) if resume else None)
+        self.run.set_wall_offset(wall_offset)
+        self.run.write_config(self.resolved_config())
+
+    # --- config / checkpoints ------------------------------------------------------------
+    def resolved_config(self) -> dict:
+        d = self.config.to_dict()
+        # the options this strategy takes, at their effective values
+        strat_opts = {name: value for name, (value, _) in option_sources(self.strategy).items()}
+        d['meta'] = {
+            'rpe_core_version': __version__,
+            'torch_version': torch.__version__,
+            'numpy_version': np.__version__,
+            'env_spec': self.spec.to_dict(),
+            'device': str(self.agent.device),
+            'torch_threads': self.threads,
+            'eval_seed': self.config.seed + EVAL_SEED_OFFSET,
+            'log_every': self.log_every,
+            'strategy_class': type(self.strategy).__name__,
+            'strategy_options': strat_opts,
+            'learning_starts': 'after storing transition t >= start_steps with '
+                               'buffer.size >= agent.batch_size',
+        }
+        if self.seed_batch is not None:
+            d['meta']['seed_batch'] = list(self.seed_batch)
+        d['sources'] = self.config.sources()    # every effective choice and its source
+        return d
+
+    def save_checkpoint(self, at_boundary: bool) -> None:
+        """Checkpoint this seed (its agent must hold the learner's current state)."""
+        state = {
+            'at_episode_boundary': bool(at_boundary),
+            'config': self.config.to_dict(),
+            't': self.t, 'episodes': self.episodes,
+            'ep_return': self.ep_return, 'ep_len': self.ep_len,
+            'obs': None if at_boundary else self.obs.tolist(),
+            'rng': generator_state(self.rng),
+            'python_rng': python_rng_state(),
+            'env_rng': get_env_rng_state(self.env),
+            'window': self.window.state(),
+            'last_eval_step': self.last_eval_step,
+            'last_eval': self.last_eval,
+            'next_ckpt': self.next_ckpt, 'ckpt_pending': self.ckpt_pending,
+            'wall_time': self.run.wall_time(),
+            'buffer_inserts': int(self.buffer.inserts),
+        }
+        save_checkpoint(self.out, self.t, self.agent.state_dict(), self.buffer, state,
+                        keep=self.keep)
+        self.last_ckpt_step = self.t
+
+    def _restore(self, ckpt) -> float:
+        s = ckpt.state
+        saved = TrainConfig.from_dict(s['config']).to_dict()
+        mine = self.config.to_dict()
+        for d in (saved, mine):          # the device may change (not bit-exact across devices)
+            d['agent'] = {k: v for k, v in d['agent'].items() if k != 'device'}
+        diff = sorted(k for k in mine if k not in RESUMABLE_OVERRIDES and mine[k] != saved.get(k))
+        if diff:
+            raise ValueError(f'cannot resume {self.out}: config differs from the checkpoint in '
+                             f'{diff}')
+        self.agent.load_state_dict(ckpt.agent_state)
+        self.buffer.load(str(ckpt.buffer_path))
+        self.rng.bit_generator.state = s['rng']
+        set_python_rng_state(s['python_rng'])
+        set_torch_rng_state(ckpt.torch_state)
+        self.t = int(s['t'])
+        self.episodes = int(s['episodes'])
+        self.window = StatsWindow(s['window'])
+        self.last_eval_step = int(s['last_eval_step'])
+        self.last_eval = s['last_eval']
+        self.next_ckpt = s['next_ckpt']
+        self.ckpt_pending = bool(s['ckpt_pending'])
+        self.last_ckpt_step = self.t
+        set_env_rng_state(self.env, s['env_rng'])
+        if not s['at_episode_boundary']:
+            warnings.warn(f'checkpoint at step {self.t} was taken mid-episode; the episode is '
+                          f'restarted, so the continuation is not bit-exact')
+        obs, _ = self.env.reset()
+        self.obs = np.asarray(obs, dtype=np.float32)
+        self.ep_return, self.ep_len = 0.0, 0
+        self.resumed_from = self.t
+        return float(s['wall_time'])
+
+    # --- evaluation / logging ------------------------------------------------------------
+    def _policy(self):
+        agent, rng = self.agent, np.random.default_rng(0)   # unused by deterministic act
+
+        def fn(obs):
+            return agent.act(obs, explore=False, rng=rng)
+        return fn
+
+    def evaluate(self) -> dict:
+        """Evaluate this seed's agent (it must hold the learner's current state)."""
+        c = self.config
+        with torch.inference_mode():
+            returns, lengths = evaluate_with_lengths(self._policy(), c.env, c.seed,
+                                                     c.eval_episodes, env=self.eval_env)
+        mean, std = float(returns.mean()), float(returns.std())
+        row = self.run.log_eval(self.t, mean, std, c.eval_episodes,
+                                updates=int(self.agent.updates),
+                                return_min=float(returns.min()), return_max=float(returns.max()),
+                                episode_returns=returns, episode_lengths=lengths)
+        self.last_eval_step = self.t
+        self.last_eval = {'step': self.t, 'return_mean': mean, 'return_std': std}
+        return row
+
+    def priority_stats(self) -> dict:
+        ps = self.buffer.priority_stats()
+        return {'priority_mean': ps['mean'], 'priority_max': ps['max']}
+
+    def log_train(self, steps_per_s: float, updates_per_s: float) -> None:
+        row = {'step': self.t, 'updates': int(self.agent.updates), 'episodes': self.episodes,
+               'buffer_size': int(self.buffer.size),
+               'steps_per_s': steps_per_s, 'updates_per_s': updates_per_s}
+        row.update(self.window.episode_means())
+        row.update(self.window.means())
+        row.update(self.priority_stats())
+        self.run.log_train(row)
+        self.window = StatsWindow()
+
+    # --- the phases of one step ----------------------------------------------------------
+    def start(self) -> None:
+        """Before the loop: reset the env if the last episode ended where a run stopped."""
+        if self.needs_reset and self.t < self.config.steps:
+            o, _ = self.env.reset()
+            self.obs = np.asarray(o, dtype=np.float32)
+            self.needs_reset = False
+
+    def warmup_action(self) -> tuple[np.ndarray, float | None]:
+        """A uniform random action in [-1, 1]^A from this seed's Generator, and its log-prob
+        (None unless the strategy stores log-probs)."""
+        action = self.rng.uniform(-1.0, 1.0, size=self.spec.act_dim).astype(np.float32)
+        return action, self.warmup_log_prob
+
+    def store(self, action, log_prob=None) -> int:
+        """Step the env with ``action`` and store the transition; returns its buffer slot."""
+        next_obs, reward, terminated, truncated, _ = self.env.step(action)
+        next_obs = np.asarray(next_obs, dtype=np.float32)
+        idx = self.buffer.add(self.obs, action, float(reward), next_obs, bool(terminated),
+                              bool(truncated), log_prob=log_prob)
+        self.ep_return += float(reward)
+        self.ep_len += 1
+        self.obs = next_obs
+        self.episode_over = bool(terminated or truncated)
+        return idx
+
+    def ready_to_learn(self) -> bool:
+        """Learning starts with transition t >= start_steps once a batch can be sampled."""
+        return self.t >= self.config.start_steps and self.buffer.size >= self.batch_size
+
+    def sample(self):
+        return self.buffer.sample(self.batch_size, self.rng)
+
+    def record(self, result) -> None:
+        """An update's result: the new priorities back into the buffer, its stats kept."""
+        if result.priorities is not None:
+            self.buffer.update_priorities(result.indices, result.priorities, result.generation)
+        self.window.add(result.stats)
+
+    def advance(self) -> int:
+        self.t += 1
+        return self.t
+
+    def end_step(self, export) -> None:
+        """After step t: mark a checkpoint due, and at an episode's end checkpoint (calling
+        ``export()`` first, so the agent holds the learner's state) and reset the env."""
+        t, ckpt_every = self.t, self.config.checkpoint_every
+        if ckpt_every > 0 and self.next_ckpt is not None and t >= self.next_ckpt:
+            self.ckpt_pending = True
+            self.next_ckpt = (t // ckpt_every + 1) * ckpt_every
+        if not self.episode_over:
+            return
+        self.episode_over = False
+        self.episodes += 1
+        self.window.end_episode(self.ep_return, self.ep_len)
+        self.ep_return, self.ep_len = 0.0, 0
+        if t >= self.config.steps:
+            # the run ends on an episode boundary: leave the env un-reset so the final
+            # checkpoint is an exact boundary one (extendable)
+            self.needs_reset = True
+            return
+        if self.ckpt_pending:
+            export()
+            self.save_checkpoint(at_boundary=True)
+            self.ckpt_pending = False
+        o, _ = self.env.reset()
+        self.obs = np.asarray(o, dtype=np.float32)
+
+    def finish(self, interrupted: bool) -> dict:
+        """The final evaluation and checkpoint (unless interrupted) and the summary."""
+        if not interrupted:
+            if self.last_eval_step != self.t:
+                self.evaluate()
+            if self.config.checkpoint_every > 0 and self.last_ckpt_step != self.t:
+                self.save_checkpoint(at_boundary=self.needs_reset)
+        summary = self.summary(interrupted)
+        if not interrupted:
+            self.run.write_summary(summary)
+        return summary
+
+    def summary(self, interrupted: bool = False) -> dict:
+        rows = self.run.eval_rows()
+        rets = [r['return_mean'] for r in rows]
+        wall = self.run.wall_time()
+        s = {
+            'out_dir': str(self.out), 'algo': self.config.algo, 'buffer': self.config.buffer,
+            'env': self.config.env, 'seed': self.config.seed,
+            'steps': self.t, 'updates': int(self.agent.updates), 'episodes': self.episodes,
+            'evaluations': len(rows),
+            'final_return_mean': rets[-1] if rets else None,
+            'final_return_std': rows[-1]['return_std'] if rows else None,
+            'last10_return_mean': float(np.mean(rets[-10:])) if rets else None,
+            'best_return_mean': max(rets) if rets else None,
+            'wall_time': wall, 'interrupted': bool(interrupted),
+            'resumed_from': self.resumed_from,
+        }
+        if self.seed_batch is not None:
+            s['seed_batch'] = list(self.seed_batch)
+        return s
+
+    def close(self) -> None:
+        self.env.close()
+        self.eval_env.close()
+        self.run.close()
