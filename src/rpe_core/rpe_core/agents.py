@@ -12,6 +12,9 @@ the SAME critic forward pass as each step's loss. The replay strategy decides:
   * ``update_plan(roles)``: which rows train the critic and which the actor in each step
     (LA3P, signed RPE: ROLE_ACTOR rows train the actor only).
 
+The maths (EMCN loss, target smoothing, exploration noise, priorities, the stats
+transfer) is ``training.agent_maths``'s, shared with the seed-batched TD3 (batched.py).
+
 EMCN critic loss (paper eq. 12), per sample i, summed over the critics k = 1, 2:
     L_i = xi1 * td_loss(Q_k - y)_i + xi2 * (R_k - r)_i^2 + xi3 * mean_d (T_k - s')_{i,d}^2
     L   = mean_i  w_i * L_i          (w_i: importance-sampling weight, float)
@@ -33,7 +36,11 @@ from .config import AgentConfig
 from .nets import LOG_2, DeterministicActor, GaussianActor, TwinCritic
 from .precision import autocast
 from .policy import PolicyParameters, actor_to_parameters
-from .replay.api import CriticErrors, ReplayStrategy, SampledBatch
+from .replay.api import ReplayStrategy, SampledBatch
+from .training.agent_maths import (clipped_double_q, critic_scalars, emcn_loss,
+                                   insert_priorities, model_errors, priorities,
+                                   smoothed_target_action, td_target, to_host)
+from .training.agent_maths import explore as explore_with_noise
 
 
 def _mean_stats(steps: list[dict]) -> dict:
@@ -196,8 +203,7 @@ class _Agent:
     def _step(self, crit: _Rows, act: _Rows | None) -> tuple[np.ndarray | None, dict]:
         """One critic gradient step on ``crit`` (+ the actor step on ``act``); returns the
         new priorities of the critic rows, from the SAME forward pass as the loss."""
-        B, gamma = crit.obs.shape[0], self.cfg.gamma
-        xi1, xi2, xi3 = self.xi
+        B = crit.obs.shape[0]
 
         # Critic forward: both critics at once. q (2,B), r_hat (2,B), s_hat (2,B,obs_dim)
         with self.autocast():
@@ -209,72 +215,48 @@ class _Agent:
             with self.autocast():
                 v_next = self._target_value(crit.next_obs)
             assert v_next.shape == (B,)
-            r_for_target = r_hat.detach().mean(0) if self.predicted_reward_target else crit.reward
-            y = r_for_target + gamma * (1.0 - crit.terminated) * v_next   # truncated bootstraps
+            y = td_target(r_hat if self.predicted_reward_target else None, crit.reward,
+                          crit.terminated, v_next, self.cfg.gamma)
             assert y.shape == (B,)
-        td = q - y                                                         # (2, B)
+        td = q - y.unsqueeze(-2)                                           # (2, B)
 
         # L_Q: the strategy's per-sample TD loss of both critics, summed over the critics.
         l_q = self.strategy.td_loss(td, crit.roles)
         assert l_q.shape == (2, B), f'td_loss must return (2, {B}), got {tuple(l_q.shape)}'
-        q_term = l_q.sum(0)                                                # (B,)
         w = crit.weights
+        reward_err = state_err = None
         if self.model_heads:
-            reward_err = r_hat - crit.reward                               # (2, B) signed
-            state_err = (s_hat - crit.next_obs).pow(2).mean(-1)            # (2, B)
-            r_term = reward_err.pow(2).sum(0)
-            s_term = state_err.sum(0)
-            per_sample = xi1 * q_term + xi2 * r_term + xi3 * s_term
-        else:
-            reward_err = state_err = None
-            per_sample = xi1 * q_term
-        assert per_sample.shape == w.shape == (B,)
-        critic_loss = (w * per_sample).mean()
+            reward_err, state_err = model_errors(r_hat, s_hat, crit.reward, crit.next_obs)
+        loss = emcn_loss(l_q, w, self.xi, reward_err, state_err)
+        assert loss.q_term.shape == w.shape == (B,)
 
         self.critic_opt.zero_grad(set_to_none=True)
-        critic_loss.backward()
+        loss.critic_loss.backward()
         self.critic_opt.step()
 
         # Actor / targets / alpha (subclass), on the actor rows.
         actor_stats = self._actor_step(act) if act is not None else {}
 
         # One device->host transfer: errors for the priorities + all scalar stats.
-        scalars = {
-            'critic_loss': critic_loss.detach(),
-            'q_loss': (w * q_term).mean().detach(),
-            'q_mean': q.detach().mean(),
-            'td_abs_mean': td.detach().abs().mean(),
-            'target_mean': y.mean(),
-        }
-        if self.model_heads:
-            scalars['reward_loss'] = (w * r_term).mean().detach()
-            scalars['state_loss'] = (w * s_term).mean().detach()
-            scalars['rpe_mean'] = reward_err.detach().abs().mean()
+        scalars = critic_scalars(loss, w, q, td, y, reward_err)
         scalars.update(actor_stats)
-        parts = [td.detach().reshape(-1)]
+        errors = [td] + ([reward_err, state_err] if self.model_heads else [])
+        err_np, stat_np = to_host(errors, scalars)
+        td_np, rerr_np, serr_np = err_np[0], None, None
         if self.model_heads:
-            parts += [reward_err.detach().reshape(-1), state_err.detach().reshape(-1)]
-        parts.append(torch.stack([v.reshape(()).float() for v in scalars.values()]))
-        flat = torch.cat(parts).cpu().numpy()
-        td_np = flat[:2 * B].reshape(2, B)
-        rerr_np = serr_np = None
-        if self.model_heads:
-            rerr_np = flat[2 * B:4 * B].reshape(2, B)
-            serr_np = flat[4 * B:6 * B].reshape(2, B)
-        stats = {k: float(v) for k, v in zip(scalars, flat[-len(scalars):])}
+            rerr_np, serr_np = err_np[1], err_np[2]
+        stats = {k: float(v) for k, v in stat_np.items()}
         for key in ('reward_loss', 'state_loss', 'rpe_mean'):
             stats.setdefault(key, math.nan)
 
         if not self.xi_calibrated:
             self._calibrate_xi(td_np, rerr_np, serr_np)
 
-        priorities = None
+        pri = None
         if self.strategy.prioritised:
-            errors = CriticErrors(td=td_np, reward_err=rerr_np, state_err=serr_np, xi=self.xi,
-                                  log_prob=crit.log_prob, act_dim=self.act_dim)
-            priorities = np.asarray(self.strategy.compute_priorities(errors), dtype=np.float32)
-            assert priorities.shape == (B,), f'priorities must be ({B},), got {priorities.shape}'
-        return priorities, stats
+            pri = priorities(self.strategy, td_np, rerr_np, serr_np, self.xi, self.act_dim,
+                             crit.log_prob)
+        return pri, stats
 
     @torch.no_grad()
     def score(self, data) -> np.ndarray:
@@ -289,13 +271,10 @@ class _Agent:
             raise ValueError(f'{self.strategy.name}: scoring at insert needs the reward head')
         obs, action = self._tensor(data.obs), self._tensor(data.action)
         _, r_hat, s_hat = self.critic(obs, action)
-        reward_err = (r_hat - self._tensor(data.reward)).cpu().numpy()
-        state_err = (s_hat - self._tensor(data.next_obs)).pow(2).mean(-1).cpu().numpy()
-        log_prob = getattr(data, 'log_prob', None)
-        errors = CriticErrors(td=np.zeros_like(reward_err), reward_err=reward_err,
-                              state_err=state_err, xi=self.xi, act_dim=self.act_dim,
-                              log_prob=None if log_prob is None else np.asarray(log_prob))
-        return np.asarray(self.strategy.compute_priorities(errors), dtype=np.float32)
+        reward_err, state_err = model_errors(r_hat, s_hat, self._tensor(data.reward),
+                                             self._tensor(data.next_obs))
+        return insert_priorities(self.strategy, reward_err.cpu().numpy(),
+                                 state_err.cpu().numpy(), self.xi, self.act_dim, data.log_prob)
 
     def _calibrate_xi(self, td, reward_err, state_err) -> None:
         """Reference code, once after the first update: xi2 = mean(TD^2)/mean(reward err),
@@ -365,10 +344,9 @@ class TD3Agent(_Agent):
         # target policy smoothing: a' = clip(mu'(s') + clip(N(0, 0.2), -0.5, 0.5), -1, 1)
         a_next = self.actor_target(next_obs)
         noise = torch.randn(a_next.shape, generator=self.generator, device=self.device)
-        noise = (noise * self.cfg.policy_noise).clamp(-self.cfg.noise_clip, self.cfg.noise_clip)
-        a_next = (a_next + noise).clamp(-1.0, 1.0)
+        a_next = smoothed_target_action(a_next, noise, self.cfg.policy_noise, self.cfg.noise_clip)
         q_next, _, _ = self.critic_target(next_obs, a_next, heads=False)  # (2, B)
-        return q_next.min(0).values                                         # clipped double Q
+        return clipped_double_q(q_next)
 
     def _actor_step(self, rows):
         if self.updates % self.cfg.policy_delay != 0:
@@ -396,7 +374,7 @@ class TD3Agent(_Agent):
         a = self.actor(x).cpu().numpy()
         if explore:
             rng = rng if rng is not None else np.random.default_rng()
-            a = np.clip(a + rng.normal(0.0, self.cfg.exploration_noise, size=a.shape), -1.0, 1.0)
+            a = explore_with_noise(a[None], [rng], self.cfg.exploration_noise)[0]
         a = a.astype(np.float32)
         a = a[0] if single else a
         if with_log_prob:

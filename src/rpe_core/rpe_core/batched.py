@@ -19,6 +19,10 @@ separate runs is only floating-point rounding: a batched matmul may sum in anoth
 than the single agent's ``addmm`` (the actor and Q1), so a seed's trajectory is
 statistically, not bitwise, the same as the same seed run alone.
 
+The losses, target smoothing, exploration noise, priorities and the stats transfer are
+the single-seed agent's own functions (``training.agent_maths``), applied with a leading
+seed axis.
+
 ``export(s)`` writes seed ``s``'s weights, target weights and Adam state back into its
 ``TD3Agent``, so evaluation, checkpoints (``TD3Agent.state_dict``) and publishing use the
 single-seed code unchanged; a checkpoint of a batched run resumes as a single-seed run.
@@ -35,7 +39,11 @@ from .agents import TD3Agent, UpdateResult, _adam, polyak
 from .config import SEED_BATCHED_BUFFERS
 from .nets import FusedLinear, TwinCritic, fp32_out
 from .precision import autocast
-from .replay.api import ROLE_ACTOR, CriticErrors, SampledBatch, TransitionBatch
+from .replay.api import ROLE_ACTOR, SampledBatch, TransitionBatch
+from .training.agent_maths import (clipped_double_q, critic_scalars, emcn_loss,
+                                   insert_priorities, model_errors, priorities,
+                                   smoothed_target_action, td_target, to_host)
+from .training.agent_maths import explore as explore_with_noise
 
 # How one seed's tensor sits in a stacked tensor (also used for Adam's moments).
 TWIN, LINEAR_WEIGHT, LINEAR_BIAS = 'twin', 'linear_weight', 'linear_bias'
@@ -224,10 +232,9 @@ class SeedBatchedTD3:
         a_next = self.actor_target(next_obs)                                 # (S, B, A)
         noise = torch.stack([torch.randn(a_next.shape[1:], generator=ag.generator,
                                          device=self.device) for ag in self.agents])
-        noise = (noise * self.cfg.policy_noise).clamp(-self.cfg.noise_clip, self.cfg.noise_clip)
-        a_next = (a_next + noise).clamp(-1.0, 1.0)
+        a_next = smoothed_target_action(a_next, noise, self.cfg.policy_noise, self.cfg.noise_clip)
         q_next, _, _ = self.critic_target(next_obs, a_next, heads=False)    # (S, 2, B)
-        return q_next.min(1).values
+        return clipped_double_q(q_next)
 
     # ---- the update -------------------------------------------------------------------
     def update(self, batches: list[SampledBatch]) -> list[UpdateResult]:
@@ -237,7 +244,7 @@ class SeedBatchedTD3:
         for b in batches:
             if (np.asarray(b.roles) == ROLE_ACTOR).any():
                 raise ValueError('seed-batched training does not support actor-only rows')
-        S, gamma = self.S, self.cfg.gamma
+        S = self.S
         obs = self._stack([b.data.obs for b in batches])                     # (S, B, o)
         action = self._stack([b.data.action for b in batches])
         reward = self._stack([b.data.reward for b in batches])               # (S, B)
@@ -247,7 +254,7 @@ class SeedBatchedTD3:
         B = obs.shape[1]
         self.updates += 1
         xi = self._xi_tensor()
-        xi1, xi2, xi3 = xi[:, 0:1], xi[:, 1:2], xi[:, 2:3]                   # (S, 1) each
+        xi_cols = (xi[:, 0:1], xi[:, 1:2], xi[:, 2:3])                       # (S, 1) each
 
         # Critic forward of all seeds' twin critics at once.
         with self.autocast():
@@ -255,24 +262,19 @@ class SeedBatchedTD3:
         with torch.no_grad():
             with self.autocast():
                 v_next = self._target_value(next_obs)
-            r_for_target = r_hat.detach().mean(1) if self.predicted_reward_target else reward
-            y = r_for_target + gamma * (1.0 - terminated) * v_next            # (S, B)
-        td = q - y.unsqueeze(1)                                              # (S, 2, B)
+            y = td_target(r_hat if self.predicted_reward_target else None, reward, terminated,
+                          v_next, self.cfg.gamma)                            # (S, B)
+        td = q - y.unsqueeze(-2)                                             # (S, 2, B)
 
         # Each seed's strategy's TD loss on each of its critics (the single-agent contract).
         l_q = torch.stack([torch.stack([self.strategies[s].td_loss(td[s, k], batches[s].roles)
                                         for k in range(2)]) for s in range(S)])
         assert l_q.shape == (S, 2, B)
-        q_term = l_q.sum(1)                                                  # (S, B)
+        reward_err = state_err = None
         if self.model_heads:
-            reward_err = r_hat - reward.unsqueeze(1)                         # (S, 2, B)
-            state_err = (s_hat - next_obs.unsqueeze(1)).pow(2).mean(-1)      # (S, 2, B)
-            r_term, s_term = reward_err.pow(2).sum(1), state_err.sum(1)
-            per_sample = xi1 * q_term + xi2 * r_term + xi3 * s_term
-        else:
-            reward_err = state_err = None
-            per_sample = xi1 * q_term
-        critic_loss = (w * per_sample).mean(-1)                              # (S,)
+            reward_err, state_err = model_errors(r_hat, s_hat, reward, next_obs)
+        loss = emcn_loss(l_q, w, xi_cols, reward_err, state_err)
+        critic_loss = loss.critic_loss                                       # (S,)
         self.critic_opt.zero_grad(set_to_none=True)
         critic_loss.sum().backward()          # disjoint parameters: each seed gets its own grad
         self.critic_opt.step()
@@ -290,59 +292,46 @@ class SeedBatchedTD3:
             polyak(self.actor_target, self.actor, self.cfg.tau)
 
         # One device->host transfer for every seed's errors and stats.
-        scalars = {'critic_loss': critic_loss.detach(), 'q_loss': (w * q_term).mean(-1).detach(),
-                   'q_mean': q.detach().mean((1, 2)), 'td_abs_mean': td.detach().abs().mean((1, 2)),
-                   'target_mean': y.mean(-1)}
-        if self.model_heads:
-            scalars['reward_loss'] = (w * r_term).mean(-1).detach()
-            scalars['state_loss'] = (w * s_term).mean(-1).detach()
-            scalars['rpe_mean'] = reward_err.detach().abs().mean((1, 2))
+        scalars = critic_scalars(loss, w, q, td, y, reward_err)
         if actor_loss is not None:
             scalars['actor_loss'] = actor_loss.detach()
-        parts = [td.detach()]
-        if self.model_heads:
-            parts += [reward_err.detach(), state_err.detach()]
-        errors = torch.stack(parts).cpu().numpy()                           # (k, S, 2, B)
-        stat_np = torch.stack(list(scalars.values()), 1).cpu().numpy()     # (S, n_stats)
+        errors = [td] + ([reward_err, state_err] if self.model_heads else [])
+        err_np, stat_np = to_host(errors, scalars)                         # (k, S, 2, B)
 
         results = []
         for s, ag in enumerate(self.agents):
-            td_np = errors[0, s]
-            rerr_np = errors[1, s] if self.model_heads else None
-            serr_np = errors[2, s] if self.model_heads else None
+            td_np = err_np[0, s]
+            rerr_np = err_np[1, s] if self.model_heads else None
+            serr_np = err_np[2, s] if self.model_heads else None
             if not ag.xi_calibrated:
                 ag._calibrate_xi(td_np, rerr_np, serr_np)
-            priorities = None
+            pri = None
             if self.prioritised:
-                kwargs = {'xi': ag.xi}
-                errs = CriticErrors(td=td_np, reward_err=rerr_np, state_err=serr_np, **kwargs)
-                priorities = np.asarray(self.strategies[s].compute_priorities(errs),
-                                        dtype=np.float32)
-                assert priorities.shape == (B,)
-            stats = {k: float(v) for k, v in zip(scalars, stat_np[s])}
+                pri = priorities(self.strategies[s], td_np, rerr_np, serr_np, ag.xi, ag.act_dim,
+                                 batches[s].data.log_prob)
+            stats = {k: float(v[s]) for k, v in stat_np.items()}
             for k in ('reward_loss', 'state_loss', 'rpe_mean', 'actor_loss'):
                 stats.setdefault(k, float('nan'))
             stats['xi1'], stats['xi2'], stats['xi3'] = (
                 ag.xi if self.model_heads else (ag.xi[0], float('nan'), float('nan')))
             ag.updates = self.updates
             results.append(UpdateResult(indices=np.asarray(batches[s].indices, dtype=np.int64),
-                                        priorities=priorities,
+                                        priorities=pri,
                                         generation=int(batches[s].generation), stats=stats))
         return results
 
     # ---- acting and scoring ---------------------------------------------------------------
     @torch.no_grad()
-    def act(self, obs: list, explore: bool, rngs: list) -> list[np.ndarray]:
+    def act(self, obs: list, explore: bool, rngs: list, with_log_prob: bool = False):
         """One action per seed (fp32); exploration noise N(0, exploration_noise) drawn from
-        each seed's own numpy generator, as ``TD3Agent.act`` draws it."""
-        a = self.actor(self._stack(obs).unsqueeze(1))[:, 0].cpu().numpy()   # (S, A)
-        out = []
-        for s in range(self.S):
-            a_s = a[s:s + 1]
-            if explore:
-                a_s = np.clip(a_s + rngs[s].normal(0.0, self.cfg.exploration_noise,
-                                                   size=a_s.shape), -1.0, 1.0)
-            out.append(a_s.astype(np.float32)[0])
+        each seed's own numpy generator, as ``TD3Agent.act`` draws it. ``with_log_prob``:
+        (actions, NaN log-probs), as ``TD3Agent.act`` gives them."""
+        a = self.actor(self._stack(obs).unsqueeze(1)).cpu().numpy()         # (S, 1, A)
+        if explore:
+            a = explore_with_noise(a, rngs, self.cfg.exploration_noise)
+        out = list(a[:, 0].astype(np.float32))
+        if with_log_prob:
+            return out, [np.float32(np.nan)] * self.S
         return out
 
     @torch.no_grad()
@@ -352,13 +341,9 @@ class SeedBatchedTD3:
             raise ValueError(f'{self.strategies[0].name}: scoring at insert needs the reward head')
         obs = self._stack([d.obs for d in datas])
         _, r_hat, s_hat = self.critic(obs, self._stack([d.action for d in datas]))
-        reward_err = (r_hat - self._stack([d.reward for d in datas]).unsqueeze(1)).cpu().numpy()
-        next_obs = self._stack([d.next_obs for d in datas]).unsqueeze(1)
-        state_err = (s_hat - next_obs).pow(2).mean(-1).cpu().numpy()
-        out = []
-        for s, ag in enumerate(self.agents):
-            kwargs = {'xi': ag.xi}
-            errs = CriticErrors(td=np.zeros_like(reward_err[s]), reward_err=reward_err[s],
-                                state_err=state_err[s], **kwargs)
-            out.append(np.asarray(self.strategies[s].compute_priorities(errs), dtype=np.float32))
-        return out
+        reward_err, state_err = model_errors(r_hat, s_hat, self._stack([d.reward for d in datas]),
+                                             self._stack([d.next_obs for d in datas]))
+        reward_err, state_err = reward_err.cpu().numpy(), state_err.cpu().numpy()
+        return [insert_priorities(self.strategies[s], reward_err[s], state_err[s], ag.xi,
+                                  ag.act_dim, d.log_prob)
+                for s, (ag, d) in enumerate(zip(self.agents, datas))]

@@ -106,9 +106,10 @@ class ReplayStrategy(ABC):
     def update_priorities(self, indices: np.ndarray, priorities: np.ndarray) -> None:
         """Set final priorities (already exponentiated by alpha) for ``indices``."""
 
-    @abstractmethod
     def get_priorities(self, indices: np.ndarray) -> np.ndarray:
-        """The current final priorities of ``indices`` (all 1 when uniform)."""
+        """The current final priorities of ``indices`` (train.csv's priority stats); this
+        default, all 1, is a strategy that keeps none."""
+        return np.ones(np.shape(indices), dtype=np.float64)
 
     @abstractmethod
     def compute_priorities(self, errors: CriticErrors) -> np.ndarray:
