@@ -10,11 +10,11 @@ from rpe_core.agents import TD3Agent
 from rpe_core.batched import SeedBatchedTD3
 from rpe_core.config import BUFFERS, AgentConfig
 from rpe_core.replay.api import ReplayStrategy
-from rpe_core.replay.buffer import ReplayBuffer
 from rpe_core.replay.strategies import make_strategy
 from rpe_core.training.learner import SingleAgent
+from test_multiseed import ACT, OBS, _buffer   # a filled buffer of OBS/ACT-sized rows
 
-OBS, ACT, B = 4, 3, 16
+B = 16
 
 
 def test_every_strategy_declares_the_capabilities_the_loop_reads():
@@ -29,22 +29,10 @@ def test_every_strategy_declares_the_capabilities_the_loop_reads():
     assert not make_strategy('per', 64).needs_log_prob
 
 
-def _filled(name: str, seed: int) -> ReplayBuffer:
-    rng = np.random.default_rng(seed)
-    buf = ReplayBuffer(128, OBS, ACT, make_strategy(name, 128))
-    n = 64
-    buf.add(rng.standard_normal((n, OBS)).astype(np.float32),
-            rng.uniform(-1, 1, (n, ACT)).astype(np.float32),
-            rng.standard_normal(n).astype(np.float32),
-            rng.standard_normal((n, OBS)).astype(np.float32),
-            np.zeros(n, bool), np.zeros(n, bool))
-    return buf
-
-
 def test_single_agent_adapter_is_the_agent_itself():
     torch.set_num_threads(1)
     cfg = AgentConfig(hidden=(16, 16), batch_size=B)
-    bufs = [_filled('rpe', 1), _filled('rpe', 1)]
+    bufs = [_buffer('rpe', 1), _buffer('rpe', 1)]
     a, b = (TD3Agent(OBS, ACT, buf.strategy, cfg, seed=2) for buf in bufs)
     learner = SingleAgent(b)
     ra = a.update(bufs[0].sample(B, np.random.default_rng(3)))
@@ -61,7 +49,7 @@ def test_single_agent_adapter_is_the_agent_itself():
 def test_batched_td3_gives_strategies_the_action_dimension():
     torch.set_num_threads(1)
     cfg = AgentConfig(hidden=(16, 16), batch_size=B)
-    bufs = [_filled('rpe', 10 + s) for s in range(2)]
+    bufs = [_buffer('rpe', 10 + s) for s in range(2)]
     seen = []
     for buf in bufs:
         compute = buf.strategy.compute_priorities
