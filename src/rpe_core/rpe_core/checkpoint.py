@@ -27,6 +27,8 @@ from pathlib import Path
 
 import torch
 
+from .run_dir import CHECKPOINTS, KEEP_CHECKPOINTS
+
 LATEST = 'latest'
 _STEP_RE = re.compile(r'^step_(\d+)$')
 
@@ -45,7 +47,7 @@ class Checkpoint:
 
 
 def checkpoints_dir(run_path) -> Path:
-    return Path(run_path) / 'checkpoints'
+    return Path(run_path) / CHECKPOINTS
 
 
 def torch_rng_state() -> dict:
@@ -103,7 +105,7 @@ def latest_checkpoint(run_path) -> Path | None:
 
 
 def save_checkpoint(run_path, step: int, agent_state: dict, buffer, state: dict,
-                    keep: int = 2) -> Path:
+                    keep: int = KEEP_CHECKPOINTS) -> Path:
     """Write ``RUN/checkpoints/step_<step>/`` atomically and point ``latest`` at it."""
     d = checkpoints_dir(run_path)
     d.mkdir(parents=True, exist_ok=True)

@@ -33,7 +33,7 @@ import numpy as np
 
 from .children import die_with_parent
 from .config import SEED_BATCHED_BUFFERS, TrainConfig
-from .run_dir import RunDir
+from .run_dir import KEEP_CHECKPOINTS, check_new_run
 from .seeds import seed_batchable, seed_dir
 from .training.loop import LOG_EVERY, Trainer
 
@@ -46,9 +46,7 @@ def check_seed_batch(config: TrainConfig, seeds, out: Path) -> None:
                          f'{config.algo}/{config.buffer} (run its seeds one by one)')
     for s in seeds:
         d = seed_dir(out, s)
-        if (d / RunDir.EVAL).exists() or (d / 'checkpoints').exists():
-            raise FileExistsError(f'{d} already holds a run; choose another --out (or '
-                                  f'continue that seed alone with --resume {d})')
+        check_new_run(d, f'choose another --out (or continue that seed alone with --resume {d})')
 
 
 def seed_groups(seeds: list, n: int) -> list[list]:
@@ -105,7 +103,7 @@ class MultiSeedTrainer:
 
     def __init__(self, config: TrainConfig, seeds, out_dir, progress: bool = True,
                  threads: int | None = None, log_every: int = LOG_EVERY,
-                 keep_checkpoints: int = 2):
+                 keep_checkpoints: int = KEEP_CHECKPOINTS):
         from .batched import SeedBatchedTD3
 
         config.validate()
@@ -254,7 +252,7 @@ class MultiSeedTrainer:
 
 def train_seeds(config: TrainConfig, seeds, out_dir, progress: bool = True,
                 threads: int | None = None, log_every: int = LOG_EVERY,
-                interrupt_at: int | None = None, keep_checkpoints: int = 2) -> list[dict]:
+                interrupt_at: int | None = None, keep_checkpoints: int = KEEP_CHECKPOINTS) -> list[dict]:
     """Train ``config`` for each of ``seeds`` in one process into ``out_dir/seed_<k>``."""
     trainer = MultiSeedTrainer(config, seeds, out_dir, progress=progress, threads=threads,
                                log_every=log_every, keep_checkpoints=keep_checkpoints)

@@ -13,10 +13,16 @@ Layout of a run directory::
                            eval/* and train/* named as the CSV columns, and next to them
                            the tags Stable-Baselines3 users know (SB3_TRAIN_TAGS,
                            eval/mean_reward, eval/mean_ep_length)
-      checkpoints/         step_<N>/ + `latest` (see rpe_core.checkpoint), N in env steps;
-                           the ROS stack's step_<N>/ holds no buffer: its buffer is the
-                           replay node's snapshot, checkpoints/replay.npz
+      checkpoints/         step_<N>/ + `latest` (see rpe_core.checkpoint), N in env steps,
+                           the last KEEP_CHECKPOINTS kept; the ROS stack's step_<N>/ holds
+                           no buffer: its buffer is the replay node's snapshot,
+                           checkpoints/replay.npz (REPLAY_FILE)
       summary.json         written at the end of a run
+      bag/, bag-1/, ...    the ROS stack's bag parts, each with the recorder's
+                           recorder_ledger.json (LEDGER_FILE)
+
+A directory holds a run once it has an eval.csv or a checkpoints/ (``holds_run``); a new
+run refuses such a directory (``check_new_run``), a run is continued with ``--resume``.
 
 CSV files are append-safe: opening an existing run keeps its rows; ``truncate_after(step)``
 (called on resume) drops rows past the resumed step so a resumed run never duplicates or
@@ -52,6 +58,12 @@ SB3_TRAIN_TAGS = {'episode_return': 'rollout/ep_rew_mean',
                   'alpha': 'train/ent_coef'}
 # Columns whose values legitimately differ between two identical runs (timing).
 TIMING_COLUMNS = ('wall_time', 'updates_per_s', 'steps_per_s')
+
+CHECKPOINTS = 'checkpoints'            # RUN/checkpoints/
+REPLAY_FILE = 'replay.npz'             # the stack's replay snapshot, in checkpoints/
+LEDGER_FILE = 'recorder_ledger.json'   # the recorder's ledger, in each bag part
+LOG_EVERY = 1000                       # env steps between train.csv rows
+KEEP_CHECKPOINTS = 2                   # step_<N>/ directories kept
 
 
 def _fmt(value):
@@ -190,7 +202,7 @@ class RunDir:
                  eval_columns=None, train_columns=None):
         self.path = Path(path)
         self.path.mkdir(parents=True, exist_ok=True)
-        self.checkpoints_dir = self.path / 'checkpoints'
+        self.checkpoints_dir = self.path / CHECKPOINTS
         self.eval_log = CsvLog(self.path / self.EVAL, eval_columns or EVAL_COLUMNS)
         self.train_log = CsvLog(self.path / self.TRAIN, train_columns or TRAIN_COLUMNS)
         self._evals = read_evaluations(self.path)
@@ -353,6 +365,20 @@ def is_stack_run(cfg: dict) -> bool:
     """Whether a run's config.yaml was written by ``train`` (the ROS stack): ``meta.mode``."""
     meta = cfg.get('meta') or {}
     return isinstance(meta, dict) and meta.get('mode') == STACK_MODE
+
+
+def holds_run(path) -> bool:
+    """Whether ``path`` holds a run already: an eval.csv or a checkpoints/ directory."""
+    path = Path(path)
+    return (path / RunDir.EVAL).exists() or (path / CHECKPOINTS).exists()
+
+
+def check_new_run(path, advice: str | None = None) -> None:
+    """FileExistsError when ``path`` holds a run: a new run never writes over one.
+    ``advice``: what to do instead (default: --resume it or choose another --out)."""
+    if holds_run(path):
+        raise FileExistsError(f'{path} already holds a run; ' + (
+            advice or f'use --resume {path} to continue it, or choose another --out'))
 
 
 def read_config(path) -> dict:

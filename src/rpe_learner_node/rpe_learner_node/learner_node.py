@@ -45,12 +45,11 @@ from rpe_core.config import TrainConfig, load_config
 from rpe_core.envs import get_env_spec
 from rpe_core.replay.api import ROLE_SCORE, SampledBatch, TransitionBatch
 from rpe_core.replay.strategies import make_strategy
-from rpe_core.run_dir import STACK_MODE
+from rpe_core.run_dir import KEEP_CHECKPOINTS, STACK_MODE
 from rpe_interfaces.msg import PolicyParameters, PriorityUpdate, ReplayStats, TrainingStats
 from rpe_interfaces.srv import SampleBatch
 from rpe_graph import graph, params
 
-KEEP_CHECKPOINTS = 2   # as rpe-train
 # The config-backed parameters: parameter name -> key in TrainConfig.to_dict().
 CONFIG_KEYS = {'algo': ('algo',), 'buffer': ('buffer',), 'env': ('env',), 'seed': ('seed',),
                'checkpoint_every': ('checkpoint_every',), 'device': ('agent', 'device')}

@@ -51,8 +51,8 @@ from rpe_core import wire
 from rpe_core.delivery import Ledgers
 
 from rpe_core import bags
+from rpe_core.run_dir import LEDGER_FILE
 
-LEDGER_FILE = 'recorder_ledger.json'
 TRANSITIONS_TYPE = 'rpe_interfaces/msg/Transitions'
 
 DEFAULT_TYPES_PREFIX = 'rpe_interfaces/msg/'

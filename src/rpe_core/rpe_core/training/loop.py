@@ -56,12 +56,11 @@ from ..config import TrainConfig
 from ..envs import (EVAL_SEED_OFFSET, env_spec, evaluate_with_lengths, get_env_rng_state,
                     make_env, set_env_rng_state)
 from ..replay.strategies import option_sources
-from ..run_dir import STACK_MODE, RunDir
+from ..run_dir import KEEP_CHECKPOINTS, LOG_EVERY, STACK_MODE, RunDir, check_new_run
 from .factory import make_components
 from .rng import generator_state, python_rng_state, set_python_rng_state, setup_determinism
 from .stats import StatsWindow
 
-LOG_EVERY = 1000
 RESUMABLE_OVERRIDES = ('steps',)   # config fields that --resume may change
 
 
@@ -70,7 +69,7 @@ class Trainer:
 
     def __init__(self, config: TrainConfig, out_dir, resume: bool = False,
                  progress: bool = True, threads: int | None = None, log_every: int = LOG_EVERY,
-                 keep_checkpoints: int = 2):
+                 keep_checkpoints: int = KEEP_CHECKPOINTS):
         config.validate()
         self.config = config
         self.out = Path(out_dir)
@@ -90,9 +89,8 @@ class Trainer:
                 raise ValueError(f'{self.out} is a ROS stack run (its buffer is the replay '
                                  f'node\'s checkpoints/replay.npz); continue it with ros2 run '
                                  f'rpe_learner_node train --resume {self.out}')
-        elif (self.out / RunDir.EVAL).exists() or (self.out / 'checkpoints').exists():
-            raise FileExistsError(f'{self.out} already holds a run; use --resume {self.out} to '
-                                  f'continue it, or choose another --out')
+        else:
+            check_new_run(self.out)
 
         c = config
         random.seed(c.seed)
