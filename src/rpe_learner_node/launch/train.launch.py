@@ -1,44 +1,34 @@
-"""Launch the rpe-ros training graph on a full ROS 2 Jazzy install.
+"""Launch the rpe-ros training stack on a full ROS 2 Jazzy install.
 
-    ros2 launch rpe_learner_node train.launch.py env:=Hopper-v5 buffer:=rpe algo:=td3
+    ros2 launch rpe_learner_node train.launch.py env:=Hopper-v5 buffer:=rpe algo:=td3 \\
+        steps:=100000 out:=runs/hopper-launch
 
-The same graph as ``ros2 run rpe_learner_node train`` (which also writes the run
-directory and works without ``ros2 launch``); parameters come from config/stack.yaml,
-with the launch arguments below overriding the common ones. Their defaults are the
-config's (``TrainConfig()``), as the nodes' are.
+The nodes and their parameters are ``ros2 run rpe_learner_node train``'s, built by the
+same function (``rpe_learner_node.stack_nodes.stack_nodes``), and each launch argument is
+one of train's flags by its config-key name (``buffer_size:=200000``, ``no_record:=true``,
+``hidden:='64 64'``; '' = the flag's default). The flags pass train's parser and checks;
+an unknown argument is refused. The launch writes OUT/config.yaml for the learner, but
+train's own work stays train's: the progress bar, eval.csv/train.csv, restarts, the
+watchdog and ``--resume``.
 """
-import os
-
-from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument
-from launch.conditions import IfCondition
-from launch.substitutions import LaunchConfiguration
+from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch_ros.actions import Node
-from rpe_core.config import TrainConfig
+from rpe_learner_node.stack_nodes import launch_arguments, launch_nodes
+from rpe_learner_node.train_stack import build_stack_parser
+
+
+def _nodes(context):
+    namespace, nodes = launch_nodes(dict(context.launch_configurations))
+    return [Node(package=n.package, executable=n.executable, name=n.name, namespace=namespace,
+                 parameters=[{k: v for k, v in n.parameters.items() if v is not None}],
+                 output='screen')
+            for n in nodes]
 
 
 def generate_launch_description():
-    params = os.path.join(get_package_share_directory('rpe_learner_node'), 'config',
-                          'stack.yaml')
-    defaults = TrainConfig()
-    env = LaunchConfiguration('env')
-    buffer = LaunchConfiguration('buffer')
-    seed = LaunchConfiguration('seed')
-    common = {'env': env, 'seed': seed}
     return LaunchDescription([
-        DeclareLaunchArgument('env', default_value=defaults.env),
-        DeclareLaunchArgument('buffer', default_value=defaults.buffer),
-        DeclareLaunchArgument('algo', default_value=defaults.algo),
-        DeclareLaunchArgument('seed', default_value=str(defaults.seed)),
-        DeclareLaunchArgument('record', default_value='true'),
-        Node(package='rpe_replay_node', executable='replay', name='replay',
-             parameters=[params, common, {'buffer': buffer}]),
-        Node(package='rpe_learner_node', executable='learner', name='learner',
-             parameters=[params, common, {'buffer': buffer,
-                                          'algo': LaunchConfiguration('algo')}]),
-        Node(package='rpe_sim_node', executable='sim', name='sim',
-             parameters=[params, common]),
-        Node(package='rpe_replay_node', executable='recorder', name='recorder',
-             parameters=[params], condition=IfCondition(LaunchConfiguration('record'))),
+        *(DeclareLaunchArgument(name, default_value='', description=text.replace('%%', '%'))
+          for name, text in launch_arguments(build_stack_parser()).items()),
+        OpaqueFunction(function=_nodes),
     ])

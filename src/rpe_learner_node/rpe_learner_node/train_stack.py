@@ -36,7 +36,6 @@ import subprocess
 import sys
 import threading
 import time
-import uuid
 from pathlib import Path
 
 import rclpy
@@ -45,22 +44,21 @@ from ament_index_python.packages import PackageNotFoundError, get_package_prefix
 from rclpy.executors import SingleThreadedExecutor
 from rpe_core.children import die_with_parent
 from rpe_core.envs import EVAL_SEED_OFFSET, get_env_spec
-from rpe_core.run_dir import STACK_MODE, RunDir, is_stack_run, read_config
-from rpe_core.trainer import build_parser, config_from_args, default_threads
+from rpe_core.run_dir import (CHECKPOINTS, LOG_EVERY, REPLAY_FILE, STACK_MODE, RunDir,
+                              check_new_run, is_stack_run, read_config)
+from rpe_core.trainer import build_parser, config_from_args
 from rpe_graph import graph, params
 
 from .monitor import Monitor, log_train_row
-
-LOG_EVERY = 1000   # env steps between train.csv rows (as rpe-train)
-REPLAY_FILE = 'replay.npz'
-LEDGER_FILE = 'recorder_ledger.json'
+from .stack_nodes import NodeSpec, run_identity, stack_nodes
+from .stack_nodes import default_namespace  # noqa: F401  (its home was here)
 
 
 def saved_inserts(out: Path) -> int | None:
     """Transitions stored in a run's saved replay buffer (None if there is none)."""
     import numpy as np
 
-    path = out / 'checkpoints' / REPLAY_FILE
+    path = out / CHECKPOINTS / REPLAY_FILE
     if not path.exists():
         return None
     with np.load(path, allow_pickle=False) as f:
@@ -177,72 +175,21 @@ class Stack:
                                 env={**os.environ, 'PYTHONUNBUFFERED': '1'})
         self.children[name] = proc
 
-    def _node(self, package: str, exe: str, name: str, params: dict):
-        args = ros_args(name, params) + ['-r', f'__ns:={self.namespace}']
-        return [executable(package, exe)] + args
+    def _command(self, name: str, resume_steps: int | None) -> list[str]:
+        """The child's argv from the stack's description (``stack_nodes``), as it is now:
+        restarts so far, bag parts on disk."""
+        node: NodeSpec = next(n for n in stack_nodes(
+            self.config, self.args, self.out, self.run_id, self.bag, resume_steps,
+            self.restarts) if n.name == name)
+        return [executable(node.package, node.executable)] + ros_args(
+            node.name, node.parameters) + ['-r', f'__ns:={self.namespace}']
 
     def launch(self, resume_steps: int | None) -> None:
-        resume = resume_steps is not None
-        c, a = self.config, self.args
-        replay_options = yaml.safe_dump(c.strategy_options(), default_flow_style=True).strip()
-        # Parameters are named as the config keys (rpe_graph.params).
-        self.commands['replay'] = lambda: self._node('rpe_replay_node', 'replay', 'replay', {
-            'env': c.env, 'buffer': c.buffer, 'replay': replay_options,
-            'buffer_size': c.buffer_size, 'seed': c.seed, 'run_id': self.run_id,
-            # rpe-train learns once t >= start_steps and the buffer holds a batch.
-            'start_steps': max(c.start_steps, c.agent.batch_size), 'stats_period': 0.5,
-            'updates_per_step': float(c.updates_per_step),
-            'error_buffer': float(max(a.error_buffer, c.updates_per_step)),
-            'snapshot_period': float(a.snapshot_period),
-            'buffer_file': str(self.out / 'checkpoints' / REPLAY_FILE)})
-        if self.bag is not None:
-            self.commands['recorder'] = self._recorder_command
-        self.commands['learner'] = lambda: self._node('rpe_learner_node', 'learner', 'learner', {
-            'config': str(self.out / RunDir.CONFIG), 'out': str(self.out),
-            'checkpoint_every': int(c.checkpoint_every),   # env steps, as in rpe-train
-            # A restarted learner continues from its checkpoint.
-            'resume': resume or self.restarts.get('learner', 0) > 0,
-            'requests_in_flight': a.requests_in_flight, 'policy_period': a.policy_period,
-            # --threads unset: rpe-train's default (one thread per core)
-            'threads': a.threads if a.threads is not None else default_threads(),
-            'run_id': self.run_id, 'stats_period': 0.5})
-
-        def split(n):
-            return [n // a.sims + (1 if i < n % a.sims else 0) for i in range(a.sims)]
-        per_sim, done_per_sim = split(c.steps), split(resume_steps or 0)
-        for i in range(a.sims):
-            name = 'sim' if a.sims == 1 else f'sim_{i}'
-            self.commands[name] = (lambda name=name, i=i: self._node(
-                'rpe_sim_node', 'sim', name, {
-                    'env': c.env, 'seed': c.seed + 1000 * i + 7919 * self.restarts.get(name, 0),
-                    'exploration_noise': c.agent.exploration_noise,
-                    'start_steps': math.ceil(c.start_steps / a.sims),
-                    'transitions_per_message': a.transitions_per_message,
-                    # Sim 0 evaluates (the paper's protocol on its own eval env).
-                    'eval_every': math.ceil(c.eval_every / a.sims) if i == 0 else 0,
-                    'eval_episodes': c.eval_episodes, 'steps': per_sim[i],
-                    'min_subscribers': 1 if self.bag is None else 2,
-                    'require_recorder': self.bag is not None, 'run_id': self.run_id,
-                    'initial_steps': done_per_sim[i]}))
+        for node in stack_nodes(self.config, self.args, self.out, self.run_id, self.bag,
+                                resume_steps):
+            self.commands[node.name] = (lambda name=node.name: self._command(name, resume_steps))
         for name in self.commands:
             self.start(name)
-
-    def bag_part(self, k: int) -> Path:
-        return self.bag if k == 0 else self.bag.with_name(f'{self.bag.name}-{k}')
-
-    def _recorder_command(self):
-        # Every recorder process writes its own bag part (OUT/bag, OUT/bag-1, ...); the
-        # parts together are the run's bag. A restarted one continues the last part's
-        # ledger, so the sims resend exactly what is not yet on disk.
-        k = 0
-        while self.bag_part(k).exists():
-            k += 1
-        ledgers = [self.bag_part(j) / LEDGER_FILE for j in range(k)]
-        ledgers = [p for p in ledgers if p.exists()]
-        params = {'output': str(self.bag_part(k)), 'run_id': self.run_id}
-        if ledgers:
-            params['ledger_file'] = str(ledgers[-1])
-        return self._node('rpe_replay_node', 'recorder', 'recorder', params)
 
     def supervise(self) -> str | None:
         """Restart crashed children (with backoff); returns a reason to give up, if any."""
@@ -286,20 +233,6 @@ class Stack:
                 except subprocess.TimeoutExpired:
                     os.killpg(proc.pid, signal.SIGKILL)
                     proc.wait()
-
-
-def default_namespace(out: Path) -> str:
-    """/rpe/<run name>, with the name made a valid ROS name token."""
-    token = re.sub(r'[^A-Za-z0-9_]', '_', out.resolve().name) or 'run'
-    if token[0].isdigit():
-        token = 'run_' + token
-    return f'/rpe/{token}'
-
-
-def _check_namespace(ns: str) -> str:
-    if not re.fullmatch(r'(/[A-Za-z_][A-Za-z0-9_]*)+', ns):
-        raise ValueError(f'--namespace {ns!r} is not a valid ROS namespace (e.g. /rpe/run_1)')
-    return ns
 
 
 # Node names on one host are usually seen within 0.5 s, but one missed announcement costs a
@@ -354,14 +287,7 @@ def run_stack(args, config, out: Path, resume: bool) -> int:
         resume_steps = saved_inserts(out)
         if resume_steps is None:
             raise ValueError(f'{out}: no checkpoints/{REPLAY_FILE} to resume from')
-    namespace = _check_namespace(args.namespace or previous.get('namespace')
-                                 or default_namespace(out))
-    run_id = previous.get('run_id') or uuid.uuid4().hex[:16]
-    bag = None
-    if not args.no_record:
-        bag = Path(args.bag) if args.bag else out / 'bag'
-        if bag.exists() and not resume:
-            raise ValueError(f'bag {bag} exists already; choose another --bag or --out')
+    namespace, run_id, bag = run_identity(args, out, previous, resume)
     check_namespace_free(namespace)
     run = RunDir(out, resume_step=resume_steps)
     resolved = config.to_dict()
@@ -498,7 +424,7 @@ def _let_the_learner_finish(executor, monitor, in_flight: int, timeout: float = 
 
 def main(argv=None) -> int:
     args = build_stack_parser().parse_args(argv)
-    config, out, resume = config_from_args(args)
+    config, out, resume = config_from_args(args, prog='train')
     if resume and not is_stack_run(read_config(out)):
         print(f'train: {out} is an rpe-train run (its buffer is in checkpoints/step_<N>/); '
               f'continue it with rpe-train --resume {out}', file=sys.stderr)
@@ -519,11 +445,11 @@ def main(argv=None) -> int:
         print(f'train: offline from {args.offline_bag}: {summary.get("updates")} updates '
               f'-> {out}')
         return 0
-    if not resume and (out / RunDir.EVAL).exists():
-        raise SystemExit(f'train: {out} already holds a run; use --resume {out} or another --out')
     try:
+        if not resume:
+            check_new_run(out)
         return run_stack(args, config, out, resume)
-    except ValueError as exc:
+    except (FileExistsError, ValueError) as exc:
         print(f'train: {exc}', file=sys.stderr)
         return 2
     except KeyboardInterrupt:   # before the stack started (its own handler stops it after)
