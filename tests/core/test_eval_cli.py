@@ -5,7 +5,6 @@ the learner node checkpoints: ``rpe_core.checkpoint.save_checkpoint`` with its a
 ``state_dict()``, no buffer and ``mode: ros2-stack`` (tests/graph/test_stack_run_dir.py reads a
 real stack run).
 """
-import contextlib
 import ctypes.util
 import json
 import math
@@ -120,17 +119,21 @@ def test_device(runs, capsys):
     code, out, err = rpe_eval(capsys, runs['td3'], '--episodes', 2, '--json')
     cpu = json.loads(out)
     assert code == 0 and cpu['device'] == 'cpu'
-    with pytest.warns(UserWarning, match='CUDA is not available') if not \
-            torch.cuda.is_available() else contextlib.nullcontext():
-        code, out, err = rpe_eval(capsys, runs['td3'], '--episodes', 2, '--device', 'cuda',
-                                  '--json')
-    assert code == 0, err
-    report = json.loads(out)
+    code, out, err = rpe_eval(capsys, runs['td3'], '--episodes', 2, '--device', 'cuda',
+                              '--json')
     if torch.cuda.is_available():
+        assert code == 0, err
+        report = json.loads(out)
         assert report['device'].startswith('cuda')
         assert all(math.isfinite(r) for r in report['returns'])
-    else:      # falls back to the cpu, with the warning above
-        assert report['device'] == 'cpu' and report['returns'] == cpu['returns']
+    else:      # an explicit cuda is refused, not run on the cpu
+        assert code == 2 and out == ''
+        assert err.startswith("rpe-eval: --device 'cuda': device 'cuda': CUDA is not available")
+    code, out, err = rpe_eval(capsys, runs['td3'], '--episodes', 2, '--device', 'auto',
+                              '--json')
+    assert code == 0, err
+    device = json.loads(out)['device']        # auto: cuda when there is one, else the cpu
+    assert device.startswith('cuda') if torch.cuda.is_available() else device == 'cpu'
     code, out, err = rpe_eval(capsys, runs['td3'], '--device', 'tpu')
     assert code == 2 and err.startswith("rpe-eval: --device 'tpu': ") and out == ''
 

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import copy
 import math
-import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -57,12 +56,19 @@ class UpdateResult:
 
 
 def resolve_device(name: str) -> torch.device:
-    """'cpu' | 'cuda' | 'cuda:N' | 'auto'. CUDA falls back to CPU (with a warning) if absent."""
+    """'cpu' | 'cuda' | 'cuda:N' | 'auto' (cuda when available, else cpu). An explicit CUDA
+    device this machine lacks is a ValueError: a run asked for a GPU never trains on the
+    CPU unnoticed."""
     if name == 'auto':
         return torch.device('cuda' if torch.cuda.is_available() else 'cpu')
-    if name.startswith('cuda') and not torch.cuda.is_available():
-        warnings.warn(f'device {name!r} requested but CUDA is not available; using cpu')
-        return torch.device('cpu')
+    if name.startswith('cuda'):
+        if not torch.cuda.is_available():
+            raise ValueError(f'device {name!r}: CUDA is not available on this machine '
+                             "(use --device cpu, or auto: cuda when available)")
+        index = torch.device(name).index
+        if index is not None and index >= torch.cuda.device_count():
+            raise ValueError(f'device {name!r}: this machine has {torch.cuda.device_count()} '
+                             'CUDA device(s)')
     return torch.device(name)
 
 

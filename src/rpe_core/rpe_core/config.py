@@ -29,6 +29,7 @@ default; rpe-train's flags are derived from it, so a new field gets its flag by 
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -198,7 +199,13 @@ def _reject_unknown(cls, d: Any, where: str) -> None:
     known = {f.name for f in dataclasses.fields(cls)}
     unknown = sorted(set(d) - known)
     if unknown:
-        raise ValueError(f'{where}: unknown key(s) {unknown}; known keys: {sorted(known)}')
+        raise ValueError(f'{where}: unknown key(s) {unknown}{did_you_mean(unknown[0], known)}')
+
+
+def did_you_mean(name: str, known) -> str:
+    """' (did you mean batch_size?)' for the closest of ``known``, else the known names."""
+    close = difflib.get_close_matches(name, sorted(known), n=1)
+    return f' (did you mean {close[0]}?)' if close else f'; known keys: {sorted(known)}'
 
 
 @dataclass
@@ -457,8 +464,30 @@ def config_fields() -> list[ConfigField]:
     return out
 
 
+def _check_dotted(keys: list[str]) -> None:
+    """ValueError naming the first part of a dotted key that is no config key (with the
+    closest one), or that reaches into a value that is not a mapping."""
+    cls = TrainConfig
+    for i, k in enumerate(keys):
+        fields = {f.name: f for f in dataclasses.fields(cls)}
+        if k not in fields:
+            where = '.'.join(keys[:i]) or 'train config'
+            raise ValueError(f'{where}: unknown key(s) {[k]}{did_you_mean(k, fields)}')
+        if i == len(keys) - 1:
+            return
+        f = fields[k]
+        if f.default_factory is dict:       # a free mapping (replay options): any name
+            return
+        if f.default_factory is dataclasses.MISSING or \
+                not dataclasses.is_dataclass(f.default_factory):
+            raise ValueError(f'cannot set {".".join(keys)}: {".".join(keys[:i + 1])} is not '
+                             'a mapping')
+        cls = f.default_factory
+
+
 def _set_dotted(d: dict, dotted: str, value) -> None:
     keys = dotted.replace('-', '_').split('.')
+    _check_dotted(keys)
     cur = d
     for i, k in enumerate(keys[:-1]):
         if cur.get(k) is None:
@@ -494,9 +523,15 @@ def load_config(path=None, overrides: dict | None = None) -> TrainConfig:
     for key, value in (overrides or {}).items():
         _set_dotted(base, str(key), value)
     try:
-        return TrainConfig.from_dict(base)
+        config = TrainConfig.from_dict(base)
     except TypeError as exc:             # e.g. a mapping where a section was expected
         raise ValueError(str(exc)) from None
+    from .replay.strategies import KNOWN_OPTIONS
+    unknown = sorted(set(config.replay) - KNOWN_OPTIONS)
+    if unknown:                          # found here, before a run starts
+        raise ValueError(f'replay: unknown key(s) {unknown}'
+                         f'{did_you_mean(unknown[0], KNOWN_OPTIONS)}')
+    return config
 
 
 def config_from_run_dir(path) -> TrainConfig:

@@ -43,7 +43,9 @@ state: ``done`` (finished now), ``skip`` (finished before), ``NN%`` (running), `
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
+import io
 import json
 import os
 import signal
@@ -52,11 +54,13 @@ import sys
 import time
 from pathlib import Path
 
+from .children import die_with_parent
 from .config import ALGORITHMS, BUFFERS
 from .domains import acquire_domain
+from .run_dir import CHECKPOINTS, RunDir, holds_run
 from .seeds import SEED_DIR, parse_seeds, seed_batchable
+from .usage import OneLineParser, UsageError
 
-SUMMARY = 'summary.json'
 LOG = 'sweep.log'
 STATUS = 'sweep.json'
 # rpe-train flags that the sweep sets itself for every run
@@ -93,7 +97,7 @@ def grid(envs, algos, buffers, seeds) -> list[Run]:
 def finished_steps(run_dir: Path) -> int | None:
     """Steps of a finished run (its summary.json), or None."""
     try:
-        s = json.loads((Path(run_dir) / SUMMARY).read_text())
+        s = json.loads((Path(run_dir) / RunDir.SUMMARY).read_text())
     except (OSError, ValueError):
         return None
     if s.get('interrupted'):
@@ -102,7 +106,7 @@ def finished_steps(run_dir: Path) -> int | None:
 
 
 def has_checkpoint(run_dir: Path) -> bool:
-    d = Path(run_dir) / 'checkpoints'
+    d = Path(run_dir) / CHECKPOINTS
     return d.is_dir() and any(d.iterdir())
 
 
@@ -113,9 +117,9 @@ def run_state(run_dir: Path, steps: int) -> str:
     if done is not None and done >= steps:
         return 'done'
     run_dir = Path(run_dir)
-    if (run_dir / 'config.yaml').is_file() and has_checkpoint(run_dir):
+    if (run_dir / RunDir.CONFIG).is_file() and has_checkpoint(run_dir):
         return 'resume'
-    if any((run_dir / f).exists() for f in ('config.yaml', 'eval.csv', 'checkpoints')):
+    if (run_dir / RunDir.CONFIG).exists() or holds_run(run_dir):
         return 'restart'
     return 'new'
 
@@ -137,7 +141,7 @@ def set_aside(run_dir: Path, out: Path) -> Path:
 def run_progress(run_dir: Path, steps: int) -> float:
     """Fraction of ``steps`` in the run's train.csv (its last row's step)."""
     try:
-        with open(Path(run_dir) / 'train.csv', 'rb') as fh:
+        with open(Path(run_dir) / RunDir.TRAIN, 'rb') as fh:
             fh.seek(0, os.SEEK_END)
             fh.seek(max(0, fh.tell() - 4096))
             last = fh.read().decode(errors='replace').strip().splitlines()[-1]
@@ -188,15 +192,6 @@ def task_log(runs, out: Path) -> Path:
 
 # --- one task (runs in a Ray worker) ----------------------------------------------------
 
-def _die_with_parent() -> None:
-    """In the child: SIGTERM when the Ray worker dies, so no run outlives the sweep."""
-    try:
-        import ctypes
-        ctypes.CDLL('libc.so.6', use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-    except OSError:
-        pass
-
-
 def execute(argv: list[str], log_path: str, stack: bool) -> dict:
     """Run one training command to completion; its output is appended to ``log_path``."""
     import socket
@@ -216,7 +211,7 @@ def execute(argv: list[str], log_path: str, stack: bool) -> dict:
             log.flush()
             try:
                 rc = subprocess.run(argv, stdout=log, stderr=subprocess.STDOUT, env=env,
-                                    preexec_fn=_die_with_parent).returncode
+                                    preexec_fn=die_with_parent).returncode
             except OSError as exc:      # e.g. ros2 not on PATH
                 log.write(f'rpe-sweep: cannot start {argv[0]}: {exc}\n')
                 rc = 127
@@ -400,7 +395,7 @@ def _interrupt(signum, frame):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
+    ap = OneLineParser(
         prog='rpe-sweep', description=__doc__.split('\n')[0], allow_abbrev=False,
         epilog='Any other flag is passed to every rpe-train run unchanged.')
     ap.add_argument('--envs', nargs='+', required=True, help='Gymnasium ids, e.g. Hopper-v4')
@@ -425,6 +420,30 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def check_run_flags(args, extra: list[str]) -> bool:
+    """Before any run starts: refuse (one line, True) a flag rpe-train does not take (with
+    --stack the stack's own flags pass) or a bad config value; warn when --steps is all
+    warm-up."""
+    from .training.cli import build_parser as train_parser
+    from .training.cli import config_from_args
+    own = ['--env', args.envs[0], '--algo', args.algos[0], '--buffer', args.buffers[0],
+           '--steps', str(args.steps), '--out', args.out]
+    ap = train_parser()
+    try:
+        with contextlib.redirect_stderr(io.StringIO()):   # rpe-train's line: ours below
+            flags = (ap.parse_known_args(extra + own)[0] if args.stack
+                     else ap.parse_args(extra + own))
+    except UsageError as exc:
+        print(f'rpe-sweep: rpe-train does not accept {" ".join(extra)} '
+              f'({exc.message.removeprefix("rpe-train: ")})', file=sys.stderr)
+        return True
+    try:
+        config_from_args(flags, prog='rpe-sweep')
+    except UsageError:
+        return True
+    return False
+
+
 def main(argv=None) -> int:
     args, extra = build_parser().parse_known_args(argv)
     for flag in extra:
@@ -442,13 +461,8 @@ def main(argv=None) -> int:
         print('rpe-sweep: --steps, --seeds-per-task and --num-cpus must be >= 1, '
               '--retries >= 0, --cpus-per-run > 0', file=sys.stderr)
         return 2
-    if not args.stack:
-        from .training.cli import build_parser as train_parser
-        try:                            # refuse a typo before any run starts
-            train_parser().parse_args(extra)
-        except SystemExit:
-            print(f'rpe-sweep: rpe-train does not accept {" ".join(extra)}', file=sys.stderr)
-            return 2
+    if check_run_flags(args, extra):
+        return 2
     out = Path(args.out)
     runs = grid(args.envs, args.algos, args.buffers, seeds)
     # Ctrl-C or SIGTERM stop the grid cleanly (a background job ignores Ctrl-C: use kill):

@@ -5,6 +5,11 @@ Every TrainConfig and AgentConfig field is a flag, derived in ``add_config_flags
 is ``--NAME`` (``--batch-size``, ``--device``), its help is ``config.FIELD_HELP``'s line and
 the default shown is the dataclass's. A flag left out leaves the config file's value (or
 the default); ``--set KEY=VALUE`` reaches any key, including the ``replay.*`` options.
+
+A user's mistake (a bad flag or config value, an unknown key, no --out, ``--device cuda``
+without CUDA) is one line on stderr and exit 2 (``UsageError``), as argparse's own errors;
+a crash is exit 1. ``--steps`` <= ``start_steps`` warns in one line: such a run only takes
+random actions (a bag of them can be what one wants) and makes no update.
 """
 from __future__ import annotations
 
@@ -18,6 +23,7 @@ from ..config import (ConfigField, TrainConfig, config_fields, config_from_run_d
                       load_config)
 from ..envs import make_env
 from ..run_dir import RunDir
+from ..usage import OneLineParser, UsageError, usage_error  # noqa: F401  (rpe-train's errors)
 from .loop import RESUMABLE_OVERRIDES, train
 from .rng import available_cores
 
@@ -85,7 +91,7 @@ def flag_overrides(args) -> dict:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
+    ap = OneLineParser(
         prog='rpe-train',
         description='Train TD3/SAC with a replay strategy on a Gymnasium continuous-control '
                     'task; writes config.yaml, eval.csv, train.csv, checkpoints/ into --out.')
@@ -107,23 +113,51 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def config_from_args(args) -> tuple[TrainConfig, Path, bool]:
+def check_device(config: TrainConfig) -> None:
+    """ValueError for an explicit CUDA device this machine lacks ('auto' falls back)."""
+    from ..agents import resolve_device
+    resolve_device(config.agent.device)
+
+
+def warn_if_no_learning(config: TrainConfig, prog: str) -> None:
+    """One line when the whole run is random warm-up: no update would happen."""
+    if config.steps <= config.start_steps:
+        print(f'{prog}: warning: --steps {config.steps} <= start_steps {config.start_steps}: '
+              f'the run takes random actions only and makes 0 updates (lower --start-steps, '
+              f'e.g. --start-steps {max(1, config.steps // 10)}, or raise --steps)',
+              file=sys.stderr)
+
+
+def config_from_args(args, prog: str = 'rpe-train') -> tuple[TrainConfig, Path, bool]:
     """(config, run directory, resume) of parsed rpe-train arguments: the config file (or
-    the run's config.yaml with --resume), then the flags, then each --set, in order."""
+    the run's config.yaml with --resume), then the flags, then each --set, in order.
+    A mistake raises ``UsageError`` (exit 2) with one line naming it; ``--steps`` <=
+    ``start_steps`` warns."""
+    config, out, resume = _config_from_args(args, prog)
+    try:
+        check_device(config)
+    except ValueError as exc:
+        raise usage_error(f'{prog}: {exc}') from None
+    warn_if_no_learning(config, prog)
+    return config, out, resume
+
+
+def _config_from_args(args, prog: str) -> tuple[TrainConfig, Path, bool]:
     overrides = flag_overrides(args)
     for item in args.set:
         if '=' not in item:
-            raise SystemExit(f'rpe-train: --set expects KEY=VALUE, got {item!r}')
+            raise usage_error(f'{prog}: --set expects KEY=VALUE, got {item!r}')
         k, v = item.split('=', 1)
         overrides[k.strip().replace('-', '_')] = _parse_value(v)
     try:
         if args.resume:
             out = Path(args.resume)
             if args.out and Path(args.out).resolve() != out.resolve():
-                raise SystemExit('rpe-train: --resume DIR continues in DIR; do not pass '
-                                 'another --out')
+                raise usage_error(f'{prog}: --resume DIR continues in DIR; do not pass '
+                                  'another --out')
             if args.config:
-                raise SystemExit('rpe-train: --resume uses DIR/config.yaml; do not pass --config')
+                raise usage_error(f'{prog}: --resume uses DIR/config.yaml; do not pass '
+                                  '--config')
             saved = config_from_run_dir(out).to_dict()
             for key, v in overrides.items():
                 if key in RESUMABLE_OVERRIDES + ('agent.device',):
@@ -132,17 +166,17 @@ def config_from_args(args) -> tuple[TrainConfig, Path, bool]:
                 for part in key.split('.'):
                     cur = cur.get(part) if isinstance(cur, dict) else None
                 if (list(v) if isinstance(v, tuple) else v) != cur:
-                    raise SystemExit(f'rpe-train: cannot change {key} when resuming '
-                                     f'(run has {cur!r})')
+                    raise usage_error(f'{prog}: cannot change {key} when resuming '
+                                      f'(run has {cur!r})')
             config = load_config(out / RunDir.CONFIG, overrides)
             return config, out, True
         if not args.out:
-            raise SystemExit('rpe-train: --out DIR is required (or --resume DIR)')
+            raise usage_error(f'{prog}: --out DIR is required (or --resume DIR)')
         return load_config(args.config, overrides), Path(args.out), False
     except OSError as exc:
-        raise SystemExit(f'rpe-train: {exc}')
+        raise usage_error(f'{prog}: {exc}') from None
     except (ValueError, TypeError) as exc:
-        raise SystemExit(f'rpe-train: invalid configuration: {exc}')
+        raise usage_error(f'{prog}: invalid configuration: {exc}') from None
 
 
 def main(argv=None) -> int:
@@ -152,12 +186,12 @@ def main(argv=None) -> int:
     if args.seeds:
         from ..seeds import parse_seeds
         if args.seed is not None or resume:
-            raise SystemExit('rpe-train: --seeds does not combine with --seed or --resume '
-                             '(continue one seed with --resume OUT/seed_<k>)')
+            raise usage_error('rpe-train: --seeds does not combine with --seed or --resume '
+                              '(continue one seed with --resume OUT/seed_<k>)')
         try:
             seeds = parse_seeds(args.seeds)
         except ValueError as exc:
-            raise SystemExit(f'rpe-train: {exc}')
+            raise usage_error(f'rpe-train: {exc}') from None
     try:
         make_env(config.env).close()   # fail early and clearly on a bad env id
     except ValueError as exc:

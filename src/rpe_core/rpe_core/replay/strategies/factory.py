@@ -1,6 +1,7 @@
 """Strategies by name (``make_strategy``) and the sources of their option defaults."""
 from __future__ import annotations
 
+from ...config import did_you_mean
 from ..api import ReplayStrategy
 from .base import EMCNUniformStrategy, UniformStrategy
 from .lap import LA3PStrategy, LAPStrategy
@@ -43,8 +44,8 @@ def make_strategy(name: str, capacity: int, **options) -> ReplayStrategy:
         raise ValueError(f'unknown replay strategy {name!r}; choose from {STRATEGY_NAMES}') from None
     unknown = sorted(set(options) - KNOWN_OPTIONS)
     if unknown:
-        raise ValueError(f'unknown options for replay strategy {name!r}: {unknown}; '
-                         f'known: {sorted(KNOWN_OPTIONS)}')
+        raise ValueError(f'unknown options for replay strategy {name!r}: {unknown}'
+                         f'{did_you_mean(unknown[0], KNOWN_OPTIONS)}')
     return cls(capacity, **{k: v for k, v in options.items() if k in _OPTIONS[name]})
 
 
