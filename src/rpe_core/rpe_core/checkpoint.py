@@ -38,6 +38,7 @@ from pathlib import Path
 import torch
 
 from .integrity import CorruptFile, fsync_dir, quarantine, verify_dir, write_dir_manifest
+from .run_dir import CHECKPOINTS, KEEP_CHECKPOINTS
 
 LATEST = 'latest'
 _STEP_RE = re.compile(r'^step_(\d+)$')
@@ -57,7 +58,7 @@ class Checkpoint:
 
 
 def checkpoints_dir(run_path) -> Path:
-    return Path(run_path) / 'checkpoints'
+    return Path(run_path) / CHECKPOINTS
 
 
 def torch_rng_state() -> dict:
@@ -118,7 +119,7 @@ def non_finite_tensors(state, prefix: str = '') -> list[str]:
 
 
 def save_checkpoint(run_path, step: int, agent_state: dict, buffer, state: dict,
-                    keep: int = 2) -> Path:
+                    keep: int = KEEP_CHECKPOINTS) -> Path:
     """Write ``RUN/checkpoints/step_<step>/`` atomically and point ``latest`` at it.
     Non-finite weights are never saved: ValueError naming them, nothing written."""
     bad = non_finite_tensors(agent_state)
