@@ -275,3 +275,21 @@ def test_sigterm_stops_the_grid_cleanly_and_leaves_it_resumable(tmp_path):
     assert sweep.run_state(run_dir, 20000) == 'resume'
     status = json.loads((out / 'sweep.json').read_text())
     assert [e['state'] for e in status['runs']] == ['stopped']
+
+
+def test_a_committed_study_run_is_skipped_and_an_unfinished_one_is_not(tmp_path):
+    """What scripts/commit-finished-runs commits of a run (config.yaml, eval.csv,
+    train.csv, summary.json, evaluations.npz; no checkpoints) is a finished run to
+    rpe-sweep in any clone; a shorter or interrupted summary is not."""
+    import json
+
+    run = sweep.Run('HalfCheetah-v4', 'td3', 'rpe', 0)
+    d = run.path(tmp_path)
+    d.mkdir(parents=True)
+    for f in ('config.yaml', 'eval.csv', 'train.csv', 'evaluations.npz'):
+        (d / f).write_text('x')
+    (d / 'summary.json').write_text(json.dumps({'steps': 200000, 'interrupted': False}))
+    assert sweep.run_state(d, 200000) == 'done'
+    assert sweep.run_state(d, 300000) == 'restart'     # extending needs its checkpoints
+    (d / 'summary.json').write_text(json.dumps({'steps': 200000, 'interrupted': True}))
+    assert sweep.run_state(d, 200000) == 'restart'
