@@ -83,8 +83,11 @@ def _train(argv: list[str]) -> dict[str, list[str]]:
 
     args = build_stack_parser().parse_args(argv)
     config, out, resume = config_from_args(args)
+    from rpe_core.envs import env_options, get_env_spec
     namespace, run_id, bag = run_identity(args, out, {}, resume)
-    stack = Stack(args, config, out, namespace, run_id, bag)
+    # as run_stack builds it: the env's spec sizes the replay
+    stack = Stack(args, config, out, namespace, run_id, bag,
+                  get_env_spec(config.env, **env_options(config)))
     stack.start = lambda name: None        # build the commands, start nothing
     stack.launch(None)
     return {name: command() for name, command in stack.commands.items()}
