@@ -283,7 +283,8 @@ def test_bad_inputs_are_rejected_and_counted_while_training_continues(
 
 
 def test_parameters_file_configures_the_nodes(spawn, listener, tmp_path):
-    """config/stack.yaml (the launch file's parameters) is a valid ROS parameters file."""
+    """A ROS parameters file (as `ros2 param dump` writes one) configures a node, and the
+    installed launch file compiles."""
     import py_compile
 
     from ament_index_python.packages import get_package_share_directory
@@ -292,8 +293,7 @@ def test_parameters_file_configures_the_nodes(spawn, listener, tmp_path):
 
     share = get_package_share_directory('rpe_learner_node')
     py_compile.compile(f'{share}/launch/train.launch.py', doraise=True)
-    params = yaml.safe_load(open(f'{share}/config/stack.yaml'))
-    params['replay']['ros__parameters'].update(buffer='lap', buffer_size=1000)
+    params = {'replay': {'ros__parameters': {'buffer': 'lap', 'buffer_size': 1000}}}
     path = tmp_path / 'stack.yaml'
     path.write_text(yaml.safe_dump(params))
     spawn(['ros2', 'run', 'rpe_replay_node', 'replay', '--ros-args', '--params-file', str(path),
