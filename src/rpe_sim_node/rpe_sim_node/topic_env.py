@@ -388,7 +388,9 @@ class TopicRobot:
         self.config = c = config
         self.context = Context()
         kwargs = {} if domain_id is None else {'domain_id': int(domain_id)}
-        rclpy.init(context=self.context, **kwargs)
+        # args=[]: the process's --ros-args (a sim node's `-r __node:=sim`, its -p values)
+        # are the host node's; applied here they would name this node after it.
+        rclpy.init(args=[], context=self.context, **kwargs)
         # No parameter services or rosout: fewer entities in every wait of a step.
         self.node = rclpy.create_node(node_name, context=self.context,
                                       start_parameter_services=False, enable_rosout=False)
