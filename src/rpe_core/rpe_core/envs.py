@@ -77,6 +77,16 @@ def single_instance(env) -> bool:
     return bool(getattr(env.unwrapped, 'single_instance', False))
 
 
+def make_train_and_eval_envs(env_id: str, seed: int, **options):
+    """(training env, evaluation env, shared): the evaluation env is a second instance
+    seeded seed + EVAL_SEED_OFFSET, or the training env itself for one robot
+    (``single_instance``; shared is then True)."""
+    env = make_env(env_id, seed=seed, **options)
+    if single_instance(env):
+        return env, env, True
+    return env, make_env(env_id, seed=seed + EVAL_SEED_OFFSET, **options), False
+
+
 @dataclass(frozen=True)
 class EnvSpec:
     """What the trainer needs to know about an environment."""

@@ -22,6 +22,7 @@ import yaml
 from rpe_core.run_dir import CHECKPOINTS, LEDGER_FILE, REPLAY_FILE, RunDir
 from rpe_core.training.rng import default_threads
 from rpe_core.usage import UsageError
+from rpe_graph import params
 
 STATS_PERIOD = 0.5   # s between the nodes' statistics: the progress bar and the watchdog
 
@@ -58,7 +59,6 @@ def stack_nodes(config, args, out: Path, run_id: str, bag: Path | None,
     ``args``: train's parsed flags; ``restarts``: crashes so far per node (a restarted
     learner resumes from its checkpoint, a restarted sim takes a new seed); ``spec``: the
     env's EnvSpec, which sizes the replay (an env the replay's process cannot build)."""
-    from rpe_graph import params
     c, a, restarts = config, args, restarts or {}
     if a.sims < 1:
         raise ValueError('--sims must be >= 1')

@@ -37,8 +37,8 @@ from rpe_core import wire
 from rpe_core.collector import (Collector, EpisodeEnd, LatestPolicy, StreamingCollector,
                                 TransitionStream)
 from rpe_core.delivery import Outbox
-from rpe_core.envs import (EVAL_SEED_OFFSET, env_spec, evaluate_with_lengths, make_env,
-                           single_instance)
+from rpe_core.envs import (env_spec, evaluate_with_lengths,
+                           make_train_and_eval_envs)
 from rpe_interfaces.msg import (EpisodeStats, EvaluationResult, FlowControl, PolicyParameters,
                                 SimStats, Transitions)
 from rpe_graph import graph, one_name, params
@@ -83,12 +83,9 @@ class SimNode(Node):
 
         # One robot (a ros: env) is evaluated on itself, and the training episode that the
         # evaluation interrupted is cut there (restart_after_evaluation).
-        options = params.env_options(p)
-        env = make_env(self.env_id, seed=self.seed, **options)
+        env, self.eval_env, self.shared_eval_env = make_train_and_eval_envs(
+            self.env_id, self.seed, **params.env_options(p))
         self.spec = env_spec(env)
-        self.shared_eval_env = single_instance(env)
-        self.eval_env = env if self.shared_eval_env else \
-            make_env(self.env_id, seed=self.seed + EVAL_SEED_OFFSET, **options)
         self.policy = LatestPolicy(self.env_id, self.spec.obs_dim, self.spec.act_dim,
                                    exploration_noise=lambda: p['exploration_noise'])
         self.transitions_pub = self.create_publisher(Transitions, graph.TRANSITIONS,

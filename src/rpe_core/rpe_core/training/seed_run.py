@@ -21,7 +21,7 @@ from .. import __version__
 from ..checkpoint import load_checkpoint, save_checkpoint, set_torch_rng_state
 from ..config import TrainConfig
 from ..envs import (EVAL_SEED_OFFSET, env_options, env_spec, evaluate_with_lengths,
-                    get_env_rng_state, make_env, set_env_rng_state, single_instance)
+                    get_env_rng_state, make_train_and_eval_envs, set_env_rng_state)
 from ..replay.strategies import option_sources
 from ..run_dir import KEEP_CHECKPOINTS, LOG_EVERY, STACK_MODE, RunDir, check_new_run
 from .factory import make_components
@@ -65,13 +65,11 @@ class SeedRun:
         random.seed(c.seed)
         torch.manual_seed(c.seed)
         self.rng = np.random.default_rng(c.seed)
-        self.env = make_env(c.env, seed=c.seed, **env_options(c))
-        self.spec = env_spec(self.env)
         # One robot (a ros: env) is evaluated on itself; the training episode it was in is
         # then over and a new one starts (after_evaluation).
-        self.shared_eval_env = single_instance(self.env)
-        self.eval_env = self.env if self.shared_eval_env else \
-            make_env(c.env, seed=c.seed + EVAL_SEED_OFFSET, **env_options(c))
+        self.env, self.eval_env, self.shared_eval_env = make_train_and_eval_envs(
+            c.env, c.seed, **env_options(c))
+        self.spec = env_spec(self.env)
         self.strategy, self.buffer, self.agent = make_components(c, self.spec.obs_dim,
                                                                  self.spec.act_dim)
         self.batch_size = int(c.agent.batch_size)
