@@ -596,7 +596,7 @@ def corrupt_then_resume(root: Path, fault: str, steps: int) -> list[dict]:
     """Train to half the steps, stop with Ctrl-C, damage the newest replay snapshot
     (truncated) or the newest agent checkpoint (truncated agent.pt), and resume to
     ``steps``: the damaged file must be refused by name and the previous one used."""
-    from rpe_core.checkpoint import list_checkpoints
+    from rpe_core.training.checkpoint import list_checkpoints
 
     domain, lock = acquire_domain()
     try:

@@ -48,7 +48,7 @@ sys.path.insert(0, str(REPO / 'src' / 'rpe_core'))
 
 def resolve_threads(value) -> int:
     """'default' -> what rpe-train (and torch) use out of the box; else the number."""
-    from rpe_core.trainer import default_threads
+    from rpe_core.training.rng import default_threads
     return default_threads() if value in (None, 'default') else int(value)
 
 
@@ -60,7 +60,7 @@ def ours(algo: str, buffer: str, env_id: str, warmup: int, settle: int, measure:
     import rpe_core  # noqa: F401  (before torch: rpe-train's OpenMP settings)
     import torch
     from rpe_core.config import AgentConfig, TrainConfig
-    from rpe_core.trainer import Trainer
+    from rpe_core.training.loop import Trainer
 
     total = warmup + settle + measure
     cfg = TrainConfig(algo=algo, buffer=buffer, env=env_id, steps=total + 1, seed=seed,
@@ -70,7 +70,7 @@ def ours(algo: str, buffer: str, env_id: str, warmup: int, settle: int, measure:
     out = Path(tempfile.mkdtemp(prefix='rpe_bench_'))
     try:
         if seeds:
-            from rpe_core.multiseed import MultiSeedTrainer
+            from rpe_core.training.multiseed import MultiSeedTrainer
             tr = MultiSeedTrainer(cfg, seeds, out / 'run', progress=False, threads=threads)
         else:
             tr = Trainer(cfg, out / 'run', progress=False, threads=threads)

@@ -61,7 +61,7 @@ def run_batched(args, root: Path) -> dict:
     for p, proc in procs.items():
         if proc.wait() != 0:
             raise SystemExit(f'precision_science: the {p} run failed (exit {proc.returncode})')
-    from rpe_core.seeds import seed_dir
+    from rpe_core.training.seeds import seed_dir
     return {p: {s: read_curve(seed_dir(root / p, s)) for s in args.seeds}
             for p in PRECISIONS}
 

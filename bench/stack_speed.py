@@ -102,7 +102,7 @@ def service(env_id: str, batches: int, in_flight: int, batch_size: int = 256) ->
     """Batches/s of SampleBatch to a pipelined client (rate limiter off)."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
-    from rpe_core import wire
+    from rpe_core.transport import wire
     from rpe_core.envs import get_env_spec
     from rpe_core.replay.api import ROLE_SCORE
     from rpe_interfaces.msg import Transitions

@@ -1,6 +1,6 @@
 """Sweep speed: S seeds of one config, ``rpe-train --seeds`` vs SB3 TD3 run as S processes.
 
-Ours: seeds 0..S-1 with batched networks (rpe_core.multiseed), TD3 + RPE-PER on
+Ours: seeds 0..S-1 with batched networks (rpe_core.training.multiseed), TD3 + RPE-PER on
 HalfCheetah-v5. SB3: the same S seeds as S separate processes started
 together and scheduled by the OS over the same cores -- the usual way to run a sweep --
 each with torch's default threads (out of the box, here oversubscribing the cores) and
@@ -134,7 +134,7 @@ def main(argv=None) -> int:
     S, cores = args.seeds, len(os.sched_getaffinity(0))
     one_process_threads = str(cores) if args.threads == 'cores' else args.threads
     # rpe-train --seeds out of the box: one process per core, each batching its share
-    # (rpe_core.multiseed.seed_groups: contiguous, sizes differing by at most one)
+    # (rpe_core.training.multiseed.seed_groups: contiguous, sizes differing by at most one)
     P = min(S, cores)
     sizes = [S // P + (1 if i < S % P else 0) for i in range(P)]
     groups = [list(range(sum(sizes[:i]), sum(sizes[:i + 1]))) for i in range(P)]

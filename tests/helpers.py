@@ -38,7 +38,7 @@ def sealed_hopper_transitions(rng, sim_id: str, seq: int, epoch: int, n: int = 5
     act 3), as a sim publishes them."""
     import numpy as np
     from rclpy.serialization import serialize_message
-    from rpe_core import wire
+    from rpe_core.transport import wire
     from rpe_core.replay.api import TransitionBatch
     from rpe_interfaces.msg import Transitions
 

@@ -21,10 +21,10 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'rpe-train = rpe_core.training.cli:main',
-            'rpe-report = rpe_core.report:main',
-            'rpe-eval = rpe_core.eval_cli:main',
-            'rpe-sweep = rpe_core.sweep:main',
+            'rpe-train = rpe_core.cli.train:main',
+            'rpe-report = rpe_core.cli.report:main',
+            'rpe-eval = rpe_core.cli.eval:main',
+            'rpe-sweep = rpe_core.cli.sweep:main',
         ],
     },
 )

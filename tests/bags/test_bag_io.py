@@ -257,7 +257,7 @@ def test_bad_input_clear_messages(tmp_path):
 
 def _reward_length_offset(payload: bytes) -> int:
     """Where the `reward` array's length prefix sits in a serialized Transitions."""
-    from rpe_core.wire import _Cursor
+    from rpe_core.transport.wire import _Cursor
 
     c = _Cursor(payload)
     c.scalar('i', 4), c.scalar('I', 4), c.string()        # header

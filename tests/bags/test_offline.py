@@ -15,7 +15,7 @@ REPO = HERE.parents[1]
 SAMPLE = REPO / 'bags' / 'sample_hopper'
 sys.path.insert(0, str(HERE))
 
-from rpe_core.run_dir import read_csv  # noqa: E402
+from rpe_core.training.run_dir import read_csv  # noqa: E402
 from rpe_core.training.offline import train_offline  # noqa: E402
 from rpe_core import bags  # noqa: E402
 from test_bag_io import _serialize, _write_bag  # noqa: E402
@@ -33,7 +33,7 @@ def test_offline_training_from_sample_bag_lowers_critic_loss(tmp_path):
     assert losses[-1] < 0.5 * losses[0], losses
     assert (out / 'config.yaml').exists() and (out / 'summary.json').exists()
     # the trained policy is a checkpoint that rpe-eval loads and runs
-    from rpe_core.eval_cli import load_policy
+    from rpe_core.cli.eval import load_policy
     policy = load_policy(out)
     assert policy.layout == 'offline' and policy.step == 500 and policy.updates == 500
     assert policy.checkpoint.name == 'step_500'
@@ -58,7 +58,7 @@ def test_offline_restores_recorded_priorities(tmp_path):
     assert any('restored priorities: 300' in s for s in seen)
     # the run's config.yaml loads back like any run's; the bag's report is in meta
     from rpe_core.config import config_from_run_dir
-    from rpe_core.run_dir import read_config
+    from rpe_core.training.run_dir import read_config
     c = config_from_run_dir(tmp_path / 'run')
     assert (c.buffer, c.seed, c.steps, c.agent.batch_size) == ('per', 1, 20, 64)
     assert read_config(tmp_path / 'run')['meta']['offline']['priorities_restored'] == 300

@@ -12,7 +12,7 @@ import torch
 
 from rpe_core.agents import SACAgent, TD3Agent, UpdateResult
 from rpe_core.config import AgentConfig, TrainConfig
-from rpe_core.policy import NumpyPolicy, PolicyParameters
+from rpe_core.agents.policy import NumpyPolicy, PolicyParameters
 from rpe_core.replay.api import (ROLE_ACTOR, ROLE_CRITIC_AND_ACTOR, ROLE_CRITIC_PRIORITISED,
                                  ROLE_CRITIC_UNIFORM, CriticErrors, ReplayStrategy,
                                  SampledBatch, TransitionBatch)

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-import rpe_core.agents as agents_mod
+import rpe_core.agents.base as agents_mod
 from rpe_core.agents import SACAgent, TD3Agent
 from rpe_core.config import AgentConfig
 from rpe_core.replay.api import (ROLE_ACTOR, ROLE_CRITIC_AND_ACTOR, ROLE_CRITIC_PRIORITISED,

@@ -1,4 +1,4 @@
-"""The collector (rpe_core.collector) on real envs: stepping, the warm-up, episodes, the
+"""The collector (rpe_core.transport.collector) on real envs: stepping, the warm-up, episodes, the
 stream-start reseeding, and delivery of its steps through the Outbox to a consumer's
 ledger as real, sealed Transitions messages (no ROS graph: the bytes are handed over)."""
 from __future__ import annotations
@@ -11,10 +11,10 @@ import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from rpe_interfaces.msg import FlowControl, Transitions
 
-from rpe_core import wire
-from rpe_core.collector import (AgentPolicy, Collector, LatestPolicy, StreamingCollector,
+from rpe_core.transport import wire
+from rpe_core.transport.collector import (AgentPolicy, Collector, LatestPolicy, StreamingCollector,
                                 TransitionStream)
-from rpe_core.delivery import Ledgers, Outbox
+from rpe_core.transport.delivery import Ledgers, Outbox
 from rpe_core.envs import get_env_rng_state, make_env, set_env_rng_state
 
 
@@ -175,8 +175,8 @@ def test_continuing_a_stream_reseeds_by_the_step():
 def test_latest_policy_takes_only_newer_fitting_actors_and_explores_around_them():
     import torch
 
-    from rpe_core.nets import DeterministicActor
-    from rpe_core.policy import actor_to_parameters
+    from rpe_core.agents.nets import DeterministicActor
+    from rpe_core.agents.policy import actor_to_parameters
 
     torch.manual_seed(0)
     actor = DeterministicActor(3, 1, [16, 16])
@@ -395,7 +395,7 @@ def test_cut_episode_ends_the_running_episode_and_resets_at_the_next_step():
     terminated, and the next step starts a new episode from a reset."""
     import gymnasium as gym
 
-    from rpe_core.collector import Collector
+    from rpe_core.transport.collector import Collector
 
     class Random:
         version = 0

@@ -10,7 +10,9 @@ import yaml
 
 from rpe_core.config import (AgentConfig, FIELD_HELP, TrainConfig, config_fields,
                              config_from_run_dir, load_config)
-from rpe_core.trainer import StatsWindow, build_parser, config_from_args, train
+from rpe_core.training.stats import StatsWindow
+from rpe_core.cli.train import build_parser, config_from_args
+from rpe_core.training.loop import train
 
 torch.set_num_threads(1)
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rpe_core.delivery import Ledgers, Outbox
+from rpe_core.transport.delivery import Ledgers, Outbox
 from rpe_core.replay.api import ROLE_SCORE, TransitionBatch
 from rpe_core.replay.server import NOT_READY, OK, RATE_LIMITED, ReplayServer
 

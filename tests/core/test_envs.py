@@ -117,8 +117,8 @@ def test_mujoco_v4_and_v5_ids_make_and_step(env_id):
 @pytest.mark.filterwarnings('ignore:.*out of date.*')
 def test_rpe_train_runs_on_a_v4_id(tmp_path):
     from rpe_core.config import AgentConfig, TrainConfig
-    from rpe_core.run_dir import read_config
-    from rpe_core.trainer import train
+    from rpe_core.training.run_dir import read_config
+    from rpe_core.training.loop import train
     cfg = TrainConfig(algo='td3', buffer='rpe', env='Hopper-v4', steps=300, start_steps=200,
                       eval_every=150, eval_episodes=1, buffer_size=300, checkpoint_every=0,
                       agent=AgentConfig(batch_size=32, hidden=(32, 32)))
@@ -187,7 +187,7 @@ def test_bad_wrappers_fail_clearly(bad, message):
     (['--env', 'Pendulum-v1', '--gym-packages', 'no_such_gym_pkg'], 'cannot be imported'),
 ])
 def test_rpe_train_exits_2_with_one_line(flags, message, tmp_path, capsys):
-    from rpe_core.training.cli import main
+    from rpe_core.cli.train import main
     assert main(flags + ['--out', str(tmp_path / 'run'), '--no-progress']) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and err.startswith('rpe-train: ') and message in err
@@ -196,7 +196,7 @@ def test_rpe_train_exits_2_with_one_line(flags, message, tmp_path, capsys):
 
 def test_config_keys_and_flags_share_names(tmp_path):
     from rpe_core.config import load_config
-    from rpe_core.training.cli import build_parser, config_from_args
+    from rpe_core.cli.train import build_parser, config_from_args
     path = tmp_path / 'c.yaml'
     path.write_text('env: RpeDictPoint-v0\nenv_kwargs: {size: 3}\ngym_packages: [_gym_pkg]\n'
                     'wrappers: [flatten_observation, time_limit:50]\n')

@@ -1,7 +1,7 @@
 """rpe-eval on real short runs of both layouts, rendering, errors, and the TorchScript export.
 
 The rpe-train runs are real (tiny nets, 600 Hopper steps). The stack run is built the way
-the learner node checkpoints: ``rpe_core.checkpoint.save_checkpoint`` with its agent's
+the learner node checkpoints: ``rpe_core.training.checkpoint.save_checkpoint`` with its agent's
 ``state_dict()``, no buffer and ``mode: ros2-stack`` (tests/graph/test_stack_run_dir.py reads a
 real stack run).
 """
@@ -17,13 +17,14 @@ import numpy as np
 import pytest
 import torch
 
-from rpe_core import eval_cli
-from rpe_core.checkpoint import list_checkpoints, load_checkpoint, save_checkpoint
+from rpe_core.cli import eval as eval_cli
+from rpe_core.training.checkpoint import list_checkpoints, load_checkpoint, save_checkpoint
 from rpe_core.config import AgentConfig, TrainConfig
 from rpe_core.envs import EVAL_SEED_OFFSET, evaluate, get_env_spec, make_env
 from rpe_core.replay.strategies import make_strategy
-from rpe_core.run_dir import RunDir, read_csv
-from rpe_core.trainer import make_components, train
+from rpe_core.training.run_dir import RunDir, read_csv
+from rpe_core.training.factory import make_components
+from rpe_core.training.loop import train
 
 TINY = dict(env='Hopper-v5', steps=600, start_steps=300, eval_every=300, eval_episodes=3,
             buffer_size=600, checkpoint_every=300)
@@ -366,7 +367,7 @@ def test_export_runs_without_the_project(runs, tmp_path, capsys, algo):
 @pytest.mark.filterwarnings('ignore:`torch.jit.script` is deprecated:DeprecationWarning')
 def test_export_maps_onto_the_env_bounds(tmp_path, capsys, runs):
     """Bounds other than [-1, 1]: an env-units actor for bounds [lo, hi] per dimension."""
-    from rpe_core.export import env_units_actor
+    from rpe_core.agents.torchscript import env_units_actor
     agent = agent_of(tiny_config('td3'), runs['td3'])
     low, high = [-2.0, 0.0, 10.0], [2.0, 0.5, 30.0]
     scripted = torch.jit.script(env_units_actor(agent.actor, 'td3', low, high))

@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from rpe_core import integrity
-from rpe_core.checkpoint import list_checkpoints, load_checkpoint, save_checkpoint
+from rpe_core.training.checkpoint import list_checkpoints, load_checkpoint, save_checkpoint
 from rpe_core.integrity import CorruptFile
 from rpe_core.replay.api import TransitionBatch
 from rpe_core.replay.server import ReplayServer

@@ -25,14 +25,15 @@ import pytest
 import torch
 import yaml
 
-from rpe_core import checkpoint as ckpt_mod
+from rpe_core.training import checkpoint as ckpt_mod
 from rpe_core.agents import SACAgent, TD3Agent
-from rpe_core.batched import SeedBatchedTD3
+from rpe_core.agents.batched_td3 import SeedBatchedTD3
 from rpe_core.config import AgentConfig, TrainConfig
-from rpe_core.multiseed import seed_dir, train_seeds
+from rpe_core.training.multiseed import seed_dir, train_seeds
 from rpe_core.replay.buffer import ReplayBuffer
 from rpe_core.replay.strategies import make_strategy
-from rpe_core.trainer import main, train
+from rpe_core.cli.train import main
+from rpe_core.training.loop import train
 
 OBS, ACT, B = 5, 2, 64
 TD3_BUFFERS = ('uniform', 'per', 'lap', 'maper', 'rpe')
@@ -211,7 +212,7 @@ def test_seeds_without_threads_run_one_process_per_core(tmp_path, capsys, monkey
     """`rpe-train --seeds 0-2` on 2 cores: two processes (seeds 0 1 | 2), one thread each,
     the usual OUT/seed_<k>/ layout; each seed's meta.seed_batch names its process's seeds."""
     import yaml
-    from rpe_core.training import cli
+    from rpe_core.cli import train as cli
 
     monkeypatch.setattr(cli, 'available_cores', lambda: 2)
     out = tmp_path / 'split'

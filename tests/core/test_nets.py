@@ -5,7 +5,7 @@ import pytest
 import torch
 from torch import nn
 
-from rpe_core.nets import DeterministicActor, FusedLinear, GaussianActor, TwinCritic
+from rpe_core.agents.nets import DeterministicActor, FusedLinear, GaussianActor, TwinCritic
 
 torch.set_num_threads(1)
 OBS, ACT, B = 5, 3, 7

@@ -84,8 +84,8 @@ def test_bf16_runs_the_hidden_layers_in_bf16_and_the_output_layers_in_fp32():
     """An output in bf16 would keep 8 bits (a step of 1-2 at Q ~ 300): the networks' outputs
     under a bf16 autocast are fp32 values, yet differ from the fp32 networks' outputs
     (the hidden layers ran in bf16)."""
-    from rpe_core.batched import SeedCritics
-    from rpe_core.nets import DeterministicActor, GaussianActor, TwinCritic
+    from rpe_core.agents.batched_td3 import SeedCritics
+    from rpe_core.agents.nets import DeterministicActor, GaussianActor, TwinCritic
 
     torch.manual_seed(0)
     obs, act = torch.randn(128, OBS) * 3, torch.rand(128, ACT) * 2 - 1

@@ -10,7 +10,8 @@ from rpe_core.replay.api import TransitionBatch
 from rpe_core.replay.buffer import ReplayBuffer
 from rpe_core.replay.storage import TransitionStorage
 from rpe_core.replay.strategies import make_strategy
-from rpe_core.trainer import build_parser, config_from_args, train
+from rpe_core.cli.train import build_parser, config_from_args
+from rpe_core.training.loop import train
 
 torch.set_num_threads(1)
 

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from rpe_core import report
-from rpe_core.run_dir import RunDir
+from rpe_core.cli import report
+from rpe_core.training.run_dir import RunDir
 
 
 def _fake_run(path, env, algo, buf, seed, returns, eval_every=1000, stack=False):

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rpe_core.run_dir import RunDir, read_csv, read_evaluations
+from rpe_core.training.run_dir import RunDir, read_csv, read_evaluations
 
 
 def _log(rd, step, returns, lengths):

@@ -2,7 +2,7 @@
 import pytest
 
 from rpe_core.config import BUFFERS
-from rpe_core.seeds import parse_seeds, seed_batchable, seed_dir
+from rpe_core.training.seeds import parse_seeds, seed_batchable, seed_dir
 
 
 def test_parse_seeds_ranges_lists_and_duplicates():

@@ -8,8 +8,8 @@ import sys
 
 import pytest
 
-from rpe_core import sweep
-from rpe_core.run_dir import read_csv, read_evaluations
+from rpe_core.cli import sweep
+from rpe_core.training.run_dir import read_csv, read_evaluations
 
 # A tiny grid: Pendulum-v1 (200-step episodes), 200 random steps then 200 updates on
 # small networks; checkpoints at each episode end from step 200 on.
@@ -38,7 +38,7 @@ def test_grid_order_and_commands(tmp_path):
     r = runs[0]
     assert r.path(tmp_path) == tmp_path / 'A-v4' / 'td3-uniform' / 'seed_0'
     fresh = sweep.command(r, tmp_path, 500, ['--eval-every', '100'], False, 'new')
-    assert fresh[:3] == [sys.executable, '-m', 'rpe_core.trainer']
+    assert fresh[:3] == [sys.executable, '-m', 'rpe_core.cli.train']
     assert fresh[3:] == ['--algo', 'td3', '--buffer', 'uniform', '--env', 'A-v4',
                          '--seed', '0', '--steps', '500', '--out', str(r.path(tmp_path)),
                          '--eval-every', '100', '--no-progress']
@@ -118,7 +118,8 @@ def test_local_ray_listens_on_loopback_only():
 
 def _partial_run(out, buffer, seed, interrupt_at):
     """An interrupted rpe-train run in the sweep's layout (checkpoints from step 200)."""
-    from rpe_core.trainer import build_parser, config_from_args, train
+    from rpe_core.cli.train import build_parser, config_from_args
+    from rpe_core.training.loop import train
     run = sweep.Run('Pendulum-v1', 'td3', buffer, seed)
     argv = sweep.command(run, out, STEPS, TRAIN_FLAGS, False, 'new')[3:]
     config, path, _ = config_from_args(build_parser().parse_args(argv))
@@ -253,7 +254,7 @@ def test_sigterm_stops_the_grid_cleanly_and_leaves_it_resumable(tmp_path):
     import subprocess
     import time
     out = tmp_path / 'grid'
-    argv = [sys.executable, '-m', 'rpe_core.sweep'] + _sweep_argv(
+    argv = [sys.executable, '-m', 'rpe_core.cli.sweep'] + _sweep_argv(
         out, buffers=('uniform',), seeds=('0',))
     argv[argv.index(str(STEPS))] = '20000'          # far more than the test waits for
     proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,

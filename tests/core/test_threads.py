@@ -8,7 +8,8 @@ import torch
 import yaml
 
 from rpe_core.config import AgentConfig, TrainConfig
-from rpe_core.trainer import Trainer, default_threads, setup_determinism
+from rpe_core.training.loop import Trainer
+from rpe_core.training.rng import default_threads, setup_determinism
 
 TINY = dict(env='Pendulum-v1', steps=50, start_steps=50, eval_every=50, eval_episodes=1,
             buffer_size=100, checkpoint_every=0, agent=AgentConfig(batch_size=16))

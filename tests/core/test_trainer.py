@@ -10,11 +10,14 @@ import numpy as np
 import pytest
 import torch
 
-from rpe_core import checkpoint as ckpt_mod
+from rpe_core.training import checkpoint as ckpt_mod
 from rpe_core.config import ALGORITHMS, BUFFERS, MODEL_HEAD_BUFFERS, AgentConfig, TrainConfig
 from rpe_core.envs import evaluate
-from rpe_core.run_dir import TIMING_COLUMNS, read_evaluations
-from rpe_core.trainer import config_from_run_dir, main, make_components, train
+from rpe_core.training.run_dir import TIMING_COLUMNS, read_evaluations
+from rpe_core.config import config_from_run_dir
+from rpe_core.cli.train import main
+from rpe_core.training.factory import make_components
+from rpe_core.training.loop import train
 
 torch.set_num_threads(1)
 
@@ -198,8 +201,8 @@ def test_rpe_per_learns_pendulum(tmp_path, algo):
 def test_score_on_insert_gives_new_transitions_the_agents_score(tmp_path, monkeypatch):
     """replay.score_on_insert (RPE-PER's Algorithm 1): after the warm-up each stored
     transition gets agent.score(...) as its priority instead of the running maximum."""
-    from rpe_core import agents
-    from rpe_core.trainer import Trainer
+    from rpe_core.agents import base as agents
+    from rpe_core.training.loop import Trainer
 
     marker = np.float32(0.123)
     calls = []

@@ -7,7 +7,7 @@ import numpy as np
 import torch
 
 from rpe_core.agents import TD3Agent
-from rpe_core.batched import SeedBatchedTD3
+from rpe_core.agents.batched_td3 import SeedBatchedTD3
 from rpe_core.config import BUFFERS, AgentConfig
 from rpe_core.replay.api import ReplayStrategy
 from rpe_core.replay.strategies import make_strategy

@@ -12,10 +12,10 @@ import pytest
 import torch
 import yaml
 
-from rpe_core import sweep
+from rpe_core.cli import sweep
 from rpe_core.agents import resolve_device
 from rpe_core.config import load_config
-from rpe_core.training import cli
+from rpe_core.cli import train as cli
 
 FAST = ['--env', 'Pendulum-v1', '--buffer', 'uniform', '--eval-every', '100',
         '--eval-episodes', '1', '--checkpoint-every', '0', '--batch-size', '16',
@@ -76,7 +76,7 @@ def test_a_process_exits_2_with_one_line_not_a_traceback(tmp_path):
     """What the shell sees: exit status 2 and one line, for a bad flag and a bad key."""
     for argv, said in ((['--no-such-flag'], 'unrecognized arguments: --no-such-flag'),
                        (['--set', 'agent.batchsize=3'], 'did you mean batch_size?')):
-        proc = subprocess.run([sys.executable, '-m', 'rpe_core.trainer', '--out',
+        proc = subprocess.run([sys.executable, '-m', 'rpe_core.cli.train', '--out',
                                str(tmp_path / 'r'), *argv], capture_output=True, text=True,
                               timeout=300, env={**os.environ, 'PYTHONWARNINGS': 'ignore'})
         assert proc.returncode == 2, proc.stderr

@@ -1,4 +1,4 @@
-"""Message conversions (rpe_core.wire) and the sample-to-insert rate limiter: no ROS needed
+"""Message conversions (rpe_core.transport.wire) and the sample-to-insert rate limiter: no ROS needed
 for the limiter; the wire tests use the real generated message classes."""
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from rpe_core import wire
-from rpe_core.policy import PolicyParameters
+from rpe_core.transport import wire
+from rpe_core.agents.policy import PolicyParameters
 from rpe_core.replay.api import SampledBatch, TransitionBatch
 from rpe_core.replay.rate_limiter import SampleToInsertRatio
 

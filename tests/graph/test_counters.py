@@ -56,7 +56,7 @@ def test_sim_counts_and_restarts_add_up_over_processes_and_sessions(ros_domain, 
     """train's view: a restarted sim's counters start at 0, the monitor adds its earlier
     processes' counts; a resumed session adds the earlier session's summary."""
     import rclpy
-    from rpe_core.run_dir import RunDir
+    from rpe_core.training.run_dir import RunDir
     from rpe_interfaces.msg import SimStats
     from rpe_learner_node.monitor import Monitor
     from rpe_learner_node.train_stack import _added

@@ -17,8 +17,8 @@ def _params(d):
 
 def test_a_poisoned_learner_restores_once_then_exits_and_nothing_non_finite_leaves_it(
         spawn, listener, tmp_path):
-    from rpe_core import wire
-    from rpe_core.checkpoint import list_checkpoints, load_checkpoint, non_finite_tensors
+    from rpe_core.transport import wire
+    from rpe_core.training.checkpoint import list_checkpoints, load_checkpoint, non_finite_tensors
     from rpe_interfaces.msg import PolicyParameters
     from rpe_graph import graph
 

@@ -315,7 +315,7 @@ def test_rejected_messages_are_trusted_for_nothing(spawn, tmp_path, ros_context)
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.serialization import serialize_message
-    from rpe_core import wire
+    from rpe_core.transport import wire
     from rpe_core.replay.api import TransitionBatch
     from rpe_interfaces.msg import FlowControl, PriorityUpdate, ReplayStats, Transitions
 

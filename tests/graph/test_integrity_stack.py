@@ -30,7 +30,7 @@ def _inserts(path) -> int:
 
 def _stopped_run(spawn, out):
     """A run stopped with Ctrl-C once it holds two snapshots and two checkpoints."""
-    from rpe_core.checkpoint import list_checkpoints
+    from rpe_core.training.checkpoint import list_checkpoints
 
     ckpts = out / 'checkpoints'
     proc = spawn(_train(out, '--steps', '100000', '--snapshot-period', '1',
@@ -46,7 +46,7 @@ def _stopped_run(spawn, out):
 
 def test_resume_over_a_truncated_snapshot_and_checkpoint_uses_the_previous_ones(
         spawn, tmp_path):
-    from rpe_core.checkpoint import list_checkpoints
+    from rpe_core.training.checkpoint import list_checkpoints
 
     out = tmp_path / 'run'
     ckpts = _stopped_run(spawn, out)

@@ -177,7 +177,7 @@ def test_learner_restart_resumes_with_buffer_intact(spawn, small_config, listene
     """Kill the learner mid-run (SIGKILL), restart it with resume:=true: it continues from
     its checkpoint (rpe-train's layout, every checkpoint_every env steps) and the replay
     buffer keeps everything it had."""
-    from rpe_core.checkpoint import list_checkpoints, load_checkpoint
+    from rpe_core.training.checkpoint import list_checkpoints, load_checkpoint
     from rpe_interfaces.msg import ReplayStats, TrainingStats
     from rpe_graph import graph
 

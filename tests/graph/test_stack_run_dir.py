@@ -13,9 +13,9 @@ pytestmark = pytest.mark.graph
 
 
 def test_a_stack_run_reads_as_an_rpe_train_run(spawn, tmp_path, capsys):
-    from rpe_core import eval_cli, report, trainer
-    from rpe_core.checkpoint import list_checkpoints, load_checkpoint
-    from rpe_core.run_dir import TRAIN_COLUMNS, read_csv
+    from rpe_core.cli import eval as eval_cli, report, train as trainer
+    from rpe_core.training.checkpoint import list_checkpoints, load_checkpoint
+    from rpe_core.training.run_dir import TRAIN_COLUMNS, read_csv
 
     out = tmp_path / 'run'
     proc = spawn(['ros2', 'run', 'rpe_learner_node', 'train', '--algo', 'td3', '--buffer', 'rpe',
@@ -70,7 +70,7 @@ def test_a_stack_run_reads_as_an_rpe_train_run(spawn, tmp_path, capsys):
 
 def test_train_resume_of_an_rpe_train_run_says_which_tool_continues_it(ros_domain, tmp_path):
     from rpe_core.config import TrainConfig
-    from rpe_core.run_dir import RunDir
+    from rpe_core.training.run_dir import RunDir
 
     run = RunDir(tmp_path / 'run', tensorboard=False)
     run.write_config({**TrainConfig().to_dict(), 'meta': {'torch_threads': 1}})

@@ -6,8 +6,8 @@ import re
 
 import pytest
 
-from rpe_core import sweep
-from rpe_core.run_dir import read_csv
+from rpe_core.cli import sweep
+from rpe_core.training.run_dir import read_csv
 
 pytestmark = [pytest.mark.graph, pytest.mark.slow]
 

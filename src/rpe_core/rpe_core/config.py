@@ -570,5 +570,5 @@ def load_config(path=None, overrides: dict | None = None) -> TrainConfig:
 
 def config_from_run_dir(path) -> TrainConfig:
     """The TrainConfig of a run directory (its config.yaml)."""
-    from .run_dir import RunDir
+    from .training.run_dir import RunDir
     return load_config(Path(path) / RunDir.CONFIG)

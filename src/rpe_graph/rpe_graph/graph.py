@@ -142,7 +142,7 @@ def publish_sealed(publisher, msg) -> None:
     rmw computes exactly can be sealed: with an empty sequence of 8-byte elements, Fast
     DDS may leave unwritten bytes after the last field.)"""
     from rclpy.serialization import serialize_message
-    from rpe_core import wire
+    from rpe_core.transport import wire
 
     if not hasattr(msg, 'checksum'):
         publisher.publish(msg)
@@ -156,7 +156,7 @@ def create_sealed_subscription(node, msg_type, topic, callback, qos, on_corrupt)
     message goes to ``on_corrupt(reason, detail)`` and never reaches ``callback``.
     Unsealed messages (checksum 0: hand-written tools) are passed through."""
     from rclpy.serialization import deserialize_message
-    from rpe_core import wire
+    from rpe_core.transport import wire
 
     if 'checksum' not in msg_type.get_fields_and_field_types():
         return node.create_subscription(msg_type, topic, callback, qos)

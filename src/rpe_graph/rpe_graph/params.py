@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import yaml
 
-from rpe_core import wire
+from rpe_core.transport import wire
 from rpe_core.config import ALGORITHMS, BUFFERS, AgentConfig, TrainConfig
 from rpe_core.envs import parse_wrapper
 from rpe_core.replay.server import ReplayServer

@@ -38,14 +38,14 @@ import rclpy
 import torch
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
-from rpe_core import wire
+from rpe_core.transport import wire
 from rpe_core.agents import SACAgent, TD3Agent
-from rpe_core.checkpoint import load_checkpoint, non_finite_tensors, save_checkpoint
+from rpe_core.training.checkpoint import load_checkpoint, non_finite_tensors, save_checkpoint
 from rpe_core.config import TrainConfig, load_config
 from rpe_core.envs import EnvSpec, env_options, get_env_spec
 from rpe_core.replay.api import ROLE_SCORE, SampledBatch, TransitionBatch
 from rpe_core.replay.strategies import make_strategy
-from rpe_core.run_dir import KEEP_CHECKPOINTS, STACK_MODE
+from rpe_core.training.run_dir import KEEP_CHECKPOINTS, STACK_MODE
 from rpe_interfaces.msg import PolicyParameters, PriorityUpdate, ReplayStats, TrainingStats
 from rpe_interfaces.srv import SampleBatch
 from rpe_graph import graph, params
@@ -157,7 +157,7 @@ class LearnerNode(Node):
 
     # ------------------------------------------------------------------ checkpoints
     def save_checkpoint(self) -> None:
-        """OUT/checkpoints/step_<N>/ in rpe-train's layout (``rpe_core.checkpoint``), N the
+        """OUT/checkpoints/step_<N>/ in rpe-train's layout (``rpe_core.training.checkpoint``), N the
         env steps: the replay inserts when the last batch was drawn. The buffer itself is
         the replay node's (OUT/checkpoints/replay.npz), so step_<N>/ holds no buffer.npz."""
         if self.out is None or self.diverged or not self.weights_finite('checkpoint'):

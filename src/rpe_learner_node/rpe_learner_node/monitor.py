@@ -7,7 +7,7 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
-from rpe_core.run_dir import RunDir
+from rpe_core.training.run_dir import RunDir
 from rpe_interfaces.msg import (EpisodeStats, EvaluationResult, ReplayStats, SimStats,
                                 TrainingStats)
 from rpe_graph import graph

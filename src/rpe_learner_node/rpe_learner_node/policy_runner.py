@@ -48,8 +48,8 @@ class LivePolicy:
 
     def __init__(self, robot, namespace: str, low, high):
         from rpe_core.envs import action_to_env
-        from rpe_core.policy import NumpyPolicy
-        from rpe_core import wire
+        from rpe_core.agents.policy import NumpyPolicy
+        from rpe_core.transport import wire
         from rpe_graph import graph
         from rpe_interfaces.msg import PolicyParameters
 

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import yaml
-from rpe_core.run_dir import CHECKPOINTS, LEDGER_FILE, REPLAY_FILE, RunDir
+from rpe_core.training.run_dir import CHECKPOINTS, LEDGER_FILE, REPLAY_FILE, RunDir
 from rpe_core.training.rng import default_threads
 from rpe_core.usage import UsageError
 from rpe_graph import params
@@ -184,7 +184,7 @@ def launch_nodes(configurations: dict, probe_namespace: bool = True):
     does. A new run only: ``train --resume`` continues one. ValueError (FileExistsError for
     an OUT that holds a run) names a problem in one line."""
     from rpe_core.envs import EVAL_SEED_OFFSET, env_options, get_env_spec
-    from rpe_core.run_dir import STACK_MODE, check_new_run
+    from rpe_core.training.run_dir import STACK_MODE, check_new_run
 
     from .train_stack import build_stack_parser, check_namespace_free, config_from_args
     parser = build_stack_parser()

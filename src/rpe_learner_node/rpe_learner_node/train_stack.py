@@ -44,9 +44,9 @@ from ament_index_python.packages import PackageNotFoundError, get_package_prefix
 from rclpy.executors import SingleThreadedExecutor
 from rpe_core.children import die_with_parent
 from rpe_core.envs import EVAL_SEED_OFFSET, env_options, get_env_spec
-from rpe_core.run_dir import (CHECKPOINTS, LOG_EVERY, REPLAY_FILE, STACK_MODE, RunDir,
+from rpe_core.training.run_dir import (CHECKPOINTS, LOG_EVERY, REPLAY_FILE, STACK_MODE, RunDir,
                               check_new_run, is_stack_run, read_config)
-from rpe_core.trainer import build_parser, config_from_args
+from rpe_core.cli.train import build_parser, config_from_args
 from rpe_graph import graph, one_name, params
 
 from .monitor import Monitor, log_train_row

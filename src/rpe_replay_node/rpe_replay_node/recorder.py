@@ -9,7 +9,7 @@ Parameters: ``rpe_graph.params.RECORDER`` (``output``, ``topics``, ``max_bag_siz
 ``compression``, ``chunk_size``, ``flush_period``, ``throttle``, ``run_id``, ...), declared
 with descriptors like every node's.
 
-Transitions are recorded exactly once per step (``rpe_core.delivery``): a resent or
+Transitions are recorded exactly once per step (``rpe_core.transport.delivery``): a resent or
 duplicated message is not written twice, a message after a gap is left for the sim to
 resend in order; a corrupt (checksum) or malformed one is counted, not recorded. The recorder publishes its receipts (and what is flushed, i.e.
 durable) on ``recorder/flow``, so sims never run further ahead of the bag than the QoS
@@ -36,11 +36,11 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rpe_graph import graph, params
 from rpe_graph.helpers import diagnostic_array, diagnostic_status, foreign_run
 
-from rpe_core import wire
-from rpe_core.delivery import Ledgers
+from rpe_core.transport import wire
+from rpe_core.transport.delivery import Ledgers
 
 from rpe_core import bags
-from rpe_core.run_dir import LEDGER_FILE
+from rpe_core.training.run_dir import LEDGER_FILE
 
 TRANSITIONS_TYPE = 'rpe_interfaces/msg/Transitions'
 
@@ -251,7 +251,7 @@ class Recorder(Node):
         return self._msgtypes.get(topic) == TRANSITIONS_TYPE
 
     def _delivering(self, write):
-        """Write each step of each sim once, in order (see ``rpe_core.delivery``)."""
+        """Write each step of each sim once, in order (see ``rpe_core.transport.delivery``)."""
         counters, ledgers, log = self.delivery, self.ledgers, self.get_logger()
 
         def deliver(conn, stamp, data):

@@ -3,7 +3,7 @@
 A thin adapter around ``rpe_core.replay.server.ReplayServer`` (buffer, strategy, rate
 limiter, staging, per-sim delivery ledgers, snapshots):
 
-- ``transitions``: validated (``rpe_core.wire``; a rejected message is trusted for
+- ``transitions``: validated (``rpe_core.transport.wire``; a rejected message is trusted for
   nothing, not even its count or sim id), checked against this run's id, then
   ``server.insert``; resent steps are never stored twice, gaps are resent by the sim;
 - ``sample_batch`` (rpe_interfaces/srv/SampleBatch): ``server.sample``, with clear codes;
@@ -30,7 +30,7 @@ import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
-from rpe_core import wire
+from rpe_core.transport import wire
 from rpe_core.envs import get_env_spec
 from rpe_core.integrity import CorruptFile
 from rpe_core.replay import server as core

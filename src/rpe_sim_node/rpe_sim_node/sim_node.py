@@ -9,7 +9,7 @@
   episodes on a separately seeded env.
 - Honours the replay node's back-pressure (``replay/flow``): it steps only while the
   sample-to-insert limiter allows more inserts.
-- Delivers every step exactly once (``rpe_core.delivery.Outbox``): each message has a
+- Delivers every step exactly once (``rpe_core.transport.delivery.Outbox``): each message has a
   ``seq``; at most ``max_in_flight_messages`` (shared out among the sims the consumers
   list, whose messages share one history) are unreceived by the replay (and the
   recorder, with ``require_recorder``), so the QoS history never drops one; everything
@@ -18,7 +18,7 @@
 - Continues a stream where the replay's receipts say it stopped, so a restarted sim
   (or a resumed run) neither repeats nor skips steps.
 
-The stepping, the warm-up, the episodes and the delivery are ``rpe_core.collector``'s
+The stepping, the warm-up, the episodes and the delivery are ``rpe_core.transport.collector``'s
 (a ``StreamingCollector``); this node turns messages into its calls and back.
 
 Several sims can feed one replay node: give each its own node name and seed
@@ -33,10 +33,10 @@ import numpy as np
 import rclpy
 from rclpy.node import Node
 from rclpy.serialization import serialize_message
-from rpe_core import wire
-from rpe_core.collector import (Collector, EpisodeEnd, LatestPolicy, StreamingCollector,
+from rpe_core.transport import wire
+from rpe_core.transport.collector import (Collector, EpisodeEnd, LatestPolicy, StreamingCollector,
                                 TransitionStream)
-from rpe_core.delivery import Outbox
+from rpe_core.transport.delivery import Outbox
 from rpe_core.envs import (env_spec, evaluate_with_lengths,
                            make_train_and_eval_envs)
 from rpe_interfaces.msg import (EpisodeStats, EvaluationResult, FlowControl, PolicyParameters,

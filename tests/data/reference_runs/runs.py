@@ -36,7 +36,7 @@ def run_dirs(out: Path) -> list[Path]:
 
 
 def run(name: str, out: Path) -> int:
-    from rpe_core.training.cli import main
+    from rpe_core.cli.train import main
     return main([*RUNS[name], '--out', str(out)])
 
 

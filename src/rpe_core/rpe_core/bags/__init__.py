@@ -11,7 +11,7 @@
 Bag content is data, never code: nothing here unpickles or evaluates anything.
 """
 from .errors import BagError
-from .export import ACTION_UNITS, export_d4rl, export_minari, split_episodes
+from .dataset_export import ACTION_UNITS, export_d4rl, export_minari, split_episodes
 from .load import LoadReport, bag_topics, iter_messages, load_transitions, restore_priorities
 from .maintenance import bag_info, format_info, recover
 from .reader import McapScan, bag_files, iter_scans, read_metadata, read_summary, scan_mcap

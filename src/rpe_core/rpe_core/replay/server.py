@@ -3,7 +3,7 @@
 It owns everything the replay node does that is not message conversion:
 
 - the buffer and its strategy (created on the first transitions when no dims are given);
-- **delivery**: one ``Ledger`` per sim (``rpe_core.delivery``), so a resent, duplicated
+- **delivery**: one ``Ledger`` per sim (``rpe_core.transport.delivery``), so a resent, duplicated
   or out-of-order message never stores a transition twice or leaves a silent hole;
 - the **rate limiter** (``SampleToInsertRatio``) and the *staging* of transitions that
   arrive beyond its allowance (received, counted, not yet sampleable, never dropped);
@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import integrity
-from ..delivery import Ledger, Ledgers
+from ..transport.delivery import Ledger, Ledgers
 from .api import ROLE_SCORE, SampledBatch, TransitionBatch
 from .buffer import ReplayBuffer
 from .rate_limiter import SampleToInsertRatio

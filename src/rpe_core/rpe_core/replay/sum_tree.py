@@ -32,8 +32,6 @@ from __future__ import annotations
 import numpy as np
 
 from . import _kernels
-
-
 def _next_pow2(n: int) -> int:
     return 1 << max(0, int(n - 1).bit_length())
 

@@ -8,7 +8,7 @@ at least the bag's transitions); when the bag also holds PriorityUpdate messages
 last recorded priority of each transition is restored (see rpe_core.bags.restore_priorities) so a
 prioritised strategy resumes from the recorded priorities, not from max-priority. Then
 ``steps`` agent updates (sample -> update -> new priorities) run exactly as in the online
-trainer. The run directory (rpe_core.run_dir) gets config.yaml (``meta.offline``: the bag
+trainer. The run directory (rpe_core.training.run_dir) gets config.yaml (``meta.offline``: the bag
 and its load report), train.csv (losses every ``log_every`` updates; ``step`` = updates),
 summary.json, and at the end (or on Ctrl-C) the agent's checkpoint,
 ``checkpoints/step_<updates>/`` + ``latest`` (no buffer: the bag is the data), so
@@ -57,8 +57,8 @@ def train_offline(bag_path, steps: int, out_dir, config=None, log_every: int = 1
     import torch
 
     from ..bags import load_transitions
-    from ..checkpoint import save_checkpoint
-    from ..run_dir import RunDir
+    from .checkpoint import save_checkpoint
+    from .run_dir import RunDir
     from .factory import make_components
     from .rng import setup_determinism
     from .stats import StatsWindow

@@ -18,12 +18,12 @@ import numpy as np
 import torch
 
 from .. import __version__
-from ..checkpoint import load_checkpoint, save_checkpoint, set_torch_rng_state
+from .checkpoint import load_checkpoint, save_checkpoint, set_torch_rng_state
 from ..config import TrainConfig
 from ..envs import (EVAL_SEED_OFFSET, env_options, env_spec, evaluate_with_lengths,
                     get_env_rng_state, make_train_and_eval_envs, set_env_rng_state)
 from ..replay.strategies import option_sources
-from ..run_dir import KEEP_CHECKPOINTS, LOG_EVERY, STACK_MODE, RunDir, check_new_run
+from .run_dir import KEEP_CHECKPOINTS, LOG_EVERY, STACK_MODE, RunDir, check_new_run
 from .factory import make_components
 from .rng import generator_state, python_rng_state, set_python_rng_state, setup_determinism
 from .stats import StatsWindow

@@ -31,15 +31,15 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from .config import AgentConfig
+from ..config import AgentConfig
 from .nets import LOG_2, DeterministicActor, GaussianActor, TwinCritic
 from .precision import autocast
 from .policy import PolicyParameters, actor_to_parameters
-from .replay.api import ReplayStrategy, SampledBatch
-from .training.agent_maths import (clipped_double_q, critic_scalars, emcn_loss,
+from ..replay.api import ReplayStrategy, SampledBatch
+from .maths import (clipped_double_q, critic_scalars, emcn_loss,
                                    insert_priorities, model_errors, priorities,
                                    smoothed_target_action, td_target, to_host)
-from .training.agent_maths import explore as explore_with_noise
+from .maths import explore as explore_with_noise
 
 
 def _mean_stats(steps: list[dict]) -> dict:

@@ -28,12 +28,12 @@ import subprocess
 import sys
 from pathlib import Path
 
-from .children import die_with_parent
-from .config import SEED_BATCHED_BUFFERS, TrainConfig
+from ..children import die_with_parent
+from ..config import SEED_BATCHED_BUFFERS, TrainConfig
 from .run_dir import KEEP_CHECKPOINTS, check_new_run
 from .seeds import seed_batchable, seed_dir
-from .training.loop import LOG_EVERY, train_runs
-from .training.seed_run import SeedRun
+from .loop import LOG_EVERY, train_runs
+from .seed_run import SeedRun
 
 
 def check_seed_batch(config: TrainConfig, seeds, out: Path) -> None:
@@ -74,7 +74,7 @@ def main_seed_processes(argv: list[str], config: TrainConfig, seeds, out: Path,
           f'seeds {" | ".join(" ".join(map(str, g)) for g in groups)}, 1 thread each; '
           f'progress in each OUT/seed_<k>/train.csv', file=sys.stderr)
     # Later flags win: each child gets its group, one thread, no progress bar.
-    procs = [subprocess.Popen([sys.executable, '-m', 'rpe_core.trainer', *argv, '--seeds',
+    procs = [subprocess.Popen([sys.executable, '-m', 'rpe_core.cli.train', *argv, '--seeds',
                                *map(str, g), '--threads', '1', '--no-progress'],
                               preexec_fn=die_with_parent)
              for g in groups]
@@ -103,7 +103,7 @@ class MultiSeedTrainer:
     def __init__(self, config: TrainConfig, seeds, out_dir, progress: bool = True,
                  threads: int | None = None, log_every: int = LOG_EVERY,
                  keep_checkpoints: int = KEEP_CHECKPOINTS):
-        from .batched import SeedBatchedTD3
+        from ..agents.batched_td3 import SeedBatchedTD3
 
         config.validate()
         self.seeds = list(seeds)

@@ -5,7 +5,7 @@
 
 RUN is a run directory of either kind, rpe-train's or the ROS stack's, or one checkpoint
 inside it: both write ``RUN/checkpoints/step_<N>/agent.pt`` + ``state.json`` + ``latest``
-(rpe_core.checkpoint; the stack's ``state.json`` says ``mode: ros2-stack``). Files are read with
+(rpe_core.training.checkpoint; the stack's ``state.json`` says ``mode: ros2-stack``). Files are read with
 ``torch.load(weights_only=True)`` only. The actor is rebuilt from the checkpoint's own config
 (else ``RUN/config.yaml``) and acts deterministically (TD3: mu(s); SAC: tanh(mean)) on a
 fresh env made by :func:`rpe_core.envs.make_env`. By default the first reset is seeded
@@ -17,7 +17,7 @@ The std is the population std (ddof = 0), as in eval.csv.
 (``MUJOCO_GL``, default ``egl``) and the imageio-ffmpeg writer; it does not change the
 returns. Where either is missing rpe-eval names what is missing and exits 3.
 
-``--export actor.pt`` writes a TorchScript actor (rpe_core.export) and evaluates nothing.
+``--export actor.pt`` writes a TorchScript actor (rpe_core.agents.torchscript) and evaluates nothing.
 
 Exit codes: 0 done; 2 bad arguments or an unreadable run; 3 no renderer / mp4 writer.
 """
@@ -35,9 +35,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .checkpoint import latest_checkpoint
-from .envs import EVAL_SEED_OFFSET, DEFAULT_EVAL_EPISODES
-from .run_dir import STACK_MODE
+from ..training.checkpoint import latest_checkpoint
+from ..envs import EVAL_SEED_OFFSET, DEFAULT_EVAL_EPISODES
+from ..training.run_dir import STACK_MODE
 
 RENDER_BACKEND = 'egl'      # MUJOCO_GL when unset: headless, no display needed
 RENDER_SIZE = 480
@@ -95,7 +95,7 @@ def _find_checkpoint(path: Path) -> Path:
 
 
 def _run_dir_config(run_dir: Path) -> dict | None:
-    from .run_dir import RunDir, read_config
+    from ..training.run_dir import RunDir, read_config
     if not (run_dir / RunDir.CONFIG).is_file():
         return None
     d = dict(read_config(run_dir))
@@ -105,7 +105,7 @@ def _run_dir_config(run_dir: Path) -> dict | None:
 
 def load_policy(path, device: str = 'cpu') -> LoadedPolicy:
     """The deterministic policy of the checkpoint at (or the latest one in) ``path``."""
-    from .config import TrainConfig
+    from ..config import TrainConfig
 
     path = Path(path)
     ckpt = _find_checkpoint(path)
@@ -136,9 +136,9 @@ def load_policy(path, device: str = 'cpu') -> LoadedPolicy:
 
 def _agent(config, agent_state: dict, ckpt: Path):
     """An agent of the run's kind with the checkpoint's actor weights (the rest unused)."""
-    from .agents import SACAgent, TD3Agent
-    from .envs import env_options, get_env_spec
-    from .replay.strategies import make_strategy
+    from ..agents.base import SACAgent, TD3Agent
+    from ..envs import env_options, get_env_spec
+    from ..replay.strategies import make_strategy
 
     try:
         spec = get_env_spec(config.env, **env_options(config))
@@ -247,7 +247,7 @@ def make_eval_env(env_id: str, seed: int, render: bool, width: int, height: int,
                   options: dict | None = None):
     """The evaluation env; with ``render`` an rgb_array env whose first frame rendered.
     ``options``: make_env's env_kwargs, gym_packages and wrappers (envs.env_options)."""
-    from .envs import make_env
+    from ..envs import make_env
     options = options or {}
     if not render:
         return make_env(env_id, seed=seed, **options)
@@ -321,7 +321,7 @@ def evaluate_run(path, episodes: int = DEFAULT_EVAL_EPISODES, seed: int | None =
     policy = load_policy(path, device=device)
     c = policy.config
     seed = c.seed + EVAL_SEED_OFFSET if seed is None else int(seed)
-    from .envs import env_options
+    from ..envs import env_options
     env = make_eval_env(c.env, seed, render is not None, width, height, env_options(c))
     recorder = None
     try:
@@ -351,9 +351,9 @@ def evaluate_run(path, episodes: int = DEFAULT_EVAL_EPISODES, seed: int | None =
 
 def export_run(path, out) -> dict:
     """Write the TorchScript actor of ``path`` to ``out``; returns what was written."""
-    from . import __version__
-    from .envs import env_options, get_env_spec
-    from .export import export_actor
+    from .. import __version__
+    from ..envs import env_options, get_env_spec
+    from ..agents.torchscript import export_actor
 
     policy = load_policy(path)
     c = policy.config
@@ -419,7 +419,7 @@ def main(argv=None) -> int:
         return EXIT_BAD_INPUT
     try:
         import torch
-        from .agents import resolve_device
+        from ..agents.base import resolve_device
         torch.set_num_threads(max(1, int(args.threads)))
         device = str(resolve_device(args.device))
     except (RuntimeError, ValueError) as exc:

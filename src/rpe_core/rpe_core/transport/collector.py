@@ -34,8 +34,8 @@ import numpy as np
 
 from . import wire
 from .delivery import Outbox
-from .policy import NumpyPolicy, PolicyParameters
-from .replay.api import TransitionBatch
+from ..agents.policy import NumpyPolicy, PolicyParameters
+from ..replay.api import TransitionBatch
 
 CONSUMERS = ('replay', 'recorder')   # the sources a flow message may name
 
@@ -255,7 +255,7 @@ class Link(Protocol):
 
 class TransitionStream:
     """A sim's stream of steps to its consumers, through ``outbox`` (see the module
-    docstring and ``rpe_core.delivery``). ``log``: a logging.Logger-like object (an
+    docstring and ``rpe_core.transport.delivery``). ``log``: a logging.Logger-like object (an
     rclpy logger works) for the losses and resends, which must never pass unnoticed."""
 
     def __init__(self, outbox: Outbox, link: Link, *, env_id: str, sim_id: str,

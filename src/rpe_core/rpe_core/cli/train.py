@@ -22,10 +22,10 @@ import yaml
 from ..config import (ConfigField, TrainConfig, config_fields, config_from_run_dir,
                       load_config)
 from ..envs import EnvError, env_options, make_env, single_instance
-from ..run_dir import RunDir
+from ..training.run_dir import RunDir
 from ..usage import OneLineParser, UsageError, usage_error  # noqa: F401  (rpe-train's errors)
-from .loop import RESUMABLE_OVERRIDES, train
-from .rng import available_cores
+from ..training.loop import RESUMABLE_OVERRIDES, train
+from ..training.rng import available_cores
 
 
 def _parse_value(text: str):
@@ -115,7 +115,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def check_device(config: TrainConfig) -> None:
     """ValueError for an explicit CUDA device this machine lacks ('auto' falls back)."""
-    from ..agents import resolve_device
+    from ..agents.base import resolve_device
     resolve_device(config.agent.device)
 
 
@@ -184,7 +184,7 @@ def main(argv=None) -> int:
     config, out, resume = config_from_args(args)
     seeds = None
     if args.seeds:
-        from ..seeds import parse_seeds
+        from ..training.seeds import parse_seeds
         if args.seed is not None or resume:
             raise usage_error('rpe-train: --seeds does not combine with --seed or --resume '
                               '(continue one seed with --resume OUT/seed_<k>)')
@@ -205,7 +205,7 @@ def main(argv=None) -> int:
               file=sys.stderr)
         return 2
     if seeds is not None:
-        from ..multiseed import main_seed_processes, main_seeds
+        from ..training.multiseed import main_seed_processes, main_seeds
         processes = min(len(seeds), available_cores())
         if args.threads is None and config.agent.device == 'cpu' and processes > 1:
             return main_seed_processes(sys.argv[1:] if argv is None else list(argv), config,

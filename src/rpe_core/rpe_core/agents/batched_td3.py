@@ -35,15 +35,15 @@ import numpy as np
 import torch
 from torch import nn
 
-from .agents import TD3Agent, UpdateResult, _adam, polyak
-from .config import SEED_BATCHED_BUFFERS
+from .base import TD3Agent, UpdateResult, _adam, polyak
+from ..config import SEED_BATCHED_BUFFERS
 from .nets import FusedLinear, TwinCritic, fp32_out
 from .precision import autocast
-from .replay.api import ROLE_ACTOR, SampledBatch, TransitionBatch
-from .training.agent_maths import (clipped_double_q, critic_scalars, emcn_loss,
+from ..replay.api import ROLE_ACTOR, SampledBatch, TransitionBatch
+from .maths import (clipped_double_q, critic_scalars, emcn_loss,
                                    insert_priorities, model_errors, priorities,
                                    smoothed_target_action, td_target, to_host)
-from .training.agent_maths import explore as explore_with_noise
+from .maths import explore as explore_with_noise
 
 # How one seed's tensor sits in a stacked tensor (also used for Adam's moments).
 TWIN, LINEAR_WEIGHT, LINEAR_BIAS = 'twin', 'linear_weight', 'linear_bias'

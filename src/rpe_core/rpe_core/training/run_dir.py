@@ -13,7 +13,7 @@ Layout of a run directory::
                            eval/* and train/* named as the CSV columns, and next to them
                            the tags Stable-Baselines3 users know (SB3_TRAIN_TAGS,
                            eval/mean_reward, eval/mean_ep_length)
-      checkpoints/         step_<N>/ + `latest` (see rpe_core.checkpoint), N in env steps,
+      checkpoints/         step_<N>/ + `latest` (see rpe_core.training.checkpoint), N in env steps,
                            the last KEEP_CHECKPOINTS kept; the ROS stack's step_<N>/ holds
                            no buffer: its buffer is the replay node's snapshot,
                            checkpoints/replay.npz (REPLAY_FILE)

@@ -13,7 +13,7 @@ import contextlib
 
 import torch
 
-from .config import PRECISIONS
+from ..config import PRECISIONS
 
 
 def autocast(device: torch.device, precision: str):

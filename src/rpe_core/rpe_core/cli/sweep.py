@@ -54,12 +54,12 @@ import sys
 import time
 from pathlib import Path
 
-from .children import die_with_parent
-from .config import ALGORITHMS, BUFFERS
-from .domains import acquire_domain
-from .run_dir import CHECKPOINTS, RunDir, holds_run
-from .seeds import SEED_DIR, parse_seeds, seed_batchable
-from .usage import OneLineParser, UsageError
+from ..children import die_with_parent
+from ..config import ALGORITHMS, BUFFERS
+from ..domains import acquire_domain
+from ..training.run_dir import CHECKPOINTS, RunDir, holds_run
+from ..training.seeds import SEED_DIR, parse_seeds, seed_batchable
+from ..usage import OneLineParser, UsageError
 
 # Seeds batched in one task by default: bench/sweep_speed.py --per-process 1 2 4 8 measured
 # 1.27x / 1.38x / 1.56x K = 1's seed-steps per CPU-second for K = 2 / 4 / 8 (TD3 + RPE-PER,
@@ -163,7 +163,7 @@ def command(runs, out: Path, steps: int, extra: list[str], stack: bool, state: s
     runs = [runs] if isinstance(runs, Run) else list(runs)
     run = runs[0]
     base = (['ros2', 'run', 'rpe_learner_node', 'train'] if stack
-            else [sys.executable, '-m', 'rpe_core.trainer'])
+            else [sys.executable, '-m', 'rpe_core.cli.train'])
     path = str(run.path(out))
     if len(runs) > 1:
         if stack or state == 'resume' or len({r.group for r in runs}) != 1:
@@ -430,8 +430,8 @@ def check_run_flags(args, extra: list[str]) -> bool:
     """Before any run starts: refuse (one line, True) a flag rpe-train does not take (with
     --stack the stack's own flags pass) or a bad config value; warn when --steps is all
     warm-up."""
-    from .training.cli import build_parser as train_parser
-    from .training.cli import config_from_args
+    from .train import build_parser as train_parser
+    from .train import config_from_args
     own = ['--env', args.envs[0], '--algo', args.algos[0], '--buffer', args.buffers[0],
            '--steps', str(args.steps), '--out', args.out]
     ap = train_parser()

@@ -51,8 +51,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .run_dir import RunDir, is_stack_run, read_config, read_csv
-from .statistics import (BOOTSTRAP_REPS, holm, iqm_ci95, mean_ci95, poi_ci95,  # noqa: F401
+from ..training.run_dir import RunDir, is_stack_run, read_config, read_csv
+from ..statistics import (BOOTSTRAP_REPS, holm, iqm_ci95, mean_ci95, poi_ci95,  # noqa: F401
                          t_ppf, welch, welch_p)
 
 LAST_N = 10

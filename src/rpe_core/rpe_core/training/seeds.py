@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .config import SEED_BATCHED_BUFFERS
+from ..config import SEED_BATCHED_BUFFERS
 
 SEED_DIR = 'seed_{}'
 

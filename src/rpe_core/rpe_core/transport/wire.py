@@ -12,7 +12,7 @@ import array
 
 import numpy as np
 
-from rpe_core.policy import PolicyParameters
+from rpe_core.agents.policy import PolicyParameters
 from rpe_core.replay.api import SampledBatch, TransitionBatch
 
 

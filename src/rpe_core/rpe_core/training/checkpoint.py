@@ -37,7 +37,7 @@ from pathlib import Path
 
 import torch
 
-from .integrity import CorruptFile, fsync_dir, quarantine, verify_dir, write_dir_manifest
+from ..integrity import CorruptFile, fsync_dir, quarantine, verify_dir, write_dir_manifest
 from .run_dir import CHECKPOINTS, KEEP_CHECKPOINTS
 
 LATEST = 'latest'
