@@ -135,8 +135,9 @@ def run_node(label: str, node_class, run=None, on_exit=None, args=None) -> int:
     return 0
 
 
-def publish_sealed(publisher, msg) -> None:
-    """Publish ``msg`` serialized and sealed with its CRC-32 when its type ends with
+def publish_sealed(publisher, msg, auth=None) -> None:
+    """Publish ``msg`` signed by ``auth`` (an ``rpe_core.transport.auth.Authenticator``)
+    when it is keyed; else sealed with its CRC-32 when its type ends with
     ``uint32 checksum`` (Transitions), so a subscriber can tell a corrupted copy from the
     real one; other types are published as they are. (Only types whose serialized size
     rmw computes exactly can be sealed: with an empty sequence of 8-byte elements, Fast
@@ -144,22 +145,37 @@ def publish_sealed(publisher, msg) -> None:
     from rclpy.serialization import serialize_message
     from rpe_core.transport import wire
 
-    if not hasattr(msg, 'checksum'):
+    keyed = auth is not None and auth.keyed
+    if hasattr(msg, 'checksum'):
+        msg.checksum = 0
+    if keyed:
+        auth.sign(msg)   # the MAC covers every field: it replaces the CRC
+    if keyed or not hasattr(msg, 'checksum'):
         publisher.publish(msg)
         return
-    msg.checksum = 0
     publisher.publish(wire.seal(serialize_message(msg)))
 
 
-def create_sealed_subscription(node, msg_type, topic, callback, qos, on_corrupt):
+def create_sealed_subscription(node, msg_type, topic, callback, qos, on_corrupt,
+                               auth=None, sender_name=None):
     """A raw subscription that checks the checksum before deserializing: a corrupted
     message goes to ``on_corrupt(reason, detail)`` and never reaches ``callback``.
-    Unsealed messages (checksum 0: hand-written tools) are passed through."""
+    Unsealed messages (checksum 0: hand-written tools) are passed through. With a keyed
+    ``auth``, a message must also carry a valid MAC (from a node whose last name is
+    ``sender_name``, when given), else it goes to ``on_corrupt('unauthenticated', ...)``
+    and is counted on ``auth``."""
     from rclpy.serialization import deserialize_message
     from rpe_core.transport import wire
 
+    def checked(msg) -> None:
+        why = auth.check(msg, sender_name) if auth is not None else None
+        if why is not None:
+            on_corrupt('unauthenticated', why)
+            return
+        callback(msg)
+
     if 'checksum' not in msg_type.get_fields_and_field_types():
-        return node.create_subscription(msg_type, topic, callback, qos)
+        return node.create_subscription(msg_type, topic, checked, qos)
 
     def on_raw(raw: bytes) -> None:
         if wire.checksum_ok(raw) is False:
@@ -170,7 +186,7 @@ def create_sealed_subscription(node, msg_type, topic, callback, qos, on_corrupt)
         except Exception as exc:   # noqa: BLE001 - any decode failure is a bad message
             on_corrupt('bad_cdr', f'not a {msg_type.__name__} message ({exc})'[:200])
             return
-        callback(msg)
+        checked(msg)
     return node.create_subscription(msg_type, topic, on_raw, qos, raw=True)
 
 

@@ -115,6 +115,15 @@ def env_option_values(config) -> dict:
     return {p.name: _yaml_text(getattr(config, p.name)) for p in ENV_OPTIONS}
 
 
+# ---------------------------------------------------------------------------- shared
+# The run's key (rpe_core.transport.auth): a path, never the key itself, so no argv holds it.
+KEY_FILE = Param('key_file', '', 'file with the run\'s key (OUT/run.key, mode 0600): sign '
+                 'what this node sends, refuse what is not signed with it; \'\' = '
+                 '$RPE_RUN_KEY_FILE, else unkeyed')
+ALLOW_PARAM_CHANGES = Param('allow_param_changes', False, 'accept live changes of the '
+                            'parameters marked changeable at run time (train: '
+                            '--allow-param-changes)')
+
 # ---------------------------------------------------------------------------- sim
 SIM = (
     Param('env', _TRAIN.env, 'Gymnasium id with a Box action space (config: env)'),
@@ -150,6 +159,8 @@ SIM = (
     _seconds('resend_after', 5.0, 'a live consumer\'s receipts may stall before a resend'),
     Param('max_abs_value', float(wire.MAX_ABS_VALUE), 'larger |x| in a transition: not sent '
           '(the replay would reject it)', 1.0, FLOAT_MAX),
+    KEY_FILE,
+    ALLOW_PARAM_CHANGES,
 )
 
 # ---------------------------------------------------------------------------- replay
@@ -185,6 +196,7 @@ REPLAY = (
     Param('preload_bag', '', 'rosbag2 directory to load before serving (\'\' = none)'),
     Param('buffer_file', '', '.npz snapshot: restored at start, saved every snapshot_period '
           'and at exit (\'\' = none)'),
+    KEY_FILE,
 )
 
 # ---------------------------------------------------------------------------- learner
@@ -221,6 +233,8 @@ LEARNER = (
           INT_MAX),
     Param('debug_poison_update', 0, 'testing only: make the actor\'s weights NaN after this '
           'update (0 = never)', 0, INT_MAX),
+    KEY_FILE,
+    ALLOW_PARAM_CHANGES,
 )
 
 
@@ -253,6 +267,7 @@ def _recorder_table() -> tuple:
         _seconds('flow_period', 0.25, 'between receipts on recorder/flow'),
         Param('ledger_file', '', 'ledger of this run\'s previous recorder process (its bag '
               'part): this one expects exactly the steps that part lacks (\'\' = none)'),
+        KEY_FILE,
     )
 
 
@@ -273,6 +288,20 @@ def default(table, name: str):
 def _type_name(value) -> str:
     return {bool: 'a boolean', int: 'an integer', float: 'a number', str: 'a string',
             list: 'a list'}.get(type(value), type(value).__name__)
+
+
+def _refuse_live_changes(live: set):
+    """Without allow_param_changes, a change that would alter training is refused."""
+    from rcl_interfaces.msg import SetParametersResult
+
+    def check(changed):
+        refused = sorted(q.name for q in changed if q.name in live)
+        if refused:
+            return SetParametersResult(
+                successful=False, reason=f'{", ".join(refused)}: live changes are refused '
+                '(start with allow_param_changes, train --allow-param-changes)')
+        return SetParametersResult(successful=True)
+    return check
 
 
 def declare(node, table, defaults: dict | None = None, complete: bool = True) -> dict:
@@ -315,6 +344,8 @@ def declare(node, table, defaults: dict | None = None, complete: bool = True) ->
             if q.name in live:
                 values[q.name] = q.value
     if live:
+        if not values.get(ALLOW_PARAM_CHANGES.name, True):
+            node.add_on_set_parameters_callback(_refuse_live_changes(live))
         node.add_post_set_parameters_callback(follow)
     if complete:
         graph.check_overrides(node)

@@ -19,3 +19,7 @@ string run_id
 string source              # replay | recorder
 uint64 epoch               # changes each time the publishing process starts
 uint64[] sim_durable       # steps of sim_ids[i] that survive a crash of this consumer
+string auth_sender         # node that signed this message ('' = unsigned; rpe_core.transport.auth)
+uint64 auth_epoch          # the signer's process epoch
+uint64 auth_seq            # increases with every message the signer sends
+uint8[] mac                # keyed BLAKE2b of the run, the type and every field but this one

@@ -15,3 +15,7 @@ float32[] data
 float32 log_std_min        # SAC: the actor's log-std clamp (ignored by td3)
 float32 log_std_max
 string run_id              # the run this belongs to; other runs' are rejected
+string auth_sender         # node that signed this message ('' = unsigned; rpe_core.transport.auth)
+uint64 auth_epoch          # the signer's process epoch
+uint64 auth_seq            # increases with every message the signer sends
+uint8[] mac                # keyed BLAKE2b of the run, the type and every field but this one

@@ -7,3 +7,7 @@ uint64 generation
 int64[] indices
 float32[] priorities
 string run_id              # the run this belongs to; other runs' are rejected
+string auth_sender         # node that signed this message ('' = unsigned; rpe_core.transport.auth)
+uint64 auth_epoch          # the signer's process epoch
+uint64 auth_seq            # increases with every message the signer sends
+uint8[] mac                # keyed BLAKE2b of the run, the type and every field but this one

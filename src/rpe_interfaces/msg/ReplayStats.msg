@@ -28,3 +28,4 @@ uint64 foreign_messages        # belonged to another run
 uint64 staged                  # received, held back by the rate limiter, not yet sampleable
 string run_id
 uint64 epoch                   # changes each time the replay process starts
+uint64 unauthenticated_messages   # keyed run: messages without a valid MAC, ignored

@@ -15,3 +15,4 @@ uint64 in_flight           # steps sent, not yet received by every consumer
 uint64 retained            # steps kept for resending (not yet durable everywhere)
 uint64 resent              # steps sent again after a gap or a consumer restart
 uint64 lost                # steps that could not be delivered (ERROR)
+uint64 unauthenticated_messages   # keyed run: messages without a valid MAC, ignored

@@ -20,3 +20,4 @@ float32 updates_per_s
 uint32 requests_in_flight
 uint64 failed_requests     # service answers that were errors (not ready, rate limited...)
 string waiting_for         # what this node waits for right now ('' = nothing)
+uint64 unauthenticated_messages   # keyed run: messages without a valid MAC, ignored

@@ -22,4 +22,8 @@ uint64 seq                 # index of this message's first step in the sim's str
 uint64 sim_epoch           # changes each time the sim process starts
 uint64 declared_lost       # steps before seq the sim could not send (counted lost, ERROR)
 float32[] log_prob         # (K or 0) log-probability of each action under the acting policy
+string auth_sender         # node that signed this message ('' = unsigned; rpe_core.transport.auth)
+uint64 auth_epoch          # the signer's process epoch
+uint64 auth_seq            # increases with every message the signer sends
+uint8[] mac                # keyed BLAKE2b of the run, the type and every field but this one
 uint32 checksum            # CRC-32 of the serialized message before this field (0 = none)

@@ -39,6 +39,7 @@ import torch
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
 from rpe_core.transport import wire
+from rpe_core.transport.auth import Authenticator
 from rpe_core.agents import SACAgent, TD3Agent
 from rpe_core.training.checkpoint import load_checkpoint, non_finite_tensors, save_checkpoint
 from rpe_core.config import TrainConfig, load_config
@@ -125,6 +126,8 @@ class LearnerNode(Node):
         self.last_generation = 0     # replay inserts when the last batch was drawn
         self.checkpoint_step = -1    # env steps of the last checkpoint written or loaded
         self.run_id = p['run_id']
+        self.auth = Authenticator.from_key_file(p['key_file'], self.run_id,
+                                                self.get_fully_qualified_name())
         self.scored_on_insert = 0
         self.waiting = Waiting(self.get_logger(), warn_after=10.0)
         self.out = Path(p['out']) if p['out'] else None
@@ -222,7 +225,7 @@ class LearnerNode(Node):
         wire.fill_policy(msg, self.agent.policy_parameters(self.policy_version),
                          env_id=self.config.env, updates=self.agent.updates,
                          run_id=self.run_id)
-        graph.publish_sealed(self.policy_pub, msg)
+        graph.publish_sealed(self.policy_pub, msg, self.auth)
 
     def on_replay_stats(self, msg: ReplayStats) -> None:
         if self.replay_epoch is not None and msg.epoch != self.replay_epoch and self.inflight:
@@ -237,7 +240,9 @@ class LearnerNode(Node):
         req = SampleBatch.Request()
         req.batch_size = self.batch_size
         req.actor_batch_size = self.batch_size
-        self.inflight.append((self.client.call_async(req), time.monotonic()))
+        future = self.client.call_async(self.auth.sign(req))
+        future.request = req   # its answer must be bound to it (a keyed run)
+        self.inflight.append((future, time.monotonic()))
 
     def train_on(self, response) -> None:
         try:
@@ -280,7 +285,7 @@ class LearnerNode(Node):
             wire.fill_priority_update(msg, strategy=self.config.buffer,
                                       generation=result.generation, indices=indices,
                                       priorities=priorities, run_id=self.run_id)
-            graph.publish_sealed(self.priority_pub, msg)
+            graph.publish_sealed(self.priority_pub, msg, self.auth)
         for key, value in result.stats.items():
             self.window[key].append(float(value))
         if self.agent.updates % self.p['policy_period'] == 0:
@@ -314,6 +319,7 @@ class LearnerNode(Node):
         msg.requests_in_flight = len(self.inflight)
         msg.failed_requests = sum(self.failed.values())
         msg.waiting_for = self.waiting.what
+        msg.unauthenticated_messages = self.auth.unauthenticated
         self.window.clear()
         self.stats_pub.publish(msg)
 
@@ -368,8 +374,12 @@ class LearnerNode(Node):
                                     f'for {timeout_s:.0f} s)')
                 continue
             while self.inflight and self.inflight[0][0].done():
-                response = self.inflight.popleft()[0].result()
+                future = self.inflight.popleft()[0]
+                response = future.result()
                 if response is None:
+                    continue
+                if self.auth.check_response(response, future.request) is not None:
+                    self.failed['unauthenticated'] += 1   # not the run's replay: unused
                     continue
                 if response.status == SampleBatch.Response.OK:
                     self.waiting.update('')
@@ -413,7 +423,8 @@ def split_rows_to_score(batch: SampledBatch):
 
 _STATUS = {SampleBatch.Response.NOT_READY: 'not_ready', SampleBatch.Response.BAD_SIZE: 'bad_size',
            SampleBatch.Response.RATE_LIMITED: 'rate_limited',
-           SampleBatch.Response.INTERNAL_ERROR: 'internal_error'}
+           SampleBatch.Response.INTERNAL_ERROR: 'internal_error',
+           SampleBatch.Response.UNAUTHENTICATED: 'unauthenticated'}
 
 
 def _run(node: LearnerNode, executor) -> None:

@@ -21,6 +21,7 @@ from pathlib import Path
 import yaml
 from rpe_core.training.run_dir import CHECKPOINTS, LEDGER_FILE, REPLAY_FILE, RunDir
 from rpe_core.training.rng import default_threads
+from rpe_core.transport import auth
 from rpe_core.usage import UsageError
 from rpe_graph import params
 
@@ -62,6 +63,9 @@ def stack_nodes(config, args, out: Path, run_id: str, bag: Path | None,
     c, a, restarts = config, args, restarts or {}
     if a.sims < 1:
         raise ValueError('--sims must be >= 1')
+    # The key's path (never the key): every node signs and checks with the run's key.
+    key = {'key_file': str(out / auth.KEY_FILE)}
+    live = {'allow_param_changes': bool(getattr(a, 'allow_param_changes', False))}
     nodes = [NodeSpec('replay', 'rpe_replay_node', 'replay', {
         'env': c.env, 'buffer': c.buffer,
         'replay': yaml.safe_dump(c.strategy_options(), default_flow_style=True).strip(),
@@ -72,10 +76,10 @@ def stack_nodes(config, args, out: Path, run_id: str, bag: Path | None,
         'updates_per_step': float(c.updates_per_step),
         'error_buffer': float(max(a.error_buffer, c.updates_per_step)),
         'snapshot_period': float(a.snapshot_period),
-        'buffer_file': str(out / CHECKPOINTS / REPLAY_FILE)})]
+        'buffer_file': str(out / CHECKPOINTS / REPLAY_FILE), **key})]
     if bag is not None:
         nodes.append(NodeSpec('recorder', 'rpe_replay_node', 'recorder',
-                              recorder_parameters(bag, run_id)))
+                              {**recorder_parameters(bag, run_id), **key}))
     nodes.append(NodeSpec('learner', 'rpe_learner_node', 'learner', {
         'config': str(out / RunDir.CONFIG), 'out': str(out),
         'checkpoint_every': int(c.checkpoint_every),   # env steps, as in rpe-train
@@ -83,7 +87,7 @@ def stack_nodes(config, args, out: Path, run_id: str, bag: Path | None,
         'requests_in_flight': a.requests_in_flight, 'policy_period': a.policy_period,
         # --threads unset: rpe-train's default (one thread per core)
         'threads': a.threads if a.threads is not None else default_threads(),
-        'run_id': run_id, 'stats_period': STATS_PERIOD}))
+        'run_id': run_id, 'stats_period': STATS_PERIOD, **key, **live}))
 
     def split(n):
         return [n // a.sims + (1 if i < n % a.sims else 0) for i in range(a.sims)]
@@ -101,7 +105,7 @@ def stack_nodes(config, args, out: Path, run_id: str, bag: Path | None,
             'eval_episodes': c.eval_episodes, 'steps': per_sim[i],
             'min_subscribers': 1 if bag is None else 2,
             'require_recorder': bag is not None, 'run_id': run_id,
-            'initial_steps': done_per_sim[i]}))
+            'initial_steps': done_per_sim[i], **key, **live}))
     return nodes
 
 
@@ -125,6 +129,8 @@ def run_identity(args, out: Path, previous: dict, resume: bool):
     namespace = check_namespace(args.namespace or previous.get('namespace')
                                 or default_namespace(out))
     run_id = previous.get('run_id') or uuid.uuid4().hex[:16]
+    out.mkdir(parents=True, exist_ok=True)
+    auth.make_key_file(out)   # the run's key: made once, kept by --resume
     bag = None
     if not args.no_record:
         bag = Path(args.bag) if args.bag else out / 'bag'

@@ -140,6 +140,10 @@ def build_stack_parser():
                         'sims may run ahead of the learner, so also the policy lag at '
                         'evaluations')
     g.add_argument('--no-record', action='store_true', help='do not record a bag')
+    g.add_argument('--allow-param-changes', action='store_true',
+                   help='accept live parameter changes that alter training (ros2 param set '
+                        'of exploration_noise, policy_period, checkpoint_every); refused '
+                        'without it')
     g.add_argument('--bag', help='bag directory (default OUT/bag); must not exist yet')
     g.add_argument('--namespace', help='ROS namespace of the run (default /rpe/<run name>)')
     g.add_argument('--max-restarts', type=int, default=3,
@@ -448,7 +452,16 @@ def run_stack(args, config, out: Path, resume: bool) -> int:
                    'sim_rejected_policies': _added(before.get('sim_rejected_policies'),
                                                    monitor.sim_counts('rejected_policies')),
                    'rejected_transitions': int(r.rejected_transitions) if r else None,
-                   'foreign_messages': int(r.foreign_messages) if r else None}
+                   'foreign_messages': int(r.foreign_messages) if r else None,
+                   # messages without the run's MAC, ignored (the replay's count travels in
+                   # its snapshot; the sims' and the learner's add up across sessions)
+                   'unauthenticated_messages': {
+                       'replay': int(r.unauthenticated_messages) if r else None,
+                       **_added({k: v for k, v in (before.get('unauthenticated_messages')
+                                                    or {}).items() if k != 'replay'},
+                                {'learner': int(monitor.learner.unauthenticated_messages)
+                                 if monitor.learner else 0,
+                                 **monitor.sim_counts('unauthenticated_messages')})}}
         run.write_summary(summary)
         run.close()
         monitor.destroy_node()

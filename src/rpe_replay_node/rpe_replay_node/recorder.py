@@ -37,6 +37,7 @@ from rpe_graph import graph, params
 from rpe_graph.helpers import diagnostic_array, diagnostic_status, foreign_run
 
 from rpe_core.transport import wire
+from rpe_core.transport.auth import Authenticator
 from rpe_core.transport.delivery import Ledgers
 
 from rpe_core import bags
@@ -83,6 +84,8 @@ class Recorder(Node):
         super().__init__('recorder', **kwargs)
         p = params.declare(self, params.RECORDER)
         self.run_id = str(p['run_id'])
+        self.auth = Authenticator.from_key_file(p['key_file'], self.run_id,
+                                                self.get_fully_qualified_name())
         out = p['output'] or str(default_output())
         self.explicit = [t for t in (p['topics'] or []) if t]
         self.subs = {}           # topic -> (subscription, connection)
@@ -258,6 +261,9 @@ class Recorder(Node):
             if wire.transitions_checksum_ok(data) is False:
                 counters['corrupt'] += 1     # never recorded: it would load as experience
                 return
+            if self.auth.keyed and self._unauthenticated(data):   # forged: never recorded
+                counters['unauthenticated'] = counters.get('unauthenticated', 0) + 1
+                return
             try:
                 run_id, sim, seq, count, epoch, lost = wire.peek_transitions_delivery(data)
             except ValueError:
@@ -287,6 +293,16 @@ class Recorder(Node):
                 self.publish_flow()
         return deliver
 
+    def _unauthenticated(self, data: bytes) -> bool:
+        """A keyed run: transitions not signed with the run's key by their own sim."""
+        from rclpy.serialization import deserialize_message
+        from rpe_interfaces.msg import Transitions
+        try:
+            msg = deserialize_message(data, Transitions)
+        except Exception:   # noqa: BLE001 - malformed: counted as such below
+            return False
+        return self.auth.check(msg, sender=msg.sim_id) is not None
+
     # ----------------------------------------------------------------- upkeep
     def maintain(self):
         if not self.closed and self.writer.chunk_age() >= self.flush_period:
@@ -311,7 +327,7 @@ class Recorder(Node):
         msg.run_id, msg.source, msg.epoch = self.run_id, 'recorder', self.epoch
         msg.sim_ids, msg.sim_inserts, msg.sim_durable = self.ledgers.receipts()
         self._since_flow = 0
-        graph.publish_sealed(self.flow_pub, msg)
+        graph.publish_sealed(self.flow_pub, msg, self.auth)
 
     def publish_status(self):
         if self.closed:

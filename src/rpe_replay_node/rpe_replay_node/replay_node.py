@@ -31,6 +31,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from rpe_core.transport import wire
+from rpe_core.transport.auth import Authenticator
 from rpe_core.envs import get_env_spec
 from rpe_core.integrity import CorruptFile
 from rpe_core.replay import server as core
@@ -53,6 +54,8 @@ class ReplayNode(Node):
         p = params.declare(self, params.REPLAY)
         self.env_id: str = p['env']
         self.run_id: str = p['run_id']
+        self.auth = Authenticator.from_key_file(p['key_file'], self.run_id,
+                                                self.get_fully_qualified_name())
         self.strategy_name: str = p['buffer']
         try:
             options = yaml.safe_load(p['replay']) or {}
@@ -101,7 +104,8 @@ class ReplayNode(Node):
                                  graph.TRANSITIONS_QOS, raw=True)
         graph.create_sealed_subscription(
             self, PriorityUpdate, graph.PRIORITY_UPDATES, self.on_priority_update,
-            graph.PRIORITY_QOS, lambda reason, detail: self._reject(reason, detail, 'priorities'))
+            graph.PRIORITY_QOS, lambda reason, detail: self._reject(reason, detail, 'priorities'),
+            auth=self.auth, sender_name='learner')
         self.create_service(SampleBatch, graph.SAMPLE_BATCH, self.on_sample)
         self.create_timer(p['stats_period'], self.publish_stats)
         self.create_timer(p['flow_period'], lambda: self.publish_flow(force=True))
@@ -167,6 +171,7 @@ class ReplayNode(Node):
         for name in ('rejected_transitions', 'rejected_requests', 'rejected_updates',
                      'foreign_messages'):
             setattr(self, name, getattr(self, name) + extra.get(name, 0))
+        self.auth.unauthenticated += extra.get('unauthenticated', 0)
         for key, value in extra.items():
             if key.startswith('rejected['):
                 self.rejections[key[len('rejected['):-1]] += value
@@ -182,6 +187,7 @@ class ReplayNode(Node):
         counters = {name: getattr(self, name) for name in (
             'rejected_transitions', 'rejected_requests', 'rejected_updates', 'foreign_messages')}
         counters.update({f'rejected[{k}]': v for k, v in self.rejections.items()})
+        counters['unauthenticated'] = self.auth.unauthenticated
         covered = self.server.snapshot(self.buffer_file, counters)
         self.get_logger().info(f'snapshot: {covered} transitions to {self.buffer_file} '
                                f'({time.monotonic() - t0:.2f} s)')
@@ -229,6 +235,10 @@ class ReplayNode(Node):
         except Exception as exc:   # noqa: BLE001 - any decode failure is a bad message
             self._reject('bad_cdr', f'not a Transitions message ({exc})'[:200], 'transitions')
             return
+        why = self.auth.check(msg, sender=msg.sim_id)   # a forged sim id, step or run
+        if why is not None:
+            self._reject('unauthenticated', why, 'transitions')
+            return
         self.on_transitions(msg)
 
     def on_transitions(self, msg: Transitions) -> None:
@@ -265,6 +275,13 @@ class ReplayNode(Node):
         self.publish_flow(after_insert=True)
 
     def on_sample(self, request, response):
+        why = self.auth.check(request, sender_name='learner')
+        if why is not None:   # a stranger: nothing sampled, the limiter untouched
+            self._reject('unauthenticated', why, 'request')
+            return self._error(response, Response.UNAUTHENTICATED, 'unauthenticated request')
+        return self.auth.sign_response(self._sample(request, response), request)
+
+    def _sample(self, request, response):
         result = self.server.sample(int(request.batch_size), int(request.actor_batch_size))
         if result.status == core.BAD_SIZE:
             self._reject('bad_size', result.message, 'request')
@@ -334,7 +351,7 @@ class ReplayNode(Node):
         msg.sim_ids = flow.sim_ids
         msg.sim_inserts = flow.receipts
         msg.sim_durable = flow.durable if self.buffer_file else flow.receipts
-        graph.publish_sealed(self.flow_pub, msg)
+        graph.publish_sealed(self.flow_pub, msg, self.auth)
 
     def publish_stats(self) -> None:
         now = time.monotonic()
@@ -373,6 +390,7 @@ class ReplayNode(Node):
         msg.out_of_order_messages = c.out_of_order_messages
         msg.lost_transitions = c.lost_transitions
         msg.foreign_messages = self.foreign_messages
+        msg.unauthenticated_messages = self.auth.unauthenticated
         msg.staged = self.server.staged_count
         msg.waiting_for = self.server.waiting_for()
         self.stats_pub.publish(msg)
@@ -401,7 +419,8 @@ class ReplayNode(Node):
                   'duplicate_transitions': stats.duplicate_transitions,
                   'out_of_order_messages': stats.out_of_order_messages,
                   'lost_transitions': stats.lost_transitions,
-                  'foreign_messages': stats.foreign_messages}
+                  'foreign_messages': stats.foreign_messages,
+                  'unauthenticated_messages': stats.unauthenticated_messages}
         values.update({f'rejected[{k}]': v for k, v in sorted(self.rejections.items())})
         values.update({f'receipts[{sim}]': g.next_seq for sim, g in self.server.ledgers.items()})
         self.diag_pub.publish(diagnostic_array(stats.header.stamp, diagnostic_status(

@@ -34,6 +34,7 @@ import rclpy
 from rclpy.node import Node
 from rclpy.serialization import serialize_message
 from rpe_core.transport import wire
+from rpe_core.transport.auth import Authenticator
 from rpe_core.transport.collector import (Collector, EpisodeEnd, LatestPolicy, StreamingCollector,
                                 TransitionStream)
 from rpe_core.transport.delivery import Outbox
@@ -73,6 +74,7 @@ class SimNode(Node):
         self.sim_id = self.get_fully_qualified_name()
         self.seed = int(p['seed'])
         self.run_id = p['run_id']
+        self.auth = Authenticator.from_key_file(p['key_file'], self.run_id, self.sim_id)
         self.waiting = Waiting(self.get_logger(), warn_after=5.0)
         self.foreign = 0
         self.corrupt = 0
@@ -101,7 +103,8 @@ class SimNode(Node):
             TransitionStream(outbox, TransitionsLink(self, self.transitions_pub),
                              env_id=self.env_id, sim_id=self.sim_id, run_id=self.run_id,
                              steps_per_message=p['transitions_per_message'],
-                             max_abs_value=p['max_abs_value'], log=self.get_logger()),
+                             max_abs_value=p['max_abs_value'], log=self.get_logger(),
+                             auth=self.auth),
             wait_for_consumers=p['wait_for_replay'], min_subscribers=p['min_subscribers'])
         self._rate_mark = (time.monotonic(), 0)
 
@@ -109,12 +112,15 @@ class SimNode(Node):
         self.eval_pub = self.create_publisher(EvaluationResult, graph.EVALUATION,
                                               graph.EVALUATION_QOS)
         self.stats_pub = self.create_publisher(SimStats, graph.SIM_STATS, graph.STATS_QOS)
-        # Sealed (CRC-32): a corrupted policy or flow copy is counted, never acted on.
+        # Sealed (CRC-32), and in a keyed run signed: a corrupted or forged policy or flow
+        # copy is counted, never acted on; a policy counts only from the run's learner.
         graph.create_sealed_subscription(self, PolicyParameters, graph.POLICY, self.on_policy,
-                                         graph.LATCHED_QOS, self._corrupt('policy'))
-        for topic in (graph.FLOW, graph.RECORDER_FLOW):
+                                         graph.LATCHED_QOS, self._corrupt('policy'),
+                                         auth=self.auth, sender_name='learner')
+        for topic, source in ((graph.FLOW, 'replay'), (graph.RECORDER_FLOW, 'recorder')):
             graph.create_sealed_subscription(self, FlowControl, topic, self.on_flow,
-                                             graph.LATCHED_QOS, self._corrupt(topic))
+                                             graph.LATCHED_QOS, self._corrupt(topic),
+                                             auth=self.auth, sender_name=source)
         self.create_timer(p['stats_period'], self.publish_stats)
         self.get_logger().info(
             f'{self.env_id}: obs_dim={self.spec.obs_dim} act_dim={self.spec.act_dim} '
@@ -236,6 +242,7 @@ class SimNode(Node):
         msg.retained = self.outbox.retained_steps
         msg.resent = self.outbox.resent
         msg.lost = self.outbox.lost
+        msg.unauthenticated_messages = self.auth.unauthenticated
         self.stats_pub.publish(msg)
 
     # ------------------------------------------------------------------ main loop

@@ -260,8 +260,9 @@ class TransitionStream:
 
     def __init__(self, outbox: Outbox, link: Link, *, env_id: str, sim_id: str,
                  run_id: str = '', epoch: int | None = None, steps_per_message: int = 1,
-                 max_abs_value: float = wire.MAX_ABS_VALUE, log=None):
+                 max_abs_value: float = wire.MAX_ABS_VALUE, log=None, auth=None):
         self.outbox = outbox
+        self.auth = auth   # a keyed rpe_core.transport.auth.Authenticator signs each message
         self.link = link
         self.env_id, self.sim_id, self.run_id = env_id, sim_id, run_id
         # new each time the process starts: a consumer tells a restarted sim by it
@@ -313,6 +314,9 @@ class TransitionStream:
         """Seal with the checksum and send (a resend is sealed anew: its
         ``declared_lost`` may have changed)."""
         msg.checksum = 0
+        if self.auth is not None and self.auth.keyed:   # the MAC replaces the CRC
+            self.link.publish(self.link.serialize(self.auth.sign(msg)))
+            return
         self.link.publish(wire.seal_transitions(self.link.serialize(msg)))
 
     def resend(self, now: float) -> bool:

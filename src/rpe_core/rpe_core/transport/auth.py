@@ -1,0 +1,257 @@
+"""Message authentication within one run: a per-run key and a keyed MAC on every message
+that changes state (transitions, priorities, policy, flow, SampleBatch requests and
+responses).
+
+No ROS import: the functions read and fill the attributes of message objects the caller
+passes in (rclpy classes in the nodes, plain objects in unit tests).
+
+- **The key**: 32 random bytes made by ``train`` at start in ``OUT/run.key`` (mode 0600,
+  hex), reused by ``--resume``. Children find it through ``$RPE_RUN_KEY_FILE`` (a path,
+  never the key, and never in argv); a node started by hand takes the ``key_file``
+  parameter or the same variable. No key: the node signs nothing and checks nothing (an
+  unkeyed run, as before).
+- **The MAC**: keyed BLAKE2b-256 over the run id, the message type and every field but
+  ``header`` and ``mac``, each with its name and length (so no two messages encode alike).
+  Among the fields are ``auth_sender`` (the signer's node name), ``auth_epoch`` (new with
+  each signer process) and ``auth_seq`` (one more per message signed): a message of
+  another run, another type, a forged sender or a tampered field does not verify.
+- **Replays**: ``Freshness`` accepts from each sender only a newer ``auth_seq`` within a
+  known epoch, or an epoch newer than every one seen, so an old message sent again is
+  refused. A SampleBatch response is bound to its request's MAC.
+- **Refusals** are counted (``Authenticator.unauthenticated``) and the message is ignored.
+"""
+from __future__ import annotations
+
+import array
+import hashlib
+import hmac
+import os
+import secrets
+import stat
+import time
+from pathlib import Path
+
+KEY_ENV = 'RPE_RUN_KEY_FILE'
+KEY_FILE = 'run.key'
+KEY_BYTES = 32
+MAC_BYTES = 32
+SKIPPED_FIELDS = frozenset({'header', 'mac'})
+KNOWN_EPOCHS = 8        # epochs remembered per sender (two live processes of one name...)
+
+
+class AuthError(ValueError):
+    """A message that does not verify; ``reason`` is a short key for statistics."""
+
+    def __init__(self, reason: str, detail: str):
+        super().__init__(f'{reason}: {detail}')
+        self.reason = reason
+        self.detail = detail
+
+
+# ------------------------------------------------------------------------ the key
+def make_key_file(out) -> Path:
+    """``OUT/run.key``: made (mode 0600) when missing, else the run's own, checked."""
+    path = Path(out) / KEY_FILE
+    try:
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    except FileExistsError:
+        load_key(path)          # a resumed run: its key must still be sound
+        return path
+    with os.fdopen(fd, 'w') as fh:
+        fh.write(secrets.token_hex(KEY_BYTES) + '\n')
+        fh.flush()
+        os.fsync(fh.fileno())
+    return path
+
+
+def load_key(path) -> bytes:
+    """The key in ``path``; ValueError (one line) when it is unreadable, malformed, or
+    readable by others than its owner."""
+    path = Path(path)
+    try:
+        mode = path.stat().st_mode
+        text = path.read_text().strip()
+    except OSError as exc:
+        raise ValueError(f'key file {path}: {exc.strerror or exc}') from None
+    if mode & (stat.S_IRWXG | stat.S_IRWXO):
+        raise ValueError(f'key file {path}: mode {stat.S_IMODE(mode):04o}, must be 0600 '
+                         '(readable by its owner only)')
+    try:
+        key = bytes.fromhex(text)
+    except ValueError:
+        key = b''
+    if len(key) != KEY_BYTES:
+        raise ValueError(f'key file {path}: expected {2 * KEY_BYTES} hex digits')
+    return key
+
+
+def key_file_from(parameter: str = '') -> str:
+    """The key file a node uses: its ``key_file`` parameter, else ``$RPE_RUN_KEY_FILE``
+    ('' = none: an unkeyed node)."""
+    return parameter or os.environ.get(KEY_ENV, '')
+
+
+# ------------------------------------------------------------------------ the MAC
+def _fields(msg):
+    names = getattr(msg, 'get_fields_and_field_types', None)
+    return list(names()) if names is not None else sorted(vars(msg))
+
+
+def _encode(h, value) -> None:
+    """Feed one field value into ``h``, typed and length-prefixed."""
+    if isinstance(value, str):
+        data = value.encode('utf-8')
+        h.update(b's%d:' % len(data))
+        h.update(data)
+    elif isinstance(value, (bool, int)):
+        h.update(b'i%d;' % int(value))
+    elif isinstance(value, float):
+        h.update(b'f' + value.hex().encode() + b';')
+    elif isinstance(value, (bytes, bytearray, memoryview, array.array)):
+        data = memoryview(value).cast('B')
+        h.update(b'b%d:' % data.nbytes)
+        h.update(data)
+    elif hasattr(value, 'tobytes') and hasattr(value, 'dtype'):   # a numpy array
+        data = value.tobytes()
+        h.update(b'n' + str(value.dtype).encode() + b'%d:' % len(data))
+        h.update(data)
+    elif isinstance(value, (list, tuple)):
+        h.update(b'l%d:' % len(value))
+        for item in value:
+            _encode(h, item)
+    elif hasattr(value, 'get_fields_and_field_types') or hasattr(value, '__dict__'):
+        h.update(b'm')
+        for name in _fields(value):
+            h.update(name.encode() + b'=')
+            _encode(h, getattr(value, name))
+    else:
+        raise TypeError(f'cannot authenticate a field of type {type(value).__name__}')
+
+
+def compute_mac(key: bytes, run_id: str, msg, context: bytes = b'') -> bytes:
+    """The MAC of ``msg`` in run ``run_id``; ``context``: bytes it is bound to besides its
+    fields (a response: its request's MAC)."""
+    h = hashlib.blake2b(key=key, digest_size=MAC_BYTES, person=b'rpe-ros-mac-v1')
+    _encode(h, run_id)
+    _encode(h, type(msg).__name__)
+    _encode(h, bytes(context))
+    for name in _fields(msg):
+        if name not in SKIPPED_FIELDS:
+            h.update(name.encode() + b'=')
+            _encode(h, getattr(msg, name))
+    return h.digest()
+
+
+def mac_of(msg) -> bytes:
+    return bytes(memoryview(msg.mac).cast('B')) if len(msg.mac) else b''
+
+
+class Freshness:
+    """Refuses a message sent again: per sender, ``auth_seq`` must grow within an epoch
+    it knows, and an epoch it does not know must be newer than all it knows."""
+
+    def __init__(self):
+        self.seen: dict[str, dict[int, int]] = {}
+
+    def check(self, sender: str, epoch: int, seq: int) -> str | None:
+        """None (and remembered) if fresh, else why not."""
+        epochs = self.seen.setdefault(sender, {})
+        last = epochs.get(epoch)
+        if last is not None:
+            if seq <= last:
+                return f'{sender}: message {seq} of epoch {epoch} again (last {last})'
+        elif epochs and epoch < max(epochs):
+            return f'{sender}: epoch {epoch} is older than {max(epochs)}'
+        epochs[epoch] = seq
+        if len(epochs) > KNOWN_EPOCHS:
+            del epochs[min(epochs)]
+        return None
+
+
+class Authenticator:
+    """Signs what a node sends and checks what it receives, with the run's key.
+
+    ``key`` None: an unkeyed node, which signs nothing (``mac`` empty) and accepts
+    everything. ``sender``: this node's name, put on what it signs."""
+
+    def __init__(self, key: bytes | None, run_id: str, sender: str,
+                 epoch: int | None = None):
+        self.key, self.run_id, self.sender = key, run_id, sender
+        self.epoch = int(epoch) if epoch is not None else time.time_ns() & (2**63 - 1)
+        self.seq = 0
+        self.freshness = Freshness()
+        self.unauthenticated = 0
+        self.last_refusal = ''
+
+    @classmethod
+    def from_key_file(cls, key_file: str, run_id: str, sender: str) -> 'Authenticator':
+        """From a node's ``key_file`` parameter (or ``$RPE_RUN_KEY_FILE``); unkeyed
+        without either. A bad key file raises ValueError (the node exits 2)."""
+        path = key_file_from(key_file)
+        return cls(load_key(path) if path else None, run_id, sender)
+
+    @property
+    def keyed(self) -> bool:
+        return self.key is not None
+
+    # ---------------------------------------------------------------- sending
+    def sign(self, msg):
+        """Stamp ``msg`` with this sender, epoch and the next seq, and its MAC."""
+        if self.key is None:
+            return msg
+        self.seq += 1
+        msg.auth_sender, msg.auth_epoch, msg.auth_seq = self.sender, self.epoch, self.seq
+        msg.mac = array.array('B', compute_mac(self.key, self.run_id, msg))
+        return msg
+
+    def sign_response(self, response, request):
+        """A SampleBatch response, bound to the request it answers."""
+        if self.key is not None:
+            response.mac = array.array('B', compute_mac(self.key, self.run_id, response,
+                                                        mac_of(request)))
+        return response
+
+    # ---------------------------------------------------------------- receiving
+    def check(self, msg, sender_name: str | None = None, sender: str | None = None
+              ) -> str | None:
+        """None when ``msg`` may be used; else why not (counted). ``sender_name``: the
+        last name the signer must have ('learner' for a policy, ...); ``sender``: its
+        full name (a sim's transitions: their ``sim_id``)."""
+        if self.key is None:
+            return None
+        why = self._why(msg, sender_name, sender)
+        if why is not None:
+            self.refused(why)
+        return why
+
+    def check_response(self, response, request) -> str | None:
+        if self.key is None:
+            return None
+        mac = mac_of(response)
+        if not mac:
+            why = 'unsigned response'
+        elif not hmac.compare_digest(mac, compute_mac(self.key, self.run_id, response,
+                                                      mac_of(request))):
+            why = 'response MAC mismatch (not the replay\'s answer to this request)'
+        else:
+            return None
+        self.refused(why)
+        return why
+
+    def refused(self, why: str) -> None:
+        self.unauthenticated += 1
+        self.last_refusal = why
+
+    def _why(self, msg, sender_name: str | None, sender_id: str | None) -> str | None:
+        mac = mac_of(msg)
+        if not mac:
+            return 'unsigned message'
+        if not hmac.compare_digest(mac, compute_mac(self.key, self.run_id, msg)):
+            return 'MAC mismatch (forged, tampered, or of another run)'
+        sender = str(msg.auth_sender)
+        if sender_name is not None and sender.rsplit('/', 1)[-1] != sender_name:
+            return f'signed by {sender!r}, only the {sender_name} may send this'
+        if sender_id is not None and sender != sender_id:
+            return f'signed by {sender!r}, not by {sender_id!r}'
+        return self.freshness.check(f'{type(msg).__name__}:{sender}', int(msg.auth_epoch),
+                                    int(msg.auth_seq))
