@@ -8,6 +8,10 @@
 3. Stable-Baselines3 TD3 with the same sizes (bench/learner_speed.py).
 4. The replay service alone: SampleBatch batches/s of 256 to a client keeping
    ``--in-flight`` requests outstanding (rate limiter off, buffer preloaded).
+5. The MAC's cost: the stack again with ``train --no-key`` (nodes sign and check
+   nothing); ``mac_ratio`` = keyed env-steps/s / unkeyed. ``--mac-only`` runs just this
+   comparison, as unkeyed, keyed, keyed, unkeyed (so a drift of the machine's load
+   cancels), and prints its own JSON line.
 
 Run inside the environment (localhost DDS, its own ROS_DOMAIN_ID):
 
@@ -46,7 +50,7 @@ def _stop(proc: subprocess.Popen) -> None:
 
 
 def stack(env_id: str, warmup: int, settle: int, measure: int, threads: int, seed: int,
-          in_flight: int) -> dict:
+          in_flight: int, keyed: bool = True) -> dict:
     """Steady-state rates of the whole graph, measured from outside it."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
@@ -60,7 +64,7 @@ def stack(env_id: str, warmup: int, settle: int, measure: int, threads: int, see
            '--eval-every', str(10 * total), '--seed', str(seed), '--out', str(out),
            '--no-record', '--no-progress', '--threads', str(threads),
            '--requests-in-flight', str(in_flight), '--buffer-size', str(max(total * 2, 10_000)),
-           '--namespace', NAMESPACE]
+           '--namespace', NAMESPACE] + ([] if keyed else ['--no-key'])
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True)
     rclpy.init()
@@ -184,6 +188,8 @@ def main(argv=None) -> int:
     ap.add_argument('--service-batches', type=int, default=2000)
     ap.add_argument('--seed', type=int, default=0)
     ap.add_argument('--skip-sb3', action='store_true')
+    ap.add_argument('--mac-only', action='store_true',
+                    help='only the MAC on/off comparison of the stack (4 runs, ABBA)')
     args = ap.parse_args(argv)
     if 'ROS_DOMAIN_ID' not in os.environ:
         from rpe_core.domains import process_domain
@@ -193,9 +199,12 @@ def main(argv=None) -> int:
 
     common = dict(env_id=args.env, warmup=args.warmup, settle=args.settle,
                   measure=args.measure, threads=args.threads, seed=args.seed)
+    if args.mac_only:
+        return mac_comparison(args, common)
     results = {}
     results['service'] = service(args.env, args.service_batches, 8)
     results['stack'] = stack(in_flight=args.in_flight, **common)
+    results['stack_no_key'] = stack(in_flight=args.in_flight, keyed=False, **common)
     results['rpe_train'] = learner_speed.ours('td3', 'rpe', device='cpu', **common)
     if not args.skip_sb3:
         results['sb3_td3'] = learner_speed.sb3('td3', device='cpu', **common)
@@ -203,7 +212,7 @@ def main(argv=None) -> int:
     print(f'HalfCheetah-v5 TD3, batch 256, 256x256, one update per env step, '
           f'{args.threads} torch thread(s), {args.measure} measured steps')
     print(f'{"":24s}{"env-steps/s":>14s}{"updates/s":>12s}')
-    for name in ('stack', 'rpe_train', 'sb3_td3'):
+    for name in ('stack', 'stack_no_key', 'rpe_train', 'sb3_td3'):
         if name in results:
             r = results[name]
             print(f'{name:24s}{r["steps_per_s"]:14.1f}{r.get("updates_per_s", float("nan")):12.1f}')
@@ -218,7 +227,27 @@ def main(argv=None) -> int:
         'vs_rpe_train': round(value / results['rpe_train']['steps_per_s'], 3),
         'service_batches_per_s': round(results['service']['batches_per_s'], 1),
         'stack_updates_per_s': round(results['stack']['updates_per_s'], 1),
+        'stack_no_key_steps_per_s': round(results['stack_no_key']['steps_per_s'], 1),
+        'mac_ratio': round(value / results['stack_no_key']['steps_per_s'], 3),
         'rpe_train_steps_per_s': round(results['rpe_train']['steps_per_s'], 1)}))
+    return 0
+
+
+def mac_comparison(args, common: dict) -> int:
+    """The stack unkeyed and keyed, ABBA; the JSON line's ratio = keyed / unkeyed."""
+    runs = {True: [], False: []}
+    for keyed in (False, True, True, False):
+        r = stack(in_flight=args.in_flight, keyed=keyed, **common)
+        runs[keyed].append(r['steps_per_s'])
+        print(f'{"keyed" if keyed else "unkeyed":10s}{r["steps_per_s"]:10.1f} env-steps/s '
+              f'{r["updates_per_s"]:8.1f} updates/s over {r["seconds"]:.0f} s', flush=True)
+    on, off = float(np.mean(runs[True])), float(np.mean(runs[False]))
+    print(json.dumps({'bench': 'stack_speed_mac', 'env': args.env, 'value': round(on, 1),
+                      'unit': 'steps/s', 'baseline': round(off, 1),
+                      'ratio': round(on / off, 3),
+                      'keyed_runs': [round(v, 1) for v in runs[True]],
+                      'unkeyed_runs': [round(v, 1) for v in runs[False]],
+                      'measure_steps': args.measure}))
     return 0
 
 

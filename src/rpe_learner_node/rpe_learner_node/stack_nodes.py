@@ -64,7 +64,7 @@ def stack_nodes(config, args, out: Path, run_id: str, bag: Path | None,
     if a.sims < 1:
         raise ValueError('--sims must be >= 1')
     # The key's path (never the key): every node signs and checks with the run's key.
-    key = {'key_file': str(out / auth.KEY_FILE)}
+    key = {'key_file': '' if getattr(a, 'no_key', False) else str(out / auth.KEY_FILE)}
     live = {'allow_param_changes': bool(getattr(a, 'allow_param_changes', False))}
     nodes = [NodeSpec('replay', 'rpe_replay_node', 'replay', {
         'env': c.env, 'buffer': c.buffer,

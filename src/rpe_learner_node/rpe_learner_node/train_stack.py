@@ -144,6 +144,9 @@ def build_stack_parser():
                    help='accept live parameter changes that alter training (ros2 param set '
                         'of exploration_noise, policy_period, checkpoint_every); refused '
                         'without it')
+    g.add_argument('--no-key', action='store_true',
+                   help='nodes sign and check nothing (to measure the MAC\'s cost): any '
+                        'process on the domain can then forge the run\'s messages')
     g.add_argument('--bag', help='bag directory (default OUT/bag); must not exist yet')
     g.add_argument('--namespace', help='ROS namespace of the run (default /rpe/<run name>)')
     g.add_argument('--max-restarts', type=int, default=3,

@@ -1,0 +1,161 @@
+"""rpe_core.transport.auth: the run's key and the keyed MAC (no ROS: plain message objects)."""
+from __future__ import annotations
+
+import array
+import copy
+import os
+import stat
+
+import pytest
+
+from rpe_core.transport import auth
+
+RUN = 'run-a'
+
+
+class Msg:
+    """A message-like object: fields as attributes, as rclpy messages have them."""
+
+    def __init__(self, **fields):
+        self.__dict__.update(fields)
+
+
+def transitions(**over):
+    fields = dict(run_id=RUN, sim_id='/rpe/x/sim', seq=7, sim_epoch=3, count=2,
+                  obs=array.array('f', [0.5, -1.0, 2.0, 3.0]), policy_version=4,
+                  reward=array.array('f', [1.0, 0.0]), names=['w', 'b'], checksum=0,
+                  auth_sender='', auth_epoch=0, auth_seq=0, mac=array.array('B'))
+    fields.update(over)
+    return Msg(**fields)
+
+
+@pytest.fixture
+def key(tmp_path):
+    return auth.load_key(auth.make_key_file(tmp_path))
+
+
+def signed(key, sender='/rpe/x/sim', **over):
+    return auth.Authenticator(key, RUN, sender, epoch=100).sign(transitions(**over))
+
+
+def test_key_file_is_private_and_reused(tmp_path):
+    path = auth.make_key_file(tmp_path)
+    assert path.name == auth.KEY_FILE
+    assert stat.S_IMODE(path.stat().st_mode) == 0o600
+    key = auth.load_key(path)
+    assert len(key) == auth.KEY_BYTES
+    assert auth.make_key_file(tmp_path) == path and auth.load_key(path) == key   # --resume
+    other = tmp_path / 'other'
+    other.mkdir()
+    assert auth.load_key(auth.make_key_file(other)) != key     # a new run, a new key
+
+
+def test_key_file_readable_by_others_is_refused(tmp_path):
+    path = auth.make_key_file(tmp_path)
+    os.chmod(path, 0o644)
+    with pytest.raises(ValueError, match='must be 0600'):
+        auth.load_key(path)
+    os.chmod(path, 0o600)
+    path.write_text('abcd\n')
+    with pytest.raises(ValueError, match='hex digits'):
+        auth.load_key(path)
+
+
+def test_signed_message_verifies_once(key):
+    receiver = auth.Authenticator(key, RUN, '/rpe/x/replay')
+    msg = signed(key)
+    assert len(msg.mac) == auth.MAC_BYTES and msg.auth_sender == '/rpe/x/sim'
+    assert receiver.check(msg, sender=msg.sim_id) is None
+    # the same message again (a replay of a captured copy) is refused
+    why = receiver.check(copy.deepcopy(msg), sender=msg.sim_id)
+    assert why is not None and 'again' in why
+    assert receiver.unauthenticated == 1
+
+
+@pytest.mark.parametrize('field, value', [
+    ('run_id', 'run-b'), ('sim_id', '/rpe/x/sim_2'), ('seq', 8), ('sim_epoch', 4),
+    ('count', 3), ('policy_version', 2**63), ('obs', array.array('f', [0.5, -1.0, 2.0, 3.5])),
+    ('reward', array.array('f', [1.0])), ('names', ['w', 'c']), ('checksum', 1),
+    ('auth_sender', '/rpe/x/learner'), ('auth_epoch', 101), ('auth_seq', 2)])
+def test_tampering_with_any_field_is_refused(key, field, value):
+    msg = signed(key)
+    setattr(msg, field, value)
+    receiver = auth.Authenticator(key, RUN, '/rpe/x/replay')
+    why = receiver.check(msg)
+    assert why is not None and 'MAC mismatch' in why
+    assert receiver.unauthenticated == 1
+
+
+def test_tampered_mac_wrong_key_other_run_unsigned(key, tmp_path):
+    msg = signed(key)
+    msg.mac[0] ^= 1
+    assert 'MAC mismatch' in auth.Authenticator(key, RUN, 'r').check(msg)
+    other = tmp_path / 'o'
+    other.mkdir()
+    stranger = auth.Authenticator(auth.load_key(auth.make_key_file(other)), RUN, '/rpe/x/sim',
+                                  epoch=100)
+    assert 'MAC mismatch' in auth.Authenticator(key, RUN, 'r').check(
+        stranger.sign(transitions()))
+    # the same key, another run id: bound to the run
+    assert 'MAC mismatch' in auth.Authenticator(key, 'run-b', 'r').check(signed(key))
+    assert auth.Authenticator(key, RUN, 'r').check(transitions()) == 'unsigned message'
+
+
+def test_sender_must_match(key):
+    receiver = auth.Authenticator(key, RUN, 'r')
+    # signed by a real sim of the run, but claiming another sim's steps
+    msg = signed(key, sender='/rpe/x/sim_2')
+    assert 'not by' in receiver.check(msg, sender=msg.sim_id)
+    # a policy must come from the learner
+    assert 'only the learner' in receiver.check(signed(key, sender='/rpe/x/sim'),
+                                                sender_name='learner')
+    assert receiver.check(signed(key, sender='/rpe/x/learner'), sender_name='learner') is None
+
+
+def test_freshness_order_and_epochs(key):
+    sender = auth.Authenticator(key, RUN, '/rpe/x/sim', epoch=100)
+    first, second = sender.sign(transitions()), sender.sign(transitions())
+    receiver = auth.Authenticator(key, RUN, 'r')
+    assert receiver.check(second) is None
+    assert 'again' in receiver.check(first)            # older seq of a known epoch
+    restarted = auth.Authenticator(key, RUN, '/rpe/x/sim', epoch=200)
+    assert receiver.check(restarted.sign(transitions())) is None   # a newer process
+    assert receiver.check(sender.sign(transitions())) is None      # the old one still live
+    ancient = auth.Authenticator(key, RUN, '/rpe/x/sim', epoch=50)
+    assert 'older' in receiver.check(ancient.sign(transitions()))
+    assert receiver.unauthenticated == 2
+
+
+def test_response_bound_to_request(key):
+    learner = auth.Authenticator(key, RUN, '/rpe/x/learner')
+    replay = auth.Authenticator(key, RUN, '/rpe/x/replay')
+    req1, req2 = learner.sign(Msg(batch_size=4, mac=array.array('B'), auth_sender='',
+                                  auth_epoch=0, auth_seq=0)), \
+        learner.sign(Msg(batch_size=4, mac=array.array('B'), auth_sender='', auth_epoch=0,
+                         auth_seq=0))
+    assert replay.check(req1, sender_name='learner') is None
+    resp = replay.sign_response(Msg(status=0, obs=array.array('f', [1.0]),
+                                    mac=array.array('B')), req1)
+    assert learner.check_response(resp, req1) is None
+    assert 'MAC mismatch' in learner.check_response(resp, req2)   # an old answer reused
+    resp.obs = array.array('f', [2.0])
+    assert 'MAC mismatch' in learner.check_response(resp, req1)
+    assert learner.check_response(Msg(status=0, mac=array.array('B')), req1) == \
+        'unsigned response'
+
+
+def test_unkeyed_signs_and_checks_nothing():
+    node = auth.Authenticator(None, RUN, 's')
+    msg = node.sign(transitions())
+    assert len(msg.mac) == 0 and not node.keyed
+    assert node.check(msg) is None and node.unauthenticated == 0
+
+
+def test_key_file_from_parameter_or_environment(monkeypatch, tmp_path):
+    monkeypatch.delenv(auth.KEY_ENV, raising=False)
+    assert auth.Authenticator.from_key_file('', RUN, 's').keyed is False
+    path = auth.make_key_file(tmp_path)
+    monkeypatch.setenv(auth.KEY_ENV, str(path))
+    assert auth.Authenticator.from_key_file('', RUN, 's').key == auth.load_key(path)
+    with pytest.raises(ValueError, match='key file'):
+        auth.Authenticator.from_key_file(str(tmp_path / 'missing'), RUN, 's')

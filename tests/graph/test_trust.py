@@ -1,0 +1,298 @@
+"""Only the run's own nodes count: a keyed `train` run (real processes over real DDS) and a
+stranger on its domain who knows the namespace and the run id, but not the key.
+
+One run serves the probes (each is short: the run's start is the cost); the module's
+last test stops it and reads back what the replay stored.
+"""
+from __future__ import annotations
+
+import array
+import os
+import signal
+import stat
+import subprocess
+import time
+
+import numpy as np
+import pytest
+
+from conftest import REPO, acquire_domain
+
+pytestmark = [pytest.mark.graph, pytest.mark.slow]
+
+SMALL = ['--set', 'agent.batch_size=64', '--set', 'agent.hidden=[64,64]', '--no-progress']
+FORGED_REWARD = 123.25      # a value no Hopper step has: a forged row is easy to find
+
+
+class KeyedRun:
+    def __init__(self, out, ns, domain, popen, log_path):
+        self.out, self.ns, self.domain, self.popen, self.log_path = \
+            out, ns, domain, popen, log_path
+
+    def log(self) -> str:
+        return self.log_path.read_text(errors='replace')
+
+    def stop(self) -> int:
+        if self.popen.poll() is None:
+            os.killpg(self.popen.pid, signal.SIGINT)
+            try:
+                self.popen.wait(90)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.popen.pid, signal.SIGKILL)
+                self.popen.wait(5)
+        return self.popen.returncode
+
+
+@pytest.fixture(scope='module')
+def keyed_run(tmp_path_factory):
+    import yaml
+
+    domain, lock = acquire_domain()
+    base = tmp_path_factory.mktemp('trust')
+    out, ns = base / 'run', f'/rpe_trust_{os.getpid()}'
+    env = {**os.environ, 'ROS_DOMAIN_ID': str(domain), 'PYTHONUNBUFFERED': '1',
+           'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
+    env.pop('RPE_RUN_KEY_FILE', None)
+    log_path = base / 'train.log'
+    with open(log_path, 'wb') as log:
+        popen = subprocess.Popen(
+            ['ros2', 'run', 'rpe_learner_node', 'train', '--algo', 'td3', '--buffer', 'rpe',
+             '--env', 'Hopper-v5', '--steps', '100000', '--start-steps', '300',
+             '--eval-every', '100000', '--eval-episodes', '1', '--policy-period', '5',
+             '--snapshot-period', '0', '--out', str(out), '--namespace', ns, '--no-record',
+             *SMALL], stdout=log, stderr=subprocess.STDOUT, env=env, cwd=str(REPO),
+            start_new_session=True)
+    run = KeyedRun(out, ns, domain, popen, log_path)
+    deadline = time.monotonic() + 300
+    while not ((out / 'train.csv').exists() and (out / 'config.yaml').exists()):
+        assert time.monotonic() < deadline and popen.poll() is None, run.log()[-3000:]
+        time.sleep(0.5)
+    run.run_id = yaml.safe_load((out / 'config.yaml').read_text())['meta']['run_id']
+    yield run
+    run.stop()
+    lock.close()
+
+
+@pytest.fixture
+def stranger(keyed_run):
+    """An rclpy node on the run's domain: someone without the key."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+
+    context = Context()
+    rclpy.init(context=context, domain_id=keyed_run.domain)
+    node = rclpy.create_node('stranger', namespace=keyed_run.ns, context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+
+    class Stranger:
+        def __init__(self):
+            self.latest = {}
+
+        def watch(self, msg_type, topic, qos, raw=False):
+            def cb(msg, topic=topic):
+                self.latest[topic] = msg
+            node.create_subscription(msg_type, topic, cb, qos, raw=raw)
+
+        def spin_until(self, predicate, timeout, what):
+            deadline = time.monotonic() + timeout
+            while not predicate():
+                assert time.monotonic() < deadline, f'timed out waiting for {what}'
+                assert keyed_run.popen.poll() is None, keyed_run.log()[-3000:]
+                executor.spin_once(timeout_sec=0.05)
+
+        def spin_for(self, seconds):
+            end = time.monotonic() + seconds
+            while time.monotonic() < end:
+                executor.spin_once(timeout_sec=0.05)
+
+    s = Stranger()
+    s.node, s.executor = node, executor
+    yield s
+    executor.shutdown()
+    node.destroy_node()
+    context.try_shutdown()
+
+
+def _children(pid: int) -> list[int]:
+    kids = []
+    for entry in os.listdir('/proc'):
+        if entry.isdigit():
+            try:
+                with open(f'/proc/{entry}/stat') as fh:
+                    if int(fh.read().rsplit(')', 1)[1].split()[1]) == pid:
+                        kids.append(int(entry))
+            except (OSError, ValueError, IndexError):
+                pass
+    return kids
+
+
+def test_the_key_is_private_and_in_no_childs_argv(keyed_run):
+    from rpe_core.transport import auth
+
+    path = keyed_run.out / auth.KEY_FILE
+    assert stat.S_IMODE(path.stat().st_mode) == 0o600
+    key_hex = path.read_text().strip()
+    children = _children(keyed_run.popen.pid)
+    assert len(children) >= 3, children     # replay, learner, sim
+    for pid in children:
+        argv = open(f'/proc/{pid}/cmdline', 'rb').read().replace(b'\0', b' ').decode()
+        environ = open(f'/proc/{pid}/environ', 'rb').read().decode(errors='replace')
+        assert key_hex not in argv and key_hex not in environ, argv
+        assert f'key_file:={path}' in argv, argv            # the path, not the key
+    assert key_hex not in keyed_run.log()
+
+
+def test_a_forged_max_version_policy_changes_nothing(keyed_run, stranger):
+    from rpe_graph import graph
+    from rpe_interfaces.msg import PolicyParameters, SimStats
+
+    stranger.watch(SimStats, graph.SIM_STATS, graph.STATS_QOS)
+    stranger.watch(PolicyParameters, graph.POLICY, graph.LATCHED_QOS)
+    stranger.spin_until(lambda: graph.POLICY in stranger.latest and graph.SIM_STATS in
+                        stranger.latest and stranger.latest[graph.SIM_STATS].policy_version
+                        >= 1, 240, 'the learner\'s first policy at the sim')
+    real = stranger.latest[graph.POLICY]
+    before = stranger.latest[graph.SIM_STATS]
+    pub = stranger.node.create_publisher(PolicyParameters, graph.POLICY, graph.LATCHED_QOS)
+    stranger.spin_until(lambda: pub.get_subscription_count() >= 1, 30, 'the sim')
+    forged = PolicyParameters()
+    for field in PolicyParameters.get_fields_and_field_types():
+        setattr(forged, field, getattr(real, field))    # the run's own policy, copied
+    forged.version = 2**62
+    pub.publish(forged)                                 # its old MAC: version changed
+    forged.mac = array.array('B')
+    pub.publish(forged)                                 # unsigned
+    stranger.spin_until(lambda: stranger.latest[graph.SIM_STATS].unauthenticated_messages
+                        >= before.unauthenticated_messages + 2, 30, 'the refusals')
+    # the learner's next policies are still taken: the version moves on, far below 2**62
+    stranger.spin_until(lambda: stranger.latest[graph.SIM_STATS].policy_version >
+                        real.version, 120, 'a newer real policy at the sim')
+    after = stranger.latest[graph.SIM_STATS]
+    assert after.policy_version < 2**40, after
+    assert after.rejected_policies == before.rejected_policies + 2, after
+    pub.destroy()
+
+
+def test_forged_transitions_under_a_real_sim_id_are_not_stored(keyed_run, stranger):
+    from rclpy.serialization import deserialize_message, serialize_message
+    from rpe_core.transport import wire
+    from rpe_graph import graph
+    from rpe_interfaces.msg import FlowControl, ReplayStats, Transitions
+
+    stranger.watch(Transitions, graph.TRANSITIONS, graph.TRANSITIONS_QOS, raw=True)
+    stranger.watch(FlowControl, graph.FLOW, graph.LATCHED_QOS)
+    stranger.watch(ReplayStats, graph.REPLAY_STATS, graph.STATS_QOS)
+    stranger.spin_until(lambda: {graph.TRANSITIONS, graph.FLOW, graph.REPLAY_STATS} <=
+                        set(stranger.latest), 120, 'the sim and the replay')
+    real = deserialize_message(stranger.latest[graph.TRANSITIONS], Transitions)
+    before = stranger.latest[graph.REPLAY_STATS]
+    pub = stranger.node.create_publisher(Transitions, graph.TRANSITIONS, graph.TRANSITIONS_QOS)
+    stranger.spin_until(lambda: pub.get_subscription_count() >= 1, 30, 'the replay')
+    flow = stranger.latest[graph.FLOW]
+    receipt = int(flow.sim_inserts[list(flow.sim_ids).index(real.sim_id)])
+    sent = 0
+    for i in range(10):       # the steps the replay expects next, under the real sim's id
+        msg = deserialize_message(stranger.latest[graph.TRANSITIONS], Transitions)
+        msg.seq, msg.declared_lost = receipt + i, 0
+        msg.reward = array.array('f', [FORGED_REWARD] * int(msg.count))
+        msg.checksum = 0
+        pub.publish(wire.seal_transitions(serialize_message(msg)))   # a valid CRC
+        sent += 1
+    stranger.spin_until(lambda: stranger.latest[graph.REPLAY_STATS].unauthenticated_messages
+                        >= before.unauthenticated_messages + sent, 60, 'the refusals')
+    stranger.spin_for(2.0)
+    after = stranger.latest[graph.REPLAY_STATS]
+    assert after.inserts > before.inserts                   # the real sim goes on
+    assert after.duplicate_transitions == before.duplicate_transitions, after
+    assert after.out_of_order_messages == before.out_of_order_messages, after
+    assert after.lost_transitions == 0, after
+    assert 'unauthenticated' in after.last_rejection or after.rejected_transitions > \
+        before.rejected_transitions, after
+    pub.destroy()
+
+
+def test_a_stranger_draining_the_limiter_gets_nothing_and_changes_nothing(keyed_run,
+                                                                          stranger):
+    from rpe_graph import graph
+    from rpe_interfaces.msg import ReplayStats
+    from rpe_interfaces.srv import SampleBatch
+
+    stranger.watch(ReplayStats, graph.REPLAY_STATS, graph.STATS_QOS)
+    client = stranger.node.create_client(SampleBatch, graph.SAMPLE_BATCH)
+    stranger.spin_until(lambda: client.service_is_ready() and graph.REPLAY_STATS in
+                        stranger.latest and stranger.latest[graph.REPLAY_STATS].inserts >= 300,
+                        120, 'the replay past its warm-up')
+    before = stranger.latest[graph.REPLAY_STATS]
+    answers = []
+    for _ in range(20):
+        req = SampleBatch.Request()
+        req.batch_size = req.actor_batch_size = 64
+        future = client.call_async(req)
+        stranger.spin_until(future.done, 30, 'an answer')
+        answers.append(future.result())
+    assert {a.status for a in answers} == {SampleBatch.Response.UNAUTHENTICATED}, \
+        {(a.status, a.message) for a in answers}
+    assert all(a.count == 0 and len(a.obs) == 0 and len(a.indices) == 0 for a in answers)
+    stranger.spin_until(lambda: stranger.latest[graph.REPLAY_STATS].unauthenticated_messages
+                        >= before.unauthenticated_messages + 20, 30, 'the count')
+    after = stranger.latest[graph.REPLAY_STATS]
+    assert after.rejected_requests >= before.rejected_requests + 20
+    client.destroy()
+
+
+def test_a_live_parameter_change_is_refused_without_the_flag(keyed_run, stranger):
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import GetParameters, SetParameters
+
+    name = f'{keyed_run.ns}/sim'
+    setter = stranger.node.create_client(SetParameters, f'{name}/set_parameters')
+    getter = stranger.node.create_client(GetParameters, f'{name}/get_parameters')
+    stranger.spin_until(lambda: setter.service_is_ready() and getter.service_is_ready(), 60,
+                        'the sim\'s parameter services')
+    req = SetParameters.Request()
+    req.parameters = [Parameter(name='exploration_noise', value=ParameterValue(
+        type=ParameterType.PARAMETER_DOUBLE, double_value=5.0))]
+    future = setter.call_async(req)
+    stranger.spin_until(future.done, 30, 'the answer')
+    result = future.result().results[0]
+    assert not result.successful and 'refused' in result.reason, result
+    future = getter.call_async(GetParameters.Request(names=['exploration_noise']))
+    stranger.spin_until(future.done, 30, 'the value')
+    assert future.result().values[0].double_value == pytest.approx(0.1)
+
+
+def test_with_allow_param_changes_a_live_change_is_taken(tmp_path, spawn, listener):
+    """The flag's other side, on a hand-started sim (no run, no key)."""
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+
+    spawn(['ros2', 'run', 'rpe_sim_node', 'sim', '--ros-args', '-r', '__node:=open_sim',
+           '-p', 'env:=Pendulum-v1', '-p', 'allow_param_changes:=true'], name='sim')
+    setter = listener.node.create_client(SetParameters, '/open_sim/set_parameters')
+    listener.spin_until(setter.service_is_ready, 60, 'the sim')
+    req = SetParameters.Request()
+    req.parameters = [Parameter(name='exploration_noise', value=ParameterValue(
+        type=ParameterType.PARAMETER_DOUBLE, double_value=0.3))]
+    future = setter.call_async(req)
+    listener.spin_until(future.done, 30, 'the answer')
+    assert future.result().results[0].successful, future.result()
+
+
+def test_zz_nothing_forged_was_stored_and_the_counts_reach_the_summary(keyed_run):
+    """Last: stop the run, read back the replay's buffer and the summary."""
+    import json
+
+    rc = keyed_run.stop()
+    log = keyed_run.log()
+    assert rc == 0, log[-3000:]
+    with np.load(keyed_run.out / 'checkpoints' / 'replay.npz', allow_pickle=False) as f:
+        rewards = f['reward']
+    assert rewards.size >= 300
+    assert not np.any(np.isclose(rewards, FORGED_REWARD)), 'a forged step was stored'
+    summary = json.loads((keyed_run.out / 'summary.json').read_text())
+    counts = summary['unauthenticated_messages']
+    sims = sum(v for k, v in counts.items() if k not in ('replay', 'learner'))
+    assert counts['replay'] >= 30 and sims >= 2, counts   # 10 steps + 20 requests; 2 policies
+    assert summary['duplicate_transitions'] == 0 and summary['lost_transitions'] == 0
