@@ -159,3 +159,34 @@ def test_key_file_from_parameter_or_environment(monkeypatch, tmp_path):
     assert auth.Authenticator.from_key_file('', RUN, 's').key == auth.load_key(path)
     with pytest.raises(ValueError, match='key file'):
         auth.Authenticator.from_key_file(str(tmp_path / 'missing'), RUN, 's')
+
+
+def test_real_messages_verify_after_the_wire(key):
+    """rpe_interfaces messages signed, serialized and read back verify (a float32 field
+    set from a Python float included), and peek_transitions_delivery reads the layout."""
+    import numpy as np
+    from rclpy.serialization import deserialize_message, serialize_message
+    from rpe_core.replay.api import TransitionBatch
+    from rpe_core.transport import wire
+    from rpe_interfaces.msg import FlowControl, Transitions
+
+    replay = auth.Authenticator(key, RUN, '/rpe/x/replay')
+    sim = auth.Authenticator(key, RUN, '/rpe/x/sim')
+    flow = FlowControl(samples_per_insert=0.3, sim_ids=['/rpe/x/sim'], sim_inserts=[5],
+                       run_id=RUN, source='replay', epoch=9)
+    got = deserialize_message(serialize_message(replay.sign(flow)), FlowControl)
+    assert sim.check(got, sender_name='replay') is None
+    got.sim_inserts = [0]                       # a forged rewind
+    assert 'MAC mismatch' in sim.check(got, sender_name='replay')
+
+    rng = np.random.default_rng(0)
+    batch = TransitionBatch(rng.normal(size=(2, 3)).astype(np.float32),
+                            rng.uniform(-1, 1, (2, 1)).astype(np.float32),
+                            np.zeros(2, np.float32), rng.normal(size=(2, 3)).astype(np.float32),
+                            np.zeros(2, np.float32), np.zeros(2, np.float32))
+    msg = wire.fill_transitions(Transitions(), batch, env_id='E', sim_id='/rpe/x/sim',
+                                policy_version=0, episode_id=[0, 0], step_index=[0, 1],
+                                run_id=RUN, seq=4, sim_epoch=7)
+    raw = serialize_message(sim.sign(msg))
+    assert wire.peek_transitions_delivery(raw) == (RUN, '/rpe/x/sim', 4, 2, 7, 0)
+    assert replay.check(deserialize_message(raw, Transitions), sender='/rpe/x/sim') is None

@@ -28,6 +28,7 @@ import hmac
 import os
 import secrets
 import stat
+import struct
 import time
 from pathlib import Path
 
@@ -92,12 +93,16 @@ def key_file_from(parameter: str = '') -> str:
 
 
 # ------------------------------------------------------------------------ the MAC
-def _fields(msg):
-    names = getattr(msg, 'get_fields_and_field_types', None)
-    return list(names()) if names is not None else sorted(vars(msg))
+def _fields(msg) -> list[tuple[str, str]]:
+    """(name, type) of each field: an rclpy message's in definition order, a plain
+    object's attributes sorted (type unknown)."""
+    types = getattr(msg, 'get_fields_and_field_types', None)
+    if types is not None:
+        return list(types().items())
+    return [(name, '') for name in sorted(vars(msg))]
 
 
-def _encode(h, value) -> None:
+def _encode(h, value, kind: str = '') -> None:
     """Feed one field value into ``h``, typed and length-prefixed."""
     if isinstance(value, str):
         data = value.encode('utf-8')
@@ -106,7 +111,10 @@ def _encode(h, value) -> None:
     elif isinstance(value, (bool, int)):
         h.update(b'i%d;' % int(value))
     elif isinstance(value, float):
-        h.update(b'f' + value.hex().encode() + b';')
+        # a float32 field holds any Python float until it is serialized: encode it as the
+        # wire will carry it, so the receiver's copy verifies
+        h.update(b'f' + struct.pack('<f', value) if kind == 'float' else
+                 b'd' + struct.pack('<d', value))
     elif isinstance(value, (bytes, bytearray, memoryview, array.array)):
         data = memoryview(value).cast('B')
         h.update(b'b%d:' % data.nbytes)
@@ -121,9 +129,9 @@ def _encode(h, value) -> None:
             _encode(h, item)
     elif hasattr(value, 'get_fields_and_field_types') or hasattr(value, '__dict__'):
         h.update(b'm')
-        for name in _fields(value):
+        for name, kind in _fields(value):
             h.update(name.encode() + b'=')
-            _encode(h, getattr(value, name))
+            _encode(h, getattr(value, name), kind)
     else:
         raise TypeError(f'cannot authenticate a field of type {type(value).__name__}')
 
@@ -135,10 +143,10 @@ def compute_mac(key: bytes, run_id: str, msg, context: bytes = b'') -> bytes:
     _encode(h, run_id)
     _encode(h, type(msg).__name__)
     _encode(h, bytes(context))
-    for name in _fields(msg):
+    for name, kind in _fields(msg):
         if name not in SKIPPED_FIELDS:
             h.update(name.encode() + b'=')
-            _encode(h, getattr(msg, name))
+            _encode(h, getattr(msg, name), kind)
     return h.digest()
 
 

@@ -317,6 +317,9 @@ def peek_transitions_delivery(raw: bytes) -> tuple[str, str, int, int, int, int]
     run_id = c.string()
     seq, epoch, lost = c.scalar('Q', 8), c.scalar('Q', 8), c.scalar('Q', 8)
     c.skip_sequence(4)                       # log_prob
+    c.string()                               # auth_sender (rpe_core.transport.auth)
+    c.scalar('Q', 8), c.scalar('Q', 8)       # auth_epoch, auth_seq
+    c.skip_sequence(1)                       # mac
     c.scalar('I', 4)                         # checksum
     if c.pos != len(raw):
         raise WireError('bad_cdr', f'{len(raw) - c.pos} bytes past the last field')
