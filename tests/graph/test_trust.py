@@ -8,15 +8,18 @@ from __future__ import annotations
 
 import array
 import os
+import random
 import signal
 import stat
 import subprocess
 import time
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
-from conftest import REPO, acquire_domain
+REPO = Path(__file__).resolve().parents[2]
 
 pytestmark = [pytest.mark.graph, pytest.mark.slow]
 
@@ -47,7 +50,9 @@ class KeyedRun:
 def keyed_run(tmp_path_factory):
     import yaml
 
-    domain, lock = acquire_domain()
+    from rpe_core.domains import acquire_domain
+
+    domain, lock = acquire_domain(random.sample(range(1, 101), 100), timeout=300)
     base = tmp_path_factory.mktemp('trust')
     out, ns = base / 'run', f'/rpe_trust_{os.getpid()}'
     env = {**os.environ, 'ROS_DOMAIN_ID': str(domain), 'PYTHONUNBUFFERED': '1',
@@ -98,7 +103,8 @@ def stranger(keyed_run):
         def spin_until(self, predicate, timeout, what):
             deadline = time.monotonic() + timeout
             while not predicate():
-                assert time.monotonic() < deadline, f'timed out waiting for {what}'
+                assert time.monotonic() < deadline, f'timed out waiting for {what}: ' + str(
+                    {k: v for k, v in self.latest.items() if 'stats' in k})[:3000]
                 assert keyed_run.popen.poll() is None, keyed_run.log()[-3000:]
                 executor.spin_once(timeout_sec=0.05)
 
@@ -115,17 +121,22 @@ def stranger(keyed_run):
     context.try_shutdown()
 
 
-def _children(pid: int) -> list[int]:
-    kids = []
+def _descendants(pid: int) -> list[int]:
+    parents = {}
     for entry in os.listdir('/proc'):
         if entry.isdigit():
             try:
                 with open(f'/proc/{entry}/stat') as fh:
-                    if int(fh.read().rsplit(')', 1)[1].split()[1]) == pid:
-                        kids.append(int(entry))
+                    parents[int(entry)] = int(fh.read().rsplit(')', 1)[1].split()[1])
             except (OSError, ValueError, IndexError):
                 pass
-    return kids
+    found, todo = [], [pid]
+    while todo:
+        this = todo.pop()
+        kids = [p for p, parent in parents.items() if parent == this]
+        found += kids
+        todo += kids
+    return found
 
 
 def test_the_key_is_private_and_in_no_childs_argv(keyed_run):
@@ -134,13 +145,25 @@ def test_the_key_is_private_and_in_no_childs_argv(keyed_run):
     path = keyed_run.out / auth.KEY_FILE
     assert stat.S_IMODE(path.stat().st_mode) == 0o600
     key_hex = path.read_text().strip()
-    children = _children(keyed_run.popen.pid)
-    assert len(children) >= 3, children     # replay, learner, sim
-    for pid in children:
-        argv = open(f'/proc/{pid}/cmdline', 'rb').read().replace(b'\0', b' ').decode()
-        environ = open(f'/proc/{pid}/environ', 'rb').read().decode(errors='replace')
-        assert key_hex not in argv and key_hex not in environ, argv
-        assert f'key_file:={path}' in argv, argv            # the path, not the key
+    def node_argvs():
+        argvs = []
+        for pid in _descendants(keyed_run.popen.pid):
+            try:
+                argv = open(f'/proc/{pid}/cmdline', 'rb').read().replace(b'\0', b' ').decode()
+                environ = open(f'/proc/{pid}/environ', 'rb').read().decode(errors='replace')
+            except OSError:     # gone meanwhile
+                continue
+            assert key_hex not in argv and key_hex not in environ, argv
+            if '__node:=' in argv:
+                argvs.append(argv)
+        return argvs
+
+    deadline = time.monotonic() + 120
+    while len(argvs := node_argvs()) < 3:      # replay, learner, sim
+        assert time.monotonic() < deadline, argvs
+        time.sleep(0.5)
+    for argv in argvs:
+        assert f"key_file:='{path}'" in argv, argv      # the path, not the key
     assert key_hex not in keyed_run.log()
 
 
@@ -156,7 +179,8 @@ def test_a_forged_max_version_policy_changes_nothing(keyed_run, stranger):
     real = stranger.latest[graph.POLICY]
     before = stranger.latest[graph.SIM_STATS]
     pub = stranger.node.create_publisher(PolicyParameters, graph.POLICY, graph.LATCHED_QOS)
-    stranger.spin_until(lambda: pub.get_subscription_count() >= 1, 30, 'the sim')
+    # the stranger's own subscription counts too: wait for the sim's
+    stranger.spin_until(lambda: pub.get_subscription_count() >= 2, 30, 'the sim')
     forged = PolicyParameters()
     for field in PolicyParameters.get_fields_and_field_types():
         setattr(forged, field, getattr(real, field))    # the run's own policy, copied
