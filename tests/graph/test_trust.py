@@ -185,17 +185,33 @@ def test_a_forged_max_version_policy_changes_nothing(keyed_run, stranger):
     for field in PolicyParameters.get_fields_and_field_types():
         setattr(forged, field, getattr(real, field))    # the run's own policy, copied
     forged.version = 2**62
-    pub.publish(forged)                                 # its old MAC: version changed
+
+    def refused(n, why):
+        # published until refused n times more: a latched history holds one message, so a
+        # copy sent before the sim's side of the match completes may never reach it
+        target = before.unauthenticated_messages + n
+        for _ in range(20):
+            pub.publish(forged)
+            try:
+                stranger.spin_until(lambda: stranger.latest[graph.SIM_STATS]
+                                    .unauthenticated_messages >= target, 3, 'the refusal')
+            except AssertionError:
+                continue
+            assert why in stranger.latest[graph.SIM_STATS].last_rejection
+            return
+        raise AssertionError(f'no refusal: {stranger.latest[graph.SIM_STATS]}')
+
+    refused(1, 'MAC mismatch')                  # the run's MAC, but a changed version
     forged.mac = array.array('B')
-    pub.publish(forged)                                 # unsigned
-    stranger.spin_until(lambda: stranger.latest[graph.SIM_STATS].unauthenticated_messages
-                        >= before.unauthenticated_messages + 2, 30, 'the refusals')
+    refused(2, 'unsigned message')
     # the learner's next policies are still taken: the version moves on, far below 2**62
     stranger.spin_until(lambda: stranger.latest[graph.SIM_STATS].policy_version >
                         real.version, 120, 'a newer real policy at the sim')
     after = stranger.latest[graph.SIM_STATS]
     assert after.policy_version < 2**40, after
-    assert after.rejected_policies == before.rejected_policies + 2, after
+    # every policy the sim refused was a forged one
+    assert after.rejected_policies - before.rejected_policies == \
+        after.unauthenticated_messages - before.unauthenticated_messages, after
     pub.destroy()
 
 
@@ -213,19 +229,29 @@ def test_forged_transitions_under_a_real_sim_id_are_not_stored(keyed_run, strang
     real = deserialize_message(stranger.latest[graph.TRANSITIONS], Transitions)
     before = stranger.latest[graph.REPLAY_STATS]
     pub = stranger.node.create_publisher(Transitions, graph.TRANSITIONS, graph.TRANSITIONS_QOS)
-    stranger.spin_until(lambda: pub.get_subscription_count() >= 1, 30, 'the replay')
+    # the stranger's own subscription counts too: wait for the replay's
+    stranger.spin_until(lambda: pub.get_subscription_count() >= 2, 30, 'the replay')
     flow = stranger.latest[graph.FLOW]
     receipt = int(flow.sim_inserts[list(flow.sim_ids).index(real.sim_id)])
-    sent = 0
+    forged = []
     for i in range(10):       # the steps the replay expects next, under the real sim's id
         msg = deserialize_message(stranger.latest[graph.TRANSITIONS], Transitions)
         msg.seq, msg.declared_lost = receipt + i, 0
         msg.reward = array.array('f', [FORGED_REWARD] * int(msg.count))
         msg.checksum = 0
-        pub.publish(wire.seal_transitions(serialize_message(msg)))   # a valid CRC
-        sent += 1
-    stranger.spin_until(lambda: stranger.latest[graph.REPLAY_STATS].unauthenticated_messages
-                        >= before.unauthenticated_messages + sent, 60, 'the refusals')
+        forged.append(wire.seal_transitions(serialize_message(msg)))   # a valid CRC
+    target = before.unauthenticated_messages + len(forged)
+    for _ in range(5):
+        for raw in forged:
+            pub.publish(raw)
+        try:
+            stranger.spin_until(lambda: stranger.latest[graph.REPLAY_STATS]
+                                .unauthenticated_messages >= target, 10, 'the refusals')
+            break
+        except AssertionError:
+            continue
+    assert stranger.latest[graph.REPLAY_STATS].unauthenticated_messages >= target, \
+        stranger.latest[graph.REPLAY_STATS]
     stranger.spin_for(2.0)
     after = stranger.latest[graph.REPLAY_STATS]
     assert after.inserts > before.inserts                   # the real sim goes on
@@ -310,7 +336,7 @@ def test_zz_nothing_forged_was_stored_and_the_counts_reach_the_summary(keyed_run
 
     rc = keyed_run.stop()
     log = keyed_run.log()
-    assert rc == 0, log[-3000:]
+    assert rc == 130, log[-3000:]     # stopped by SIGINT, as Ctrl-C: saved, then 130
     with np.load(keyed_run.out / 'checkpoints' / 'replay.npz', allow_pickle=False) as f:
         rewards = f['reward']
     assert rewards.size >= 300
