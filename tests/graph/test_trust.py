@@ -113,6 +113,20 @@ def stranger(keyed_run):
             while time.monotonic() < end:
                 executor.spin_once(timeout_sec=0.05)
 
+        def call(self, client, request, timeout=60):
+            # Fast DDS drops a response whose reader the server has not matched yet (on a
+            # loaded machine that happens): a request is repeated until the deadline.
+            deadline = time.monotonic() + timeout
+            while time.monotonic() < deadline:
+                future = client.call_async(request)
+                end = time.monotonic() + 5
+                while not future.done() and time.monotonic() < end:
+                    executor.spin_once(timeout_sec=0.05)
+                if future.done():
+                    return future.result()
+                client.remove_pending_request(future)
+            raise AssertionError(f'no answer in {timeout} s')
+
     s = Stranger()
     s.node, s.executor = node, executor
     yield s
@@ -279,9 +293,7 @@ def test_a_stranger_draining_the_limiter_gets_nothing_and_changes_nothing(keyed_
     for _ in range(20):
         req = SampleBatch.Request()
         req.batch_size = req.actor_batch_size = 64
-        future = client.call_async(req)
-        stranger.spin_until(future.done, 30, 'an answer')
-        answers.append(future.result())
+        answers.append(stranger.call(client, req))
     assert {a.status for a in answers} == {SampleBatch.Response.UNAUTHENTICATED}, \
         {(a.status, a.message) for a in answers}
     assert all(a.count == 0 and len(a.obs) == 0 and len(a.indices) == 0 for a in answers)
@@ -304,13 +316,10 @@ def test_a_live_parameter_change_is_refused_without_the_flag(keyed_run, stranger
     req = SetParameters.Request()
     req.parameters = [Parameter(name='exploration_noise', value=ParameterValue(
         type=ParameterType.PARAMETER_DOUBLE, double_value=5.0))]
-    future = setter.call_async(req)
-    stranger.spin_until(future.done, 30, 'the answer')
-    result = future.result().results[0]
+    result = stranger.call(setter, req).results[0]
     assert not result.successful and 'refused' in result.reason, result
-    future = getter.call_async(GetParameters.Request(names=['exploration_noise']))
-    stranger.spin_until(future.done, 30, 'the value')
-    assert future.result().values[0].double_value == pytest.approx(0.1)
+    value = stranger.call(getter, GetParameters.Request(names=['exploration_noise']))
+    assert value.values[0].double_value == pytest.approx(0.1)
 
 
 def test_with_allow_param_changes_a_live_change_is_taken(tmp_path, spawn, listener):
@@ -338,7 +347,7 @@ def test_zz_nothing_forged_was_stored_and_the_counts_reach_the_summary(keyed_run
     log = keyed_run.log()
     assert rc == 130, log[-3000:]     # stopped by SIGINT, as Ctrl-C: saved, then 130
     with np.load(keyed_run.out / 'checkpoints' / 'replay.npz', allow_pickle=False) as f:
-        rewards = f['reward']
+        rewards = f['storage/reward']
     assert rewards.size >= 300
     assert not np.any(np.isclose(rewards, FORGED_REWARD)), 'a forged step was stored'
     summary = json.loads((keyed_run.out / 'summary.json').read_text())

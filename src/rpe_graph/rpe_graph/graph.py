@@ -163,12 +163,16 @@ def create_sealed_subscription(node, msg_type, topic, callback, qos, on_corrupt,
     Unsealed messages (checksum 0: hand-written tools) are passed through. With a keyed
     ``auth``, a message must also carry a valid MAC (from a node whose last name is
     ``sender_name``, when given), else it goes to ``on_corrupt('unauthenticated', ...)``
-    and is counted on ``auth``."""
+    and is counted on ``auth``; one stamped with another run's id reaches ``callback``,
+    which counts it as foreign and ignores it."""
     from rclpy.serialization import deserialize_message
     from rpe_core.transport import wire
 
     def checked(msg) -> None:
-        why = auth.check(msg, sender_name) if auth is not None else None
+        # another run's message goes on: the callback counts it as foreign and ignores it
+        other_run = auth is not None and auth.run_id and getattr(msg, 'run_id', '') and \
+            msg.run_id != auth.run_id
+        why = auth.check(msg, sender_name) if auth is not None and not other_run else None
         if why is not None:
             on_corrupt('unauthenticated', why)
             return

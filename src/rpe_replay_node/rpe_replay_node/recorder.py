@@ -261,9 +261,6 @@ class Recorder(Node):
             if wire.transitions_checksum_ok(data) is False:
                 counters['corrupt'] += 1     # never recorded: it would load as experience
                 return
-            if self.auth.keyed and self._unauthenticated(data):   # forged: never recorded
-                counters['unauthenticated'] = counters.get('unauthenticated', 0) + 1
-                return
             try:
                 run_id, sim, seq, count, epoch, lost = wire.peek_transitions_delivery(data)
             except ValueError:
@@ -273,6 +270,9 @@ class Recorder(Node):
                 return
             if foreign_run(run_id, self.run_id) is not None:
                 counters['foreign'] += 1
+                return
+            if self.auth.keyed and self._unauthenticated(data):   # forged: never recorded
+                counters['unauthenticated'] = counters.get('unauthenticated', 0) + 1
                 return
             admission = ledgers.admit(sim, seq, count, epoch, lost)
             if admission.out_of_order:

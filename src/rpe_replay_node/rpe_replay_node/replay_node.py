@@ -235,10 +235,6 @@ class ReplayNode(Node):
         except Exception as exc:   # noqa: BLE001 - any decode failure is a bad message
             self._reject('bad_cdr', f'not a Transitions message ({exc})'[:200], 'transitions')
             return
-        why = self.auth.check(msg, sender=msg.sim_id)   # a forged sim id, step or run
-        if why is not None:
-            self._reject('unauthenticated', why, 'transitions')
-            return
         self.on_transitions(msg)
 
     def on_transitions(self, msg: Transitions) -> None:
@@ -252,6 +248,10 @@ class ReplayNode(Node):
             self._reject(getattr(exc, 'reason', 'invalid'), str(exc), 'transitions')
             return
         if self._foreign('transitions', msg.run_id):
+            return
+        why = self.auth.check(msg, sender=msg.sim_id)   # a forged sim id, step or run
+        if why is not None:
+            self._reject('unauthenticated', why, 'transitions')
             return
         twin = self.epochs.check(msg.sim_id, int(msg.sim_epoch))
         if twin:   # two live processes under one sim name: never mix their streams
