@@ -354,4 +354,6 @@ def test_zz_nothing_forged_was_stored_and_the_counts_reach_the_summary(keyed_run
     counts = summary['unauthenticated_messages']
     sims = sum(v for k, v in counts.items() if k not in ('replay', 'learner'))
     assert counts['replay'] >= 30 and sims >= 2, counts   # 10 steps + 20 requests; 2 policies
-    assert summary['duplicate_transitions'] == 0 and summary['lost_transitions'] == 0
+    # (duplicates received can come from the sim's own resends after a stall under load;
+    # the forged steps' window is checked for them above)
+    assert summary['lost_transitions'] == 0 and sum(summary['sim_lost'].values()) == 0
