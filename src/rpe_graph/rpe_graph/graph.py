@@ -85,8 +85,18 @@ def run_node(label: str, node_class, run=None, on_exit=None, args=None) -> int:
     the node does not declare), then ``run(node, executor)`` or spins, until
     SIGINT/SIGTERM (rclpy's handlers shut the context down; a publish that a signal interrupts is not an error), and always
     calls ``on_exit(node)`` (checkpoints, buffer files) before destroying the node.
+    A disk error (``rpe_core.disk``) in either is one ERROR line naming the file and what
+    is durable, and exit ``EXIT_DISK_ERROR`` (``train`` stops the run, never restarts).
     """
     import sys
+
+    from rpe_core.disk import EXIT_DISK_ERROR, DiskError, is_disk_error
+
+    code = 0
+
+    def disk_failed(exc) -> int:
+        print(f'{label}: ERROR: {DiskError.of(exc).line()}', file=sys.stderr, flush=True)
+        return EXIT_DISK_ERROR
 
     import rclpy
     from rclpy._rclpy_pybind11 import RCLError
@@ -121,6 +131,10 @@ def run_node(label: str, node_class, run=None, on_exit=None, args=None) -> int:
             run(node, executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except OSError as exc:
+        if not is_disk_error(exc):
+            raise
+        code = disk_failed(exc)
     except (RCLError, RuntimeError):
         # a signal that lands while rclpy converts a taken message comes out as pybind11's
         # RuntimeError; once the signal has shut the context down it is not an error
@@ -128,11 +142,18 @@ def run_node(label: str, node_class, run=None, on_exit=None, args=None) -> int:
             raise
     finally:
         if node is not None:
-            if on_exit is not None:
-                on_exit(node)
-            node.destroy_node()
+            try:
+                if on_exit is not None:
+                    on_exit(node)
+            except OSError as exc:
+                if not is_disk_error(exc):
+                    raise
+                if code != EXIT_DISK_ERROR:   # the same disk error is said once
+                    code = disk_failed(exc)
+            finally:
+                node.destroy_node()
         rclpy.try_shutdown()
-    return 0
+    return code
 
 
 def publish_sealed(publisher, msg) -> None:

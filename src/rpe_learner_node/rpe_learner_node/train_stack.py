@@ -43,14 +43,16 @@ import yaml
 from ament_index_python.packages import PackageNotFoundError, get_package_prefix
 from rclpy.executors import SingleThreadedExecutor
 from rpe_core.children import die_with_parent
+from rpe_core.disk import EXIT_DISK_ERROR, DiskError, is_disk_error
 from rpe_core.envs import EVAL_SEED_OFFSET, env_options, get_env_spec
-from rpe_core.training.run_dir import (CHECKPOINTS, LOG_EVERY, REPLAY_FILE, STACK_MODE, RunDir,
-                              check_new_run, is_stack_run, read_config)
+from rpe_core.training.run_dir import (CHECKPOINTS, LEDGER_FILE, LOG_EVERY, REPLAY_FILE,
+                                       STACK_MODE, RunDir, check_new_run, is_stack_run,
+                                       read_config)
 from rpe_core.cli.train import build_parser, config_from_args
 from rpe_graph import graph, one_name, params
 
 from .monitor import Monitor, log_train_row
-from .stack_nodes import NodeSpec, run_identity, stack_nodes
+from .stack_nodes import NodeSpec, bag_part, run_identity, stack_nodes
 from .stack_nodes import default_namespace  # noqa: F401  (its home was here)
 
 
@@ -172,6 +174,17 @@ class Stack:
         self.restart_at: dict[str, float] = {}
         self.bag_parts: list[Path] = []
         self.on_start = None      # called with a child's name before it (re)starts
+        self.gave_up = None       # the child whose disk error stopped the run (said once)
+
+    def bag_dirs(self) -> list[Path]:
+        """The run's bag parts on disk, in order."""
+        if self.bag is None:
+            return []
+        out, k = [], 0
+        while bag_part(self.bag, k).exists():
+            out.append(bag_part(self.bag, k))
+            k += 1
+        return out
 
     def start(self, name: str) -> None:
         if self.on_start is not None:
@@ -223,6 +236,9 @@ class Stack:
             log = self.logs / f'{name}.log'
             if code == 2:
                 return f'{name!r} exited 2 (a bad parameter); see {log}'
+            if code == EXIT_DISK_ERROR:
+                self.gave_up = name
+                return f'{name!r} stopped on a disk error: {last_error(log)} (see {log})'
             if code == graph.EXIT_DIVERGED:
                 return (f'{name!r} diverged (a non-finite loss or weight; nothing non-finite '
                         f'was published or checkpointed); see {log}')
@@ -237,20 +253,51 @@ class Stack:
                   f'{delay:.0f} s (see {log})', file=sys.stderr)
         return None
 
-    def stop(self) -> None:
+    def stop(self) -> list[str]:
+        """Stop every child and wait for its final save (checkpoint, snapshot, bag);
+        returns one line per child whose last process failed (a non-zero exit, or killed
+        after ``STOP_S``): its final save may be missing."""
+        failures = []
         # Producers first, recorder last so it records everything that was sent.
         for group in ('sim', 'learner', 'replay', 'recorder'):
-            procs = [p for n, p in self.children.items() if n.startswith(group)]
-            for proc in procs:
+            procs = [(n, p) for n, p in self.children.items() if n.startswith(group)]
+            for _, proc in procs:
                 if proc.poll() is None:
                     os.killpg(proc.pid, signal.SIGINT)
-            deadline = time.monotonic() + 15
-            for proc in procs:
+            deadline = time.monotonic() + STOP_S
+            for name, proc in procs:
+                log = self.logs / f'{name}.log'
                 try:
-                    proc.wait(max(0.1, deadline - time.monotonic()))
+                    code = proc.wait(max(0.1, deadline - time.monotonic()))
                 except subprocess.TimeoutExpired:
                     os.killpg(proc.pid, signal.SIGKILL)
                     proc.wait()
+                    failures.append(f'{name!r} did not stop within {STOP_S:.0f} s and was '
+                                    f'killed: its final save may be missing (see {log})')
+                    continue
+                # -SIGINT: a child stopped by the signal before its handlers were set up
+                if code in (0, -signal.SIGINT) or name in self.restart_at or \
+                        name == self.gave_up:
+                    continue
+                what = ('a disk error' if code == EXIT_DISK_ERROR
+                        else f'exit code {code}')
+                failures.append(f'{name!r} failed ({what}): {last_error(log)} (see {log})')
+        return failures
+
+
+STOP_S = 15.0   # s a child has for its final save after SIGINT
+
+
+def last_error(log: Path) -> str:
+    """The last ERROR line of a child's log (what it said when it failed), or ''."""
+    try:
+        with open(log, 'rb') as fh:
+            fh.seek(max(0, os.path.getsize(log) - 65536))
+            lines = fh.read().decode('utf8', 'replace').splitlines()
+    except OSError:
+        return ''
+    found = [ln.strip() for ln in lines if 'ERROR' in ln]
+    return found[-1] if found else ''
 
 
 # Node names on one host are usually seen within 0.5 s, but one missed announcement costs a
@@ -398,7 +445,7 @@ def run_stack(args, config, out: Path, resume: bool) -> int:
                 or names.check(monitor)
             if reason:
                 print(f'\ntrain: ERROR: {reason}', file=sys.stderr)
-                status = 1
+                status = EXIT_DISK_ERROR if stack.gave_up else 1
                 break
             done_steps = steps >= config.steps
             if done_steps and (final_eval_step is None or (
@@ -426,13 +473,31 @@ def run_stack(args, config, out: Path, resume: bool) -> int:
         print('\ntrain: interrupted; stopping the stack (the learner checkpoints)',
               file=sys.stderr)
         status = 130
+    except OSError as exc:   # train's own files: train.csv, eval.csv
+        if not is_disk_error(exc):
+            raise
+        reason = DiskError.of(exc).line()
+        print(f'\ntrain: ERROR: {reason}', file=sys.stderr)
+        status = EXIT_DISK_ERROR
     finally:
         if bar is not None:
             bar.close()
-        stack.stop()
-        if monitor.learner is not None and monitor.inserts >= next_log - LOG_EVERY \
-                and monitor.inserts % LOG_EVERY:
-            log_train_row(run, monitor, monitor.inserts, t0, resume_steps or 0)
+        # A child whose final save failed fails the run, said once per child.
+        for failure in stack.stop():
+            print(f'train: ERROR: {failure}', file=sys.stderr)
+            if status == 0 or status == 130:
+                status = EXIT_DISK_ERROR if 'disk error' in failure else 1
+            reason = reason or failure
+        try:
+            if monitor.learner is not None and monitor.inserts >= next_log - LOG_EVERY \
+                    and monitor.inserts % LOG_EVERY and status != EXIT_DISK_ERROR:
+                log_train_row(run, monitor, monitor.inserts, t0, resume_steps or 0)
+        except OSError as exc:
+            if not is_disk_error(exc):
+                raise
+            reason = reason or DiskError.of(exc).line()
+            print(f'train: ERROR: {DiskError.of(exc).line()}', file=sys.stderr)
+            status = EXIT_DISK_ERROR
         r = monitor.replay
         summary = {'mode': STACK_MODE, 'steps': monitor.inserts,
                    'updates': monitor.learner.updates if monitor.learner else 0,
@@ -448,8 +513,15 @@ def run_stack(args, config, out: Path, resume: bool) -> int:
                    'sim_rejected_policies': _added(before.get('sim_rejected_policies'),
                                                    monitor.sim_counts('rejected_policies')),
                    'rejected_transitions': int(r.rejected_transitions) if r else None,
-                   'foreign_messages': int(r.foreign_messages) if r else None}
-        run.write_summary(summary)
+                   'foreign_messages': int(r.foreign_messages) if r else None,
+                   **bag_counts(stack.bag_dirs())}
+        try:
+            run.write_summary(summary)
+        except OSError as exc:
+            if not is_disk_error(exc):
+                raise
+            print(f'train: ERROR: {DiskError.of(exc).line()}', file=sys.stderr)
+            status = EXIT_DISK_ERROR
         run.close()
         monitor.destroy_node()
         rclpy.try_shutdown()
@@ -457,11 +529,30 @@ def run_stack(args, config, out: Path, resume: bool) -> int:
     if lost:
         print(f'train: ERROR: {lost} transitions were lost (see logs/replay.log and '
               'logs/sim*.log)', file=sys.stderr)
+    if summary['bag_duplicates']:
+        print(f'train: ERROR: {summary["bag_duplicates"]} steps are in the bag twice (see '
+              'logs/recorder.log)', file=sys.stderr)
     if status == 0:
         print(f'train: {config.algo}/{config.buffer} on {config.env}: {summary["steps"]} steps, '
               f'{summary["updates"]} updates, {summary["evaluations"]} evaluations, final '
               f'return {summary["final_return_mean"]} -> {out}')
     return status
+
+
+def bag_counts(parts: list[Path]) -> dict:
+    """From the recorder's ledgers (``recorder_ledger.json`` in each bag part): steps in
+    the bag twice (``bag_duplicates``; a restarted recorder counts its predecessor's tail
+    again) and each sim's durable steps, those in fsynced chunks (``bag_durable``)."""
+    import json
+    dups, durable = 0, {}
+    for part in parts:
+        try:
+            saved = json.loads((part / LEDGER_FILE).read_text())
+        except (OSError, ValueError):   # a part killed before its first ledger: no messages
+            continue
+        dups += int((saved.get('delivery') or {}).get('bag_duplicates', 0))
+        durable = {sim: int(g['next_seq']) for sim, g in (saved.get('ledgers') or {}).items()}
+    return {'bag_duplicates': dups if parts else None, 'bag_durable': durable if parts else None}
 
 
 def _read_summary(out: Path) -> dict:

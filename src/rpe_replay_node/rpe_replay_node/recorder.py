@@ -13,9 +13,18 @@ Transitions are recorded exactly once per step (``rpe_core.transport.delivery``)
 duplicated message is not written twice, a message after a gap is left for the sim to
 resend in order; a corrupt (checksum) or malformed one is counted, not recorded. The recorder publishes its receipts (and what is flushed, i.e.
 durable) on ``recorder/flow``, so sims never run further ahead of the bag than the QoS
-history holds, and keep what is not yet on disk. Its ledger is saved beside the bag
-(``recorder_ledger.json``) at every flush. In a namespace it records only that
-namespace's topics, so two runs on one domain never record each other.
+history holds, and keep what is not yet on disk. A step is durable once the chunk that
+holds it is fsynced: closed by size, or by the flush deadline (``flush_period``, checked
+after every batch of messages too, so it holds at any rate). Its ledger (what is
+durable) is saved durably beside the bag (``recorder_ledger.json``) after every fsynced
+chunk. A restarted recorder (``ledger_file``) reads the transitions its previous part
+wrote after that ledger (a kill -9 between a chunk and its ledger) and takes them as
+received, so resends of them are not written again: the bag holds each (sim, epoch, seq)
+once; steps written twice would be counted as ``bag_duplicates``. In a namespace it
+records only that namespace's topics, so two runs on one domain never record each other.
+
+A disk error (ENOSPC, EIO, ...) stops the recorder: one ERROR naming the file and what is
+durable, exit ``rpe_core.disk.EXIT_DISK_ERROR``; nothing unwritten is claimed durable.
 
 Finalises the bag (summary, metadata.yaml) on SIGINT/SIGTERM. After a kill -9 the bag is
 readable up to its last flushed chunk; ``bag_tool recover BAG`` writes a complete copy.
@@ -40,6 +49,8 @@ from rpe_core.transport import wire
 from rpe_core.transport.delivery import Ledgers
 
 from rpe_core import bags
+from rpe_core.disk import DiskError, writing
+from rpe_core.integrity import fsync_file, write_durably
 from rpe_core.training.run_dir import LEDGER_FILE
 
 TRANSITIONS_TYPE = 'rpe_interfaces/msg/Transitions'
@@ -109,21 +120,36 @@ class Recorder(Node):
         self.json = json
         self.epoch = time.time_ns() & (2**63 - 1)
         self.ledgers = Ledgers()
+        self.delivery = {'corrupt': 0, 'duplicates': 0, 'out_of_order': 0, 'foreign': 0,
+                         'malformed': 0, 'lost': 0, 'orphaned': 0, 'bag_duplicates': 0}
         ledger_file = p['ledger_file']
         if ledger_file:
             try:
                 with open(ledger_file) as fh:
-                    self.ledgers = Ledgers.from_dict(json.load(fh)['ledgers'])
+                    saved = json.load(fh)
+                self.ledgers = Ledgers.from_dict(saved['ledgers'])
             except (OSError, ValueError, KeyError, TypeError) as exc:
                 raise ValueError(f'parameter ledger_file: {ledger_file!r} not readable: {exc}')
+            taken, dups = take_previous_tail(self.ledgers, pathlib.Path(ledger_file).parent,
+                                             saved.get('transitions_messages'))
+            self.delivery['bag_duplicates'] += dups
+            if taken or dups:
+                self.get_logger().info(
+                    f'{ledger_file}: {taken} transitions messages of the previous part were '
+                    f'written after its ledger; taken as received ({dups} steps in it twice)')
         # Opened once every parameter is known good: a bad one leaves no empty bag behind.
         self.writer = bags.BagWriter(out, max_bag_size=p['max_bag_size'],
                                      compression=p['compression'], chunk_size=p['chunk_size'],
                                      custom_data={'recorder': 'rpe_replay_node/recorder'})
         self.writer.open()
+        self.writer.on_durable = self._on_synced
         self.output = self.writer.path
-        self.delivery = {'corrupt': 0, 'duplicates': 0, 'out_of_order': 0, 'foreign': 0, 'malformed': 0,
-                         'lost': 0, 'orphaned': 0}
+        self.disk_error: DiskError | None = None
+        self._transitions_written = 0     # transitions messages in this part
+        self.ledgers.mark_durable()       # what earlier parts hold is on disk
+        self._durable_state = None
+        self._on_synced()
+        self._save_ledger()               # every part has a ledger from its start
         self._since_flow = 0
         self._msgtypes = {}
         from rpe_interfaces.msg import FlowControl
@@ -226,6 +252,8 @@ class Recorder(Node):
             # The executor's per-callback cost dominates at high rates: after the message
             # it delivered, take what else is queued on this subscription directly
             # (bounded, so timers and other topics still get their turn).
+            if self.disk_error is not None:
+                return
             try:
                 write(conn, now(), data)
                 n = 1
@@ -240,6 +268,14 @@ class Recorder(Node):
                         write(conn, now(), got[0])
                         n += 1
                 counts[topic] += n
+                # The flush deadline holds however fast messages come: the timer may wait
+                # behind a busy subscription.
+                if self.writer.chunk_age() >= self.flush_period:
+                    self.writer.flush()
+                self._publish_durable()
+            except DiskError as exc:   # stop: nothing unwritten may count as durable
+                self.disk_error = exc
+                raise
             except Exception as exc:  # noqa: BLE001 - count and log, keep recording
                 self.errors += 1
                 self.last_error = f'{topic}: write failed: {exc}'
@@ -281,6 +317,10 @@ class Recorder(Node):
             if admission.take == 0:
                 counters['duplicates'] += count
                 return
+            # A message that overlaps what the bag has is written whole: its overlap is in
+            # the bag twice (a resend is never cut, so this stays 0; it is counted).
+            counters['bag_duplicates'] += admission.skip
+            self._transitions_written += 1
             write(conn, stamp, data)
             self._since_flow += 1
             if self._since_flow >= 32:   # well inside the sims' credit window
@@ -289,19 +329,39 @@ class Recorder(Node):
 
     # ----------------------------------------------------------------- upkeep
     def maintain(self):
-        if not self.closed and self.writer.chunk_age() >= self.flush_period:
-            self.writer.flush()
-            self._mark_durable()
+        if self.closed or self.disk_error is not None:
+            return
+        try:
+            if self.writer.chunk_age() >= self.flush_period:
+                self.writer.flush()
+            self._publish_durable()
+        except DiskError as exc:
+            self.disk_error = exc
+            raise
 
-    def _mark_durable(self) -> None:
-        """What is flushed survives a kill -9: tell the sims, and keep the ledger."""
+    def _on_synced(self) -> None:
+        """The bag writer fsynced a chunk: every step written so far is durable. Called
+        inside the write that closed it, so nothing admitted later is included."""
         self.ledgers.mark_durable()
+        self._durable_state = {'ledgers': self.ledgers.to_dict(),
+                               'transitions_messages': self._transitions_written,
+                               'bag_file': str(self.writer.current_file or '')}
+
+    def _publish_durable(self) -> None:
+        """After a sync: keep the ledger, then tell the sims (in this order, so a sim never
+        lets go of a step the ledger does not have)."""
+        if self._durable_state is not None:
+            self._save_ledger()
+            self.publish_flow()
+
+    def _save_ledger(self) -> None:
+        state, self._durable_state = self._durable_state, None
+        if state is None:
+            return
         path = pathlib.Path(self.output) / LEDGER_FILE
-        tmp = path.with_suffix('.tmp')
-        tmp.write_text(self.json.dumps({'ledgers': self.ledgers.to_dict(),
-                                        'delivery': self.delivery}))
-        os.replace(tmp, path)
-        self.publish_flow()
+        text = self.json.dumps({**state, 'delivery': self.delivery})
+        with writing(path, self.writer.durable_text()):
+            write_durably(path, lambda tmp: tmp.write_text(text))
 
     def publish_flow(self):
         if self.closed:
@@ -319,7 +379,7 @@ class Recorder(Node):
         from diagnostic_msgs.msg import DiagnosticStatus
         values = {'messages': self.writer.message_count, 'bytes': self.writer.bytes_written(),
                   'files': len(self.writer.files), 'topics': len(self.subs),
-                  'errors': self.errors}
+                  'errors': self.errors, 'durable_messages': self.writer.durable_messages}
         values.update({f'count{t}': c for t, c in self.counts.items()})
         values.update({f'delivery[{k}]': v for k, v in self.delivery.items()})
         status = diagnostic_status('recorder', str(self.output),
@@ -331,14 +391,50 @@ class Recorder(Node):
         if self.closed:
             return
         self.closed = True
-        for conn, stamp, data in self.held.values():   # the latest policy, always
-            self.writer.write(conn, stamp, data)
-        self.writer.close()
-        self._mark_durable()
+        if self.disk_error is not None:   # the bag stays readable up to its durable chunks
+            print(f'[recorder] bag {self.output} not finalised after the disk error: '
+                  f'{self.writer.durable_text()}', file=sys.stderr, flush=True)
+            return
+        try:
+            for conn, stamp, data in self.held.values():   # the latest policy, always
+                self.writer.write(conn, stamp, data)
+            self.writer.close()
+            self._save_ledger()
+        except DiskError as exc:
+            self.disk_error = exc
+            raise
         total = self.writer.message_count
         summary = ', '.join(f'{t}: {c}' for t, c in sorted(self.counts.items()))
         print(f'[recorder] bag {self.output} finalised: {total} messages ({summary}); '
               f'{self.errors} errors', file=sys.stderr, flush=True)
+
+
+def take_previous_tail(ledgers: Ledgers, part: pathlib.Path, covered) -> tuple[int, int]:
+    """Admit into ``ledgers`` the transitions the previous bag ``part`` wrote after its
+    ledger (which covers its first ``covered`` transitions messages): they are on disk, so
+    their resends must not be written again. Returns (messages taken, steps found twice)."""
+    if covered is None or not part.is_dir():   # an older ledger: no count to go on
+        return 0, 0
+    seen = taken = dups = 0
+    for scan in bags.iter_scans(part):
+        fsync_file(scan.path)    # flushed by the killed process: make it durable
+        ids = {cid for cid, (_topic, sid, _enc, _meta) in scan.channels.items()
+               if scan.schemas.get(sid, ('',))[0] == TRANSITIONS_TYPE}
+        for i in range(len(scan.channel)):
+            if int(scan.channel[i]) not in ids:
+                continue
+            seen += 1
+            if seen <= covered:
+                continue
+            try:
+                _run, sim, seq, count, epoch, lost = wire.peek_transitions_delivery(
+                    scan.data(i))
+            except ValueError:
+                continue
+            admission = ledgers.admit(sim, seq, count, epoch, lost)
+            dups += admission.skip
+            taken += 1
+    return taken, dups
 
 
 def main(args=None) -> int:

@@ -32,6 +32,7 @@ from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from rpe_core.transport import wire
 from rpe_core.envs import get_env_spec
+from rpe_core.disk import writing
 from rpe_core.integrity import CorruptFile
 from rpe_core.replay import server as core
 from rpe_core.replay.server import ReplayServer
@@ -107,6 +108,7 @@ class ReplayNode(Node):
         self.create_timer(p['flow_period'], lambda: self.publish_flow(force=True))
 
         self.buffer_file = p['buffer_file']
+        self.snapshot_covered = 0   # steps received that the last snapshot written covers
         if self.buffer_file:
             self.load_buffer()
         if p['snapshot_period'] > 0 and self.buffer_file:
@@ -182,7 +184,11 @@ class ReplayNode(Node):
         counters = {name: getattr(self, name) for name in (
             'rejected_transitions', 'rejected_requests', 'rejected_updates', 'foreign_messages')}
         counters.update({f'rejected[{k}]': v for k, v in self.rejections.items()})
-        covered = self.server.snapshot(self.buffer_file, counters)
+        # A disk error stops the node (rpe_graph.graph.run_node): the last snapshot stays.
+        with writing(self.buffer_file, f'the previous snapshot ({self.snapshot_covered} '
+                     f'steps received) in {self.buffer_file} or its .1 copy'):
+            covered = self.server.snapshot(self.buffer_file, counters)
+        self.snapshot_covered = covered
         self.get_logger().info(f'snapshot: {covered} transitions to {self.buffer_file} '
                                f'({time.monotonic() - t0:.2f} s)')
         import rclpy

@@ -15,19 +15,26 @@ of the mcap Writer:
   (``relative_file_paths`` + ``files``), like rosbag2's split. Every file repeats the
   schemas and channels, so each one is a valid MCAP on its own.
 * **crash safety**: the chunk size and a maximum chunk age are configurable and every
-  closed chunk is flushed to the OS, so after ``kill -9`` the file holds every chunk closed
-  before the kill (no summary/footer). ``metadata.yaml`` is rewritten at open, at every
+  closed chunk, whether closed by size or by ``flush()``, is written and fsynced at once,
+  so after ``kill -9`` or a power cut the file holds every chunk closed before it (no
+  summary/footer). ``synced`` counts those fsyncs and ``durable_messages`` the messages
+  they cover: a message is durable only once its chunk is on disk.
+* **disk errors**: ENOSPC, EIO, ... raise ``rpe_core.disk.DiskError`` naming the file and
+  what is durable; nothing is retried. ``metadata.yaml`` is rewritten at open, at every
   split and at close. ``recover()`` (``bag_tool recover``) turns such a bag into a
   complete one.
 """
 from __future__ import annotations
 
+import os
 import pathlib
 import time
 from collections import Counter
 from dataclasses import dataclass
 from io import StringIO
 
+from ..disk import DiskError, is_disk_error
+from ..integrity import write_durably
 from .errors import BagError
 from .typestore import (BAG_VERSION, ROS_DISTRO, dump_qos, message_definition, qos_profiles,
                         type_hash, yaml_dump)
@@ -67,6 +74,10 @@ class _CountingFile:
     def flush(self) -> None:
         self.file.flush()
 
+    def sync(self) -> None:
+        self.file.flush()
+        os.fsync(self.file.fileno())
+
     def close(self) -> None:
         self.file.close()
 
@@ -85,7 +96,7 @@ class _McapFile:
                              else CompressionType.NONE,
                              enable_crcs=True, enable_data_crcs=True)
         self.writer.start(profile='ros2', library=f'mcap-python-{version("mcap")}/rpe-ros')
-        self.stream.flush()      # the header is on disk: the file is an MCAP from the start
+        self.stream.sync()       # the header is on disk: the file is an MCAP from the start
         self.schema_ids = {}     # msgtype -> schema id
         self.channel_ids = {}    # Topic.id -> channel id
         self.sequence = Counter()
@@ -101,25 +112,34 @@ class _McapFile:
             t.topic, 'cdr', self.schema_ids[t.msgtype],
             {'offered_qos_profiles': t.qos_text, 'topic_type_hash': t.digest})
 
-    def write(self, t: Topic, timestamp: int, data) -> None:
+    def write(self, t: Topic, timestamp: int, data) -> bool:
+        """Add a message; True when it closed a full chunk, now on disk with every
+        message before it."""
         self.sequence[t.id] += 1
         self.writer.add_message(self.channel_ids[t.id], timestamp, bytes(data), timestamp,
                                 self.sequence[t.id] & 0xFFFFFFFF)
         self.pending += _MESSAGE_RECORD_OVERHEAD + len(data)
         if self.stream.position != self.on_disk:    # mcap closed a full chunk
             self._chunk_closed()
+            return True
+        return False
 
     def _chunk_closed(self) -> None:
-        self.stream.flush()
+        self.stream.sync()
         self.on_disk = self.stream.position
         self.pending = 0
         self.chunk_opened = time.monotonic()
 
-    def close_chunk(self) -> None:
-        """Close the open chunk (when it holds messages) and flush it to the OS."""
+    def close_chunk(self) -> bool:
+        """Close the open chunk (when it holds messages) and fsync it; True when
+        something new reached the disk."""
         if self.pending:
             self.writer.flush()
+        if self.stream.position == self.on_disk:
+            self.chunk_opened = time.monotonic()
+            return False
         self._chunk_closed()
+        return True
 
     def size(self) -> int:
         """Bytes written plus the open chunk's (uncompressed) message bytes."""
@@ -129,6 +149,7 @@ class _McapFile:
         self.writer.flush()
         self.writer.add_metadata('rosbag2', {'serialized_metadata': serialized_metadata})
         self.writer.finish()
+        self.stream.sync()
         self.stream.close()
 
 
@@ -163,13 +184,27 @@ class BagWriter:
         self._file_min = 2**63 - 1
         self._file_max = 0
         self._closed = False
+        self.synced = 0              # fsyncs that brought new messages to disk
+        self.durable_messages = 0    # messages in fsynced chunks (all files)
+        self._file_written = 0       # messages of the current file, on disk or not
+        self._file_durable = 0       # ... of them in fsynced chunks
+        self.on_durable = None       # called after each fsync that brought messages to disk
 
     # -------------------------------------------------------------- lifecycle
     def open(self):
-        self.path.mkdir(parents=True, exist_ok=True)
-        self._open_file()
-        self._write_metadata()
+        with self._writing(self.path):
+            self.path.mkdir(parents=True, exist_ok=True)
+            self._open_file()
+            self._write_metadata()
         return self
+
+    def durable_text(self) -> str:
+        return (f'{self.durable_messages} messages of {self.path} in fsynced chunks '
+                f'({self.message_count - self.durable_messages} written after them are not)')
+
+    def _writing(self, path):
+        """A disk error while writing ``path``: DiskError naming it and what is durable."""
+        return _DiskErrors(self, path)
 
     def __enter__(self):
         return self.open()
@@ -182,6 +217,7 @@ class BagWriter:
         name = f'{self.path.name}_{len(self.files)}.mcap'
         self._file = _McapFile(self.path / name, self.compress, self.chunk_size)
         self.files.append({'path': name, 'start': 2**63 - 1, 'end': 0, 'count': 0})
+        self._file_written = self._file_durable = 0
         for conn in self.connections:
             self._file.register(conn)
 
@@ -202,14 +238,19 @@ class BagWriter:
         conn = Topic(len(self.connections) + 1, topic, msgtype, msgdef, encoding, digest,
                      profiles, dump_qos(profiles))
         self.connections.append(conn)
-        self._file.register(conn)
+        with self._writing(self._file.path):
+            self._file.register(conn)
         return conn
 
     def write(self, conn: Topic, timestamp_ns: int, data) -> None:
         """Write serialized CDR bytes as they are (no re-serialisation)."""
         if self._closed:
             raise BagError('bag writer is closed')
-        self._file.write(conn, timestamp_ns, data)
+        with self._writing(self._file.path):
+            self._file_written += 1
+            closed = self._file.write(conn, timestamp_ns, data)
+        if closed:
+            self._now_durable()
         self.counts[conn.id] += 1
         self._file_counts += 1
         if timestamp_ns < self._file_min:
@@ -229,9 +270,23 @@ class BagWriter:
         return done + (self.file_bytes() if self._file else 0)
 
     def flush(self) -> None:
-        """Close the pending chunk: it is then on disk."""
+        """Close the pending chunk and fsync it: it is then on disk."""
         if self._file is not None:
-            self._file.close_chunk()
+            with self._writing(self._file.path):
+                if self._file.close_chunk():
+                    self._now_durable()
+
+    def _now_durable(self) -> None:
+        """Every message written to the current file so far is in an fsynced chunk."""
+        self.durable_messages += self._file_written - self._file_durable
+        self._file_durable = self._file_written
+        self.synced += 1
+        if self.on_durable is not None:
+            self.on_durable()
+
+    @property
+    def current_file(self) -> pathlib.Path | None:
+        return self._file.path if self._file is not None else None
 
     def chunk_age(self) -> float:
         return time.monotonic() - self._file.chunk_opened if self._file else 0.0
@@ -241,22 +296,26 @@ class BagWriter:
         f.update(start=self._file_min, end=self._file_max, count=self._file_counts)
         self.min_ts = min(self.min_ts, self._file_min)
         self.max_ts = max(self.max_ts, self._file_max)
-        self._file.close(self._metadata_text(inner=True))
+        with self._writing(self._file.path):
+            self._file.close(self._metadata_text(inner=True))
+        self._now_durable()
         self._file = None
         self._file_counts = 0
         self._file_min, self._file_max = 2**63 - 1, 0
 
     def split(self) -> None:
         self._finish_file()
-        self._open_file()
-        self._write_metadata()
+        with self._writing(self.path):
+            self._open_file()
+            self._write_metadata()
 
     def close(self) -> None:
         if self._closed:
             return
         self._finish_file()
         self._closed = True
-        self._write_metadata()
+        with self._writing(self.path / 'metadata.yaml'):
+            self._write_metadata()
 
     @property
     def message_count(self) -> int:
@@ -310,6 +369,20 @@ class BagWriter:
         return out.getvalue().strip() if inner else out.getvalue()
 
     def _write_metadata(self) -> None:
-        tmp = self.path / 'metadata.yaml.tmp'
-        tmp.write_text(self._metadata_text(), 'utf8')
-        tmp.replace(self.path / 'metadata.yaml')
+        text = self._metadata_text()
+        write_durably(self.path / 'metadata.yaml', lambda tmp: tmp.write_text(text, 'utf8'))
+
+
+class _DiskErrors:
+    """``BagWriter._writing``: a context that re-raises a disk error as a DiskError."""
+
+    def __init__(self, writer: BagWriter, path):
+        self.writer, self.path = writer, path
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, kind, exc, tb):
+        if exc is not None and is_disk_error(exc) and not isinstance(exc, DiskError):
+            raise DiskError.of(exc, self.path, self.writer.durable_text()) from None
+        return False

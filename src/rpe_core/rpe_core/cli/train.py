@@ -22,6 +22,7 @@ import yaml
 from ..config import (ConfigField, TrainConfig, config_fields, config_from_run_dir,
                       load_config)
 from ..envs import EnvError, env_options, make_env, single_instance
+from ..disk import EXIT_DISK_ERROR, DiskError, is_disk_error
 from ..training.run_dir import RunDir
 from ..usage import OneLineParser, UsageError, usage_error  # noqa: F401  (rpe-train's errors)
 from ..training.loop import RESUMABLE_OVERRIDES, train
@@ -221,6 +222,11 @@ def main(argv=None) -> int:
     except EnvError as exc:            # the env failed while running: stop, say what failed
         print(f'rpe-train: stopped: {exc}', file=sys.stderr)
         return 1
+    except OSError as exc:             # a full or failing disk: stop, say what is durable
+        if not is_disk_error(exc):
+            raise
+        print(f'rpe-train: ERROR: {DiskError.of(exc).line()}', file=sys.stderr)
+        return EXIT_DISK_ERROR
     if summary['interrupted']:
         return 130
     fr = summary['final_return_mean']

@@ -27,6 +27,7 @@ over a corrupt one.
 """
 from __future__ import annotations
 
+import io
 import json
 import os
 import re
@@ -37,6 +38,7 @@ from pathlib import Path
 
 import torch
 
+from ..disk import writing
 from ..integrity import CorruptFile, fsync_dir, quarantine, verify_dir, write_dir_manifest
 from .run_dir import CHECKPOINTS, KEEP_CHECKPOINTS
 
@@ -118,6 +120,13 @@ def non_finite_tensors(state, prefix: str = '') -> list[str]:
     return found
 
 
+def _torch_save(obj, path: Path) -> None:
+    buf = io.BytesIO()
+    torch.save(obj, buf)
+    with open(path, 'wb') as fh:
+        fh.write(buf.getbuffer())
+
+
 def save_checkpoint(run_path, step: int, agent_state: dict, buffer, state: dict,
                     keep: int = KEEP_CHECKPOINTS) -> Path:
     """Write ``RUN/checkpoints/step_<step>/`` atomically and point ``latest`` at it.
@@ -128,23 +137,32 @@ def save_checkpoint(run_path, step: int, agent_state: dict, buffer, state: dict,
                          f'{", ".join(bad[:3])}' + (f' and {len(bad) - 3} more' if len(bad) > 3
                                                     else ''))
     d = checkpoints_dir(run_path)
-    d.mkdir(parents=True, exist_ok=True)
     name = f'step_{int(step)}'
     final = d / name
     tmp = d / f'.tmp_{name}_{os.getpid()}'
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    tmp.mkdir()
-    torch.save(agent_state, tmp / 'agent.pt')
-    torch.save(torch_rng_state(), tmp / 'torch.pt')
-    if buffer is not None:
-        buffer.save(str(tmp / 'buffer.npz'))
-    payload = dict(state)
-    payload['step'] = int(step)
-    payload['format'] = 1
-    with open(tmp / 'state.json', 'w') as fh:
-        json.dump(payload, fh)
-    write_dir_manifest(tmp, step)   # fsyncs every file, the manifest and the directory
+    previous = latest_checkpoint(run_path) if d.is_dir() else None
+    durable = f'the previous checkpoint, {previous}' if previous else 'no checkpoint yet'
+    # A full disk is a DiskError naming the file (torch.save's own writer says only "file
+    # write failed", so it serializes to memory); the partial directory is removed.
+    with writing(final, durable):
+        try:
+            d.mkdir(parents=True, exist_ok=True)
+            if tmp.exists():
+                shutil.rmtree(tmp)
+            tmp.mkdir()
+            _torch_save(agent_state, tmp / 'agent.pt')
+            _torch_save(torch_rng_state(), tmp / 'torch.pt')
+            if buffer is not None:
+                buffer.save(str(tmp / 'buffer.npz'))
+            payload = dict(state)
+            payload['step'] = int(step)
+            payload['format'] = 1
+            with open(tmp / 'state.json', 'w') as fh:
+                json.dump(payload, fh)
+            write_dir_manifest(tmp, step)   # fsyncs every file, the manifest and the directory
+        except OSError:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
     if final.exists():
         try:
             verify_dir(final)
@@ -159,7 +177,8 @@ def save_checkpoint(run_path, step: int, agent_state: dict, buffer, state: dict,
         os.rename(tmp, final)
     fsync_dir(d)
     ptr_tmp = d / f'.{LATEST}.tmp'
-    with open(ptr_tmp, 'w') as fh:
+    with writing(d / LATEST, f'{final} (complete; {LATEST} still names {durable})'), \
+            open(ptr_tmp, 'w') as fh:
         fh.write(name + '\n')
         fh.flush()
         os.fsync(fh.fileno())

@@ -41,6 +41,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from ..disk import writing
+
 EVAL_COLUMNS = ['step', 'return_mean', 'return_std', 'episodes', 'wall_time', 'updates',
                 'return_min', 'return_max']
 TRAIN_COLUMNS = ['step', 'updates', 'episodes', 'episode_return', 'episode_length',
@@ -96,11 +98,12 @@ class CsvLog:
             if header:
                 self.columns = header  # keep the file's header (older/newer column sets)
         else:
-            with open(self.path, 'w', newline='') as fh:
+            with writing(self.path, 'nothing of it'), open(self.path, 'w', newline='') as fh:
                 csv.writer(fh).writerow(self.columns)
 
     def append(self, row: dict) -> None:
-        with open(self.path, 'a', newline='') as fh:
+        with writing(self.path, f'{self.path} up to its previous row'), \
+                open(self.path, 'a', newline='') as fh:
             csv.writer(fh).writerow([_fmt(row.get(c)) for c in self.columns])
             fh.flush()
 
@@ -235,7 +238,8 @@ class RunDir:
     # --- config ---
     def write_config(self, config: dict) -> None:
         tmp = self.path / (self.CONFIG + '.tmp')
-        with open(tmp, 'w') as fh:
+        with writing(self.path / self.CONFIG, 'the previous config.yaml, if any'), \
+                open(tmp, 'w') as fh:
             yaml.safe_dump(to_plain(config), fh, sort_keys=False, default_flow_style=False)
         os.replace(tmp, self.path / self.CONFIG)
 
@@ -284,7 +288,7 @@ class RunDir:
 
     def _write_evaluations(self) -> None:
         tmp = self.path / (self.EVALUATIONS + '.tmp')
-        with open(tmp, 'wb') as fh:
+        with writing(self.path / self.EVALUATIONS, 'its previous rows'), open(tmp, 'wb') as fh:
             np.savez(fh, **self._evals)
         os.replace(tmp, self.path / self.EVALUATIONS)
 
@@ -308,7 +312,8 @@ class RunDir:
 
     def write_summary(self, summary: dict) -> None:
         tmp = self.path / (self.SUMMARY + '.tmp')
-        with open(tmp, 'w') as fh:
+        with writing(self.path / self.SUMMARY, 'the previous summary.json, if any'), \
+                open(tmp, 'w') as fh:
             json.dump(summary, fh, indent=2, sort_keys=True, default=float)
         os.replace(tmp, self.path / self.SUMMARY)
 
