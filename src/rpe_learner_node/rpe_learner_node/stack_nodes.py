@@ -41,7 +41,7 @@ def bag_part(bag: Path, k: int) -> Path:
     return bag if k == 0 else bag.with_name(f'{bag.name}-{k}')
 
 
-def recorder_parameters(bag: Path, run_id: str) -> dict:
+def recorder_parameters(bag: Path, run_id: str, chunk_size: int | None = None) -> dict:
     """The next bag part, continuing the last part's ledger so the sims resend exactly what
     is not yet on disk."""
     k = 0
@@ -49,7 +49,7 @@ def recorder_parameters(bag: Path, run_id: str) -> dict:
         k += 1
     ledgers = [p for p in (bag_part(bag, j) / LEDGER_FILE for j in range(k)) if p.exists()]
     return {'output': str(bag_part(bag, k)), 'run_id': run_id,
-            'ledger_file': str(ledgers[-1]) if ledgers else None}
+            'ledger_file': str(ledgers[-1]) if ledgers else None, 'chunk_size': chunk_size}
 
 
 def stack_nodes(config, args, out: Path, run_id: str, bag: Path | None,
@@ -75,7 +75,8 @@ def stack_nodes(config, args, out: Path, run_id: str, bag: Path | None,
         'buffer_file': str(out / CHECKPOINTS / REPLAY_FILE)})]
     if bag is not None:
         nodes.append(NodeSpec('recorder', 'rpe_replay_node', 'recorder',
-                              recorder_parameters(bag, run_id)))
+                              recorder_parameters(bag, run_id,
+                                                  getattr(args, 'bag_chunk_size', None))))
     nodes.append(NodeSpec('learner', 'rpe_learner_node', 'learner', {
         'config': str(out / RunDir.CONFIG), 'out': str(out),
         'checkpoint_every': int(c.checkpoint_every),   # env steps, as in rpe-train

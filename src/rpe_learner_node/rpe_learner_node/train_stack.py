@@ -143,6 +143,10 @@ def build_stack_parser():
                         'evaluations')
     g.add_argument('--no-record', action='store_true', help='do not record a bag')
     g.add_argument('--bag', help='bag directory (default OUT/bag); must not exist yet')
+    chunk = params.default(params.RECORDER, 'chunk_size')
+    g.add_argument('--bag-chunk-size', type=int, default=None, metavar='BYTES',
+                   help=f'uncompressed bytes per bag chunk ({chunk}); a step is durable once '
+                        'its chunk is on disk')
     g.add_argument('--namespace', help='ROS namespace of the run (default /rpe/<run name>)')
     g.add_argument('--max-restarts', type=int, default=3,
                    help='crashes of one child before the run gives up (3)')

@@ -416,24 +416,17 @@ def take_previous_tail(ledgers: Ledgers, part: pathlib.Path, covered) -> tuple[i
     if covered is None or not part.is_dir():   # an older ledger: no count to go on
         return 0, 0
     seen = taken = dups = 0
-    for scan in bags.iter_scans(part):
-        fsync_file(scan.path)    # flushed by the killed process: make it durable
-        ids = {cid for cid, (_topic, sid, _enc, _meta) in scan.channels.items()
-               if scan.schemas.get(sid, ('',))[0] == TRANSITIONS_TYPE}
-        for i in range(len(scan.channel)):
-            if int(scan.channel[i]) not in ids:
-                continue
-            seen += 1
-            if seen <= covered:
-                continue
-            try:
-                _run, sim, seq, count, epoch, lost = wire.peek_transitions_delivery(
-                    scan.data(i))
-            except ValueError:
-                continue
-            admission = ledgers.admit(sim, seq, count, epoch, lost)
-            dups += admission.skip
-            taken += 1
+    synced = set()
+    for path, (_run, sim, seq, count, epoch, lost) in bags.iter_deliveries(part):
+        if path not in synced:   # flushed by the killed process: make it durable
+            fsync_file(path)
+            synced.add(path)
+        seen += 1
+        if seen <= covered:
+            continue
+        admission = ledgers.admit(sim, seq, count, epoch, lost)
+        dups += admission.skip
+        taken += 1
     return taken, dups
 
 

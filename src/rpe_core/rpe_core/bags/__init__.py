@@ -13,7 +13,8 @@ Bag content is data, never code: nothing here unpickles or evaluates anything.
 from .errors import BagError
 from .dataset_export import ACTION_UNITS, export_d4rl, export_minari, split_episodes
 from .load import LoadReport, bag_topics, iter_messages, load_transitions, restore_priorities
-from .maintenance import bag_info, format_info, recover
+from .maintenance import (bag_info, format_info, iter_deliveries, recover,
+                          transition_duplicates)
 from .reader import McapScan, bag_files, iter_scans, read_metadata, read_summary, scan_mcap
 from .typestore import (BAG_VERSION, MCAP_MAGIC, PRIORITY_UPDATE, REPLAY_STATS,
                         RMW_DURATION_INFINITE, ROS_DISTRO, TRANSITIONS, dump_qos, find_msg_dir,
@@ -26,8 +27,8 @@ __all__ = [
     'McapScan', 'PRIORITY_UPDATE', 'REPLAY_STATS', 'RMW_DURATION_INFINITE', 'ROS_DISTRO',
     'TRANSITIONS', 'Topic',
     'bag_files', 'bag_info', 'bag_topics', 'dump_qos', 'export_d4rl', 'export_minari',
-    'find_msg_dir', 'format_info', 'iter_messages', 'iter_scans', 'load_transitions',
+    'find_msg_dir', 'format_info', 'iter_deliveries', 'iter_messages', 'iter_scans', 'load_transitions',
     'message_definition', 'qos_from_dict', 'qos_list', 'qos_profiles', 'read_metadata',
     'read_summary', 'recover', 'restore_priorities', 'scan_mcap', 'split_episodes',
-    'type_hash', 'typestore',
+    'transition_duplicates', 'type_hash', 'typestore',
 ]

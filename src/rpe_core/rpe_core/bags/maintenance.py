@@ -1,5 +1,6 @@
-"""Bag upkeep: ``bag info`` (from the summary when a file has one) and ``recover``
-(a complete copy of a killed or truncated bag)."""
+"""Bag upkeep: ``bag info`` (from the summary when a file has one, plus the steps stored
+twice, by (sim, epoch, seq)) and ``recover`` (a complete copy of a killed or truncated
+bag)."""
 from __future__ import annotations
 
 import pathlib
@@ -75,7 +76,41 @@ def bag_info(path) -> dict:
             'start_ns': tmin or 0, 'end_ns': tmax or 0, 'messages': total,
             'topics': sorted(topics.values(), key=lambda t: t['name']),
             'compression': sorted(comp - {''}),
-            'complete': complete, 'has_metadata': meta is not None, 'problems': problems}
+            'complete': complete, 'has_metadata': meta is not None, 'problems': problems,
+            **transition_duplicates(path)}
+
+
+def iter_deliveries(path):
+    """(file, (run_id, sim, seq, count, sim_epoch, declared_lost)) of every well-formed
+    Transitions message of a bag (or one .mcap file), in recording order, read leniently
+    (an unfinished file yields its complete chunks)."""
+    from ..transport.wire import peek_transitions_delivery
+    from .typestore import TRANSITIONS
+    for scan in iter_scans(path):
+        ids = {cid for cid, (_t, sid, _e, _m) in scan.channels.items()
+               if scan.schemas.get(sid, ('',))[0] == TRANSITIONS}
+        for i in range(len(scan.channel)):
+            if int(scan.channel[i]) in ids:
+                try:
+                    yield scan.path, peek_transitions_delivery(scan.data(i))
+                except ValueError:
+                    continue
+
+
+def transition_duplicates(path) -> dict:
+    """``transition_steps``: steps in the bag's Transitions messages; ``duplicate_steps``:
+    those of a message whose (sim, epoch, seq) an earlier one had (each sim's stream is
+    recorded once, so this is 0 unless a step was written twice)."""
+    seen, steps, dups = set(), 0, 0
+    for _file, (_run, sim, seq, count, epoch, _lost) in iter_deliveries(path):
+        steps += count
+        if epoch == 0:          # an unsequenced publisher: no key to compare
+            continue
+        key = (sim, epoch, seq)
+        if key in seen:
+            dups += count
+        seen.add(key)
+    return {'transition_steps': steps, 'duplicate_steps': dups}
 
 
 def _fmt_size(n: int) -> str:
@@ -119,6 +154,9 @@ def format_info(info: dict) -> str:
         lines.append('Topic information: ')
     if info.get('compression'):
         lines.append(f"Chunk compression: {', '.join(info['compression'])}")
+    if info.get('transition_steps'):
+        lines.append(f"Transitions:       {info['transition_steps']} steps, "
+                     f"{info['duplicate_steps']} duplicate (same sim, epoch, seq)")
     if not info['complete'] or not info['has_metadata']:
         lines.append('Status:            INCOMPLETE (recorder killed or file damaged); '
                      'counts above are the readable part. Fix with: '
