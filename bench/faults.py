@@ -65,7 +65,7 @@ NODES = ('replay', 'learner', 'recorder', 'sim')
 STALLS = (1, 5, 30)
 FAULTS = ([f'stall-{n}-{s}s' for n in NODES for s in STALLS] + [f'kill-{n}' for n in NODES]
           + ['linkcut', 'fuzz', 'two-runs', 'sims8', 'corrupt-snapshot', 'corrupt-checkpoint',
-             'second-sim'])
+             'second-sim', 'disk-full'])
 QUICK = ['stall-replay-5s', 'stall-sim-5s', 'kill-replay', 'kill-learner', 'fuzz',
          'two-runs']
 
@@ -707,6 +707,57 @@ def second_sim(root: Path, steps: int) -> list[dict]:
         lock.close()
 
 
+def disk_full(root: Path, steps: int, size: str = '512k') -> list[dict]:
+    """The bag on a ``size`` tmpfs (root only) fills mid-run: ``train`` must stop with exit
+    5 and an ERROR naming the bag file and what is durable, the replay must have stored
+    every step sent, and the recorder's ledger must claim no step the bag lacks."""
+    import re
+
+    from rpe_core.bags import iter_deliveries
+
+    fault = 'disk-full'
+    if os.geteuid() != 0:
+        return [judge({'fault': fault, 'not_injected': 'mounting a tmpfs needs root'},
+                      expect_finished=False)]
+    mnt = root / f'{fault}.disk'
+    mnt.mkdir(parents=True, exist_ok=True)
+    subprocess.run(['mount', '-t', 'tmpfs', '-o', f'size={size}', 'tmpfs', str(mnt)],
+                   check=True)
+    domain, lock = acquire_domain()
+    try:
+        run = TrainRun(root, fault, domain, steps * 20, ['--bag', str(mnt / 'bag')])
+        monitor = Monitor(domain, run.namespace)
+        try:
+            while run.proc.poll() is None and time.monotonic() - run.t0 < 600:
+                monitor.spin(0.5)
+            code = run.wait(1)
+            row = result(run, monitor, code, None, fault)
+        finally:
+            monitor.close()
+        if row.get('ledger_total') is not None:   # stopped mid-way: the replay's receipts
+            row['sent'] = row['ledger_total']
+            row['lost'] = row['sent'] - row['stored']
+        held = {}
+        for _f, (_run, sim, seq, count, _epoch, _lost) in iter_deliveries(mnt / 'bag'):
+            held.setdefault(sim, set()).update(range(seq, seq + count))
+        row['bag'] = sum(map(len, held.values()))
+        ledger = json.loads((mnt / 'bag' / 'recorder_ledger.json').read_text())['ledgers']
+        row['bag_lost'] = sum(len(set(range(g['next_seq'])) - held.get(sim, set()))
+                              for sim, g in ledger.items())   # durable, yet not in the bag
+        named = re.search(r'train: ERROR: .*disk error \(ENOSPC.*writing \S*bag_0\.mcap; '
+                          r'durable: \d+ messages', run.log_tail(20_000))
+        row['named'] = bool(named)
+        judge(row, expect_finished=False)
+        if code != 5 or not named:
+            row['failed'].append(f'train did not stop with exit 5 naming the file (exit {code})')
+        if row['failed']:
+            row['log_tail'] = run.log_tail()
+        return [row]
+    finally:
+        lock.close()
+        subprocess.run(['umount', '-l', str(mnt)], check=False)
+
+
 def run_fault(root: Path, fault: str, steps: int) -> list[dict]:
     if fault.startswith('stall-'):
         _, node, secs = fault.split('-')
@@ -725,6 +776,8 @@ def run_fault(root: Path, fault: str, steps: int) -> list[dict]:
         return corrupt_then_resume(root, fault, steps)
     if fault == 'second-sim':
         return second_sim(root, steps)
+    if fault == 'disk-full':
+        return disk_full(root, steps)
     raise ValueError(f'unknown fault {fault!r}; choose from {FAULTS}')
 
 

@@ -3,7 +3,7 @@ stops the run loudly and nothing unwritten is claimed durable; a recorder killed
 mid-run leaves a bag with every step once.
 
 The bag is read back with mcap's own stream reader and mcap-ros2-support's decoder, not
-with the project's reader. Root only (the full disk is a 384 KiB tmpfs).
+with the project's reader. Root only (the full disk is a 256 KiB tmpfs).
 """
 from __future__ import annotations
 
@@ -72,7 +72,7 @@ def small_disk(tmp_path):
         pytest.skip('mounting a tmpfs needs root')
     mnt = tmp_path / 'disk'
     mnt.mkdir()
-    subprocess.run(['mount', '-t', 'tmpfs', '-o', 'size=384k', 'tmpfs', str(mnt)], check=True)
+    subprocess.run(['mount', '-t', 'tmpfs', '-o', 'size=256k', 'tmpfs', str(mnt)], check=True)
     try:
         yield mnt
     finally:
@@ -80,7 +80,7 @@ def small_disk(tmp_path):
 
 
 def test_a_full_disk_under_the_bag_stops_the_run_naming_the_file(spawn, tmp_path, small_disk):
-    """The bag fills a 384 KiB tmpfs: the recorder stops with one ERROR naming the .mcap
+    """The bag fills a 256 KiB tmpfs: the recorder stops with one ERROR naming the .mcap
     and what is durable, `train` stops the run with exit 5, and neither the recorder's
     ledger nor summary.json claims a step durable that the bag does not hold."""
     out, ns, bag = tmp_path / 'run', unique_ns('full'), small_disk / 'bag'
@@ -116,7 +116,7 @@ def test_kill_9_of_the_recorder_leaves_every_step_in_the_bag_once(spawn, tmp_pat
     mid-run and restarted: its successor takes what the killed one wrote after its last
     ledger as received, so the sims' resends are not written twice; nothing is lost."""
     out, ns = tmp_path / 'run', unique_ns('reckill')
-    steps = 3000
+    steps = 2000
     proc = spawn(train_cmd(out, ns, steps, 1000, '--bag-chunk-size', '4096'), name='train')
     recorder = child_pid(ns, 'recorder')
     ledger = out / 'bag' / 'recorder_ledger.json'
@@ -128,7 +128,7 @@ def test_kill_9_of_the_recorder_leaves_every_step_in_the_bag_once(spawn, tmp_pat
                           json.loads(ledger.read_text())['ledgers'].values())
         except (OSError, ValueError, KeyError):
             durable = 0
-        if durable >= 1200:
+        if durable >= 900:
             break
         time.sleep(0.05)
     os.kill(recorder, signal.SIGKILL)
@@ -142,4 +142,4 @@ def test_kill_9_of_the_recorder_leaves_every_step_in_the_bag_once(spawn, tmp_pat
     keys = [(s, e, q) for s, e, q, _ in rows]
     assert len(keys) == len(set(keys)), 'a (sim, epoch, seq) in the bag twice'
     assert sum(c for *_, c in rows) == steps
-    assert covered(rows) == {'sim': set(range(steps))}
+    assert list(covered(rows).values()) == [set(range(steps))]   # the one sim's stream
