@@ -126,6 +126,6 @@ def test_bag_info_counts_steps_stored_twice(tmp_path):
     part = tmp_path / 'bag'
     _bag_with(part, [_payload(i, s) for i, s in enumerate([0, 2, 4, 2, 6])]
               + [_payload(9, 0, epoch=8)])          # a new epoch: another stream, no dup
-    info = bags.bag_info(part)
+    info = bags.bag_info(part, duplicates=True)
     assert info['transition_steps'] == 12 and info['duplicate_steps'] == 2, info
     assert 'Transitions:       12 steps, 2 duplicate' in bags.format_info(info)

@@ -1,6 +1,6 @@
 """``ros2 run rpe_replay_node bag_tool info|export|recover|play|load ...``
 
-    bag_tool info BAG [--json]                       rosbag2-style summary
+    bag_tool info BAG [--json]                       rosbag2-style summary + steps stored twice
     bag_tool export BAG OUT.hdf5|OUT.npz [--env-id E --obs-dim N --act-dim M]
                                                      D4RL keys: observations, actions,
                                                      rewards, next_observations, terminals,
@@ -200,7 +200,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     try:
         if args.cmd == 'info':
-            info = bags.bag_info(args.bag)
+            info = bags.bag_info(args.bag, duplicates=True)
             print(json.dumps(info, indent=1) if args.json else bags.format_info(info))
         elif args.cmd == 'export':
             return _export(ap, args)

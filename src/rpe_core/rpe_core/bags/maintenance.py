@@ -42,10 +42,11 @@ def _file_info(f: pathlib.Path) -> dict:
             'compression': set(scan.compression)}
 
 
-def bag_info(path) -> dict:
+def bag_info(path, duplicates: bool = False) -> dict:
     """rosbag2-style summary. Counts come from each file's summary, or, for a file without
     one (recorder killed, file cut short), from scanning it; metadata.yaml supplies the
-    distro and version when present."""
+    distro and version when present. ``duplicates``: also read every Transitions message
+    and count the steps stored twice (``transition_duplicates``)."""
     path = pathlib.Path(path)
     files, problems = bag_files(path)
     meta = read_metadata(path) if path.is_dir() else None
@@ -77,7 +78,7 @@ def bag_info(path) -> dict:
             'topics': sorted(topics.values(), key=lambda t: t['name']),
             'compression': sorted(comp - {''}),
             'complete': complete, 'has_metadata': meta is not None, 'problems': problems,
-            **transition_duplicates(path)}
+            **(transition_duplicates(path) if duplicates else {})}
 
 
 def iter_deliveries(path):
