@@ -119,3 +119,25 @@ def test_stop_waits_for_final_saves_and_reports_a_failed_one(tmp_path):
     assert "'replay'" in failures[0] and 'disk error' in failures[0] and \
         '/x/replay.npz' in failures[0], failures
     assert json.dumps(failures)   # one plain line each
+
+
+def test_rpe_train_under_a_file_size_limit_stops_naming_the_checkpoint(tmp_path):
+    """A real rpe-train under ``prlimit --fsize`` (EFBIG): its first checkpoint does not
+    fit; one ERROR names it, exit 5, and no partial checkpoint directory is left."""
+    import pathlib
+    import shutil
+    if shutil.which('prlimit') is None:
+        pytest.skip('prlimit (util-linux) is not installed')
+    env = pathlib.Path(__file__).resolve().parents[2] / 'scripts' / 'with-env'
+    out = tmp_path / 'run'
+    r = subprocess.run(['prlimit', '--fsize=300000', str(env), 'rpe-train', '--env',
+                        'Pendulum-v1', '--steps', '1500', '--start-steps', '500',
+                        '--checkpoint-every', '1000', '--eval-every', '1000',
+                        '--eval-episodes', '1', '--out', str(out), '--no-progress'],
+                       capture_output=True, text=True, timeout=300)
+    errors = [ln for ln in r.stderr.splitlines() if 'ERROR' in ln]
+    assert r.returncode == EXIT_DISK_ERROR, r.stderr[-2000:]
+    assert len(errors) == 1, r.stderr[-2000:]
+    assert f'(EFBIG: File too large) writing {out}/checkpoints/step_1000; durable: no ' \
+        'checkpoint yet' in errors[0], errors
+    assert list((out / 'checkpoints').iterdir()) == []

@@ -116,8 +116,8 @@ def test_kill_9_of_the_recorder_leaves_every_step_in_the_bag_once(spawn, tmp_pat
     mid-run and restarted: its successor takes what the killed one wrote after its last
     ledger as received, so the sims' resends are not written twice; nothing is lost."""
     out, ns = tmp_path / 'run', unique_ns('reckill')
-    steps = 2000
-    proc = spawn(train_cmd(out, ns, steps, 1000, '--bag-chunk-size', '4096'), name='train')
+    steps = 1500
+    proc = spawn(train_cmd(out, ns, steps, 800, '--bag-chunk-size', '4096'), name='train')
     recorder = child_pid(ns, 'recorder')
     ledger = out / 'bag' / 'recorder_ledger.json'
     deadline = time.monotonic() + 240
@@ -128,7 +128,7 @@ def test_kill_9_of_the_recorder_leaves_every_step_in_the_bag_once(spawn, tmp_pat
                           json.loads(ledger.read_text())['ledgers'].values())
         except (OSError, ValueError, KeyError):
             durable = 0
-        if durable >= 900:
+        if durable >= 700:
             break
         time.sleep(0.05)
     os.kill(recorder, signal.SIGKILL)

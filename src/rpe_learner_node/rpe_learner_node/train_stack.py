@@ -293,7 +293,7 @@ STOP_S = 15.0   # s a child has for its final save after SIGINT
 
 
 def last_error(log: Path) -> str:
-    """The last ERROR line of a child's log (what it said when it failed), or ''."""
+    """The last ERROR line of a child's log (what it said when it failed)."""
     try:
         with open(log, 'rb') as fh:
             fh.seek(max(0, os.path.getsize(log) - 65536))
@@ -301,7 +301,7 @@ def last_error(log: Path) -> str:
     except OSError:
         return ''
     found = [ln.strip() for ln in lines if 'ERROR' in ln]
-    return found[-1] if found else ''
+    return found[-1] if found else 'no ERROR line in its log (is the log on the full disk?)'
 
 
 # Node names on one host are usually seen within 0.5 s, but one missed announcement costs a
