@@ -141,3 +141,19 @@ def test_rpe_train_under_a_file_size_limit_stops_naming_the_checkpoint(tmp_path)
     assert f'(EFBIG: File too large) writing {out}/checkpoints/step_1000; durable: no ' \
         'checkpoint yet' in errors[0], errors
     assert list((out / 'checkpoints').iterdir()) == []
+
+
+def test_a_child_that_stops_on_a_disk_error_is_not_restarted(tmp_path):
+    from rpe_learner_node.train_stack import Stack
+    stack = Stack(SimpleNamespace(max_restarts=3), None, tmp_path, '/ns', 'run', None)
+    line = ('recorder: ERROR: disk error (ENOSPC: No space left on device) writing '
+            '/x/bag/bag_0.mcap; durable: 10 messages of /x/bag in fsynced chunks')
+    with open(stack.logs / 'recorder.log', 'wb') as log:
+        stack.children['recorder'] = subprocess.Popen(
+            [sys.executable, '-c', f'print({line!r}); raise SystemExit(5)'], stdout=log,
+            start_new_session=True)
+    stack.children['recorder'].wait(30)
+    reason = stack.supervise()
+    assert reason is not None and 'disk error' in reason and line in reason, reason
+    assert stack.gave_up_code == EXIT_DISK_ERROR and not stack.restart_at
+    assert stack.stop() == []          # said once, by supervise

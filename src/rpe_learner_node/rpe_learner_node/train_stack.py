@@ -178,7 +178,8 @@ class Stack:
         self.restart_at: dict[str, float] = {}
         self.bag_parts: list[Path] = []
         self.on_start = None      # called with a child's name before it (re)starts
-        self.gave_up = None       # the child whose disk error stopped the run (said once)
+        self.gave_up = None       # the child whose exit stopped the run (said once)
+        self.gave_up_code = None
 
     def bag_dirs(self) -> list[Path]:
         """The run's bag parts on disk, in order."""
@@ -238,10 +239,12 @@ class Stack:
             if code is None:
                 continue
             log = self.logs / f'{name}.log'
+            if code in (2, EXIT_DISK_ERROR, graph.EXIT_DIVERGED) or \
+                    self.restarts.get(name, 0) >= self.args.max_restarts:
+                self.gave_up, self.gave_up_code = name, code   # said here, not again at stop
             if code == 2:
                 return f'{name!r} exited 2 (a bad parameter); see {log}'
             if code == EXIT_DISK_ERROR:
-                self.gave_up = name
                 return f'{name!r} stopped on a disk error: {last_error(log)} (see {log})'
             if code == graph.EXIT_DIVERGED:
                 return (f'{name!r} diverged (a non-finite loss or weight; nothing non-finite '
@@ -449,7 +452,7 @@ def run_stack(args, config, out: Path, resume: bool) -> int:
                 or names.check(monitor)
             if reason:
                 print(f'\ntrain: ERROR: {reason}', file=sys.stderr)
-                status = EXIT_DISK_ERROR if stack.gave_up else 1
+                status = EXIT_DISK_ERROR if stack.gave_up_code == EXIT_DISK_ERROR else 1
                 break
             done_steps = steps >= config.steps
             if done_steps and (final_eval_step is None or (
