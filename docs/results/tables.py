@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-from rpe_core.cli.report import find_runs, load_run, mean_ci95
+from rpe_core.reports import find_runs, load_run, mean_ci95
 from rpe_core.training.run_dir import read_csv
 
 roots = [Path(p) for p in sys.argv[1:]]

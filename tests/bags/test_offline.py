@@ -33,7 +33,7 @@ def test_offline_training_from_sample_bag_lowers_critic_loss(tmp_path):
     assert losses[-1] < 0.5 * losses[0], losses
     assert (out / 'config.yaml').exists() and (out / 'summary.json').exists()
     # the trained policy is a checkpoint that rpe-eval loads and runs
-    from rpe_core.cli.eval import load_policy
+    from rpe_core.evaluation import load_policy
     policy = load_policy(out)
     assert policy.layout == 'offline' and policy.step == 500 and policy.updates == 500
     assert policy.checkpoint.name == 'step_500'

@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from rpe_core.cli import report
+from rpe_core import reports
+from rpe_core.cli import report as report_cli
 from rpe_core.training.run_dir import RunDir
 
 
@@ -26,8 +27,8 @@ def _fake_run(path, env, algo, buf, seed, returns, eval_every=1000, stack=False)
 def test_t_quantiles_match_tables():
     # Student t, 0.975 quantile, from standard tables.
     for df, ref in [(1, 12.7062), (2, 4.3027), (4, 2.7764), (9, 2.2622), (30, 2.0423)]:
-        assert report.t_ppf(0.975, df) == pytest.approx(ref, abs=1e-4)
-    assert report.t_ppf(0.025, 3) == pytest.approx(-report.t_ppf(0.975, 3))
+        assert reports.t_ppf(0.975, df) == pytest.approx(ref, abs=1e-4)
+    assert reports.t_ppf(0.025, 3) == pytest.approx(-reports.t_ppf(0.975, 3))
 
 
 def test_two_seeds_mean_and_ci(tmp_path, capsys):
@@ -38,9 +39,9 @@ def test_two_seeds_mean_and_ci(tmp_path, capsys):
     # a single-seed group: CI n/a; its last-10 mean is mean(3..12) = 7.5
     _fake_run(tmp_path / 'runs' / 'u0', 'Hopper-v5', 'td3', 'uniform', 0, list(range(1, 13)))
     out = tmp_path / 'out'
-    assert report.main([str(tmp_path / 'runs'), '--out', str(out)]) == 0
+    assert report_cli.main([str(tmp_path / 'runs'), '--out', str(out)]) == 0
     printed = capsys.readouterr()
-    res = report.report([tmp_path / 'runs'], None)
+    res = reports.report([tmp_path / 'runs'], None)
     by = {r['buffer']: r for r in res['summary']}
     rpe = by['rpe']
     assert rpe['n_seeds'] == 2 and rpe['scores'] == [100.0, 200.0]
@@ -73,7 +74,7 @@ def test_two_seeds_mean_and_ci(tmp_path, capsys):
 
 def test_smoothing_window_is_centred_and_never_runs_past_the_data():
     v = np.arange(1, 13, dtype=float)
-    sm = report.smooth(v, 10)
+    sm = reports.smooth(v, 10)
     # ends: the window shrinks to the distance from the nearer end -> raw first/last points
     assert sm[0] == 1.0 and sm[-1] == 12.0
     assert sm[1] == pytest.approx(2.0)          # mean(1, 2, 3)
@@ -82,23 +83,23 @@ def test_smoothing_window_is_centred_and_never_runs_past_the_data():
     assert sm[5] == pytest.approx(np.mean(v[1:11]))
     # a linear curve stays linear under a symmetric window (no lag, no drag)
     lin = np.linspace(0, 1000, 40)
-    sl = report.smooth(lin, 9)
+    sl = reports.smooth(lin, 9)
     np.testing.assert_allclose(sl, lin)
-    assert report.smooth(v, 1).tolist() == v.tolist()
+    assert reports.smooth(v, 1).tolist() == v.tolist()
     # the paper's window for a 1M-step run evaluated every 10k (101 evaluations), less
     # for shorter curves, never below 1
-    assert report.auto_window(101) == 10 and report.auto_window(1000) == 10
-    assert report.auto_window(21) == 2 and report.auto_window(6) == 1
-    assert report.auto_window(0) == 1
+    assert reports.auto_window(101) == 10 and reports.auto_window(1000) == 10
+    assert reports.auto_window(21) == 2 and reports.auto_window(6) == 1
+    assert reports.auto_window(0) == 1
 
 
 def test_curve_band_at_shared_steps():
     runs = [{'steps': np.array([1., 2., 3.]), 'returns': np.array([0., 0., 0.])},
             {'steps': np.array([1., 2., 3., 4.]), 'returns': np.array([2., 2., 2., 9.])}]
-    steps, mean, std = report.curve(runs, 10)
+    steps, mean, std = reports.curve(runs, 10)
     assert steps.tolist() == [1, 2, 3]           # steps all seeds share
     assert mean.tolist() == [1, 1, 1] and std.tolist() == [1, 1, 1]
-    ps, pm = report.raw_points(runs)
+    ps, pm = reports.raw_points(runs)
     assert ps.tolist() == [1, 2, 3] and pm.tolist() == [1, 1, 1]
 
 
@@ -111,35 +112,35 @@ def test_a_short_run_is_plotted_ending_at_its_last_evaluation(tmp_path, window):
     import matplotlib.pyplot as plt
     returns = [-250.0, 230.0, 862.0, 1850.0, 2863.0, 3496.0]
     _fake_run(tmp_path / 'r', 'HalfCheetah-v4', 'td3', 'uniform', 0, returns, eval_every=10000)
-    groups = report.group_runs([report.load_run(tmp_path / 'r')])
+    groups = reports.group_runs([reports.load_run(tmp_path / 'r')])
     fig, ax = plt.subplots()
-    report.plot_env(ax, groups, 'HalfCheetah-v4', window)
+    reports.plot_env(ax, groups, 'HalfCheetah-v4', window)
     smoothed, points = ax.lines[0], ax.lines[1]
-    traces = [ln for ln in ax.lines if ln.get_gid() == report.SEED_TRACE]
+    traces = [ln for ln in ax.lines if ln.get_gid() == reports.SEED_TRACE]
     assert len(traces) == 1 and traces[0].get_ydata().tolist() == returns
     assert traces[0].get_zorder() < smoothed.get_zorder()       # under the mean
     assert smoothed.get_xdata()[-1] == 60000 and smoothed.get_ydata()[-1] == 3496.0
     assert points.get_ydata().tolist() == returns         # the raw points are drawn
     label = ax.get_legend().get_texts()[0].get_text()
     w = 1 if window is None else 10
-    assert label.endswith(f'; {report.window_label(w)})')
+    assert label.endswith(f'; {reports.window_label(w)})')
     assert ('raw, no smoothing' in label) == (window is None)
     assert ('centred mean of 10 evals' in label) == (window == 10)
     # within the smoothing it states: each plotted value is the stated window's mean
-    np.testing.assert_allclose(smoothed.get_ydata(), report.smooth(np.array(returns), w))
+    np.testing.assert_allclose(smoothed.get_ydata(), reports.smooth(np.array(returns), w))
     plt.close(fig)
 
 
 def test_at_step_cuts_every_run(tmp_path):
     _fake_run(tmp_path / 'a', 'Hopper-v4', 'td3', 'rpe', 0, [1, 2, 3, 4, 100, 100])
-    res = report.report([tmp_path], None, last_n=2, at_step=4000)
+    res = reports.report([tmp_path], None, last_n=2, at_step=4000)
     row = res['summary'][0]
     assert row['last_step'] == 4000 and row['scores'] == [3.5]
     assert 'at or before step 4000' in res['markdown']
 
 
 def test_no_runs_is_an_error(tmp_path):
-    assert report.main([str(tmp_path)]) == 2
+    assert report_cli.main([str(tmp_path)]) == 2
 
 
 def test_stack_runs_are_their_own_group_and_welch_tests_compare_groups(tmp_path):
@@ -152,7 +153,7 @@ def test_stack_runs_are_their_own_group_and_welch_tests_compare_groups(tmp_path)
             name = f"{buf}{'-stack' if stack else ''}-{seed}"
             _fake_run(tmp_path / 'runs' / name, 'Hopper-v4', 'td3', buf, seed, [v] * 3,
                       stack=stack)
-    res = report.report([tmp_path / 'runs'], tmp_path / 'out', last_n=3, plots=False)
+    res = reports.report([tmp_path / 'runs'], tmp_path / 'out', last_n=3, plots=False)
     by = {r['label']: r for r in res['summary']}
     assert set(by) == {'uniform', 'rpe', 'rpe (stack)'}        # stack runs do not mix in
     assert by['rpe (stack)']['buffer'] == 'rpe' and by['rpe (stack)']['mode'] == 'stack'
@@ -175,7 +176,7 @@ def test_stack_runs_are_their_own_group_and_welch_tests_compare_groups(tmp_path)
         stack['p_vs_in_process'])
     assert rows[('uniform', 'in-process')]['p_vs_baseline'] == ''
     # another baseline
-    res = report.report([tmp_path / 'runs'], None, last_n=3, baseline='rpe')
+    res = reports.report([tmp_path / 'runs'], None, last_n=3, baseline='rpe')
     by = {r['label']: r for r in res['summary']}
     assert by['rpe']['p_vs_baseline'] is None and by['uniform']['p_vs_baseline'] < 0.05
 
@@ -183,7 +184,7 @@ def test_stack_runs_are_their_own_group_and_welch_tests_compare_groups(tmp_path)
 # --- the rliable statistics, the paper's metric against the baseline, seed traces -------
 
 def test_iqm_of_known_arrays():
-    from rpe_core import statistics as st
+    from rpe_core.reports import statistics as st
     # n = 8: int(0.25 * 8) = 2 cut from each end of the sorted values -> mean(3, 4, 5, 6)
     assert st.iqm([8, 1, 7, 2, 6, 3, 5, 4]) == pytest.approx(4.5)
     # an outlier does not move it: mean of the middle 4 of 8
@@ -196,7 +197,7 @@ def test_iqm_of_known_arrays():
 
 def test_probability_of_improvement_is_mann_whitney_u_over_nm():
     from scipy.stats import mannwhitneyu
-    from rpe_core import statistics as st
+    from rpe_core.reports import statistics as st
     x, y = [3, 5, 5, 8], [1, 5, 7]
     # pairs (x > y) by hand: 3>1; 5>1 twice; 8>1, 8>5, 8>7 -> 6 wins; 5=5 twice -> 2 ties
     assert st.probability_of_improvement(x, y) == pytest.approx((6 + 0.5 * 2) / 12)
@@ -208,7 +209,7 @@ def test_probability_of_improvement_is_mann_whitney_u_over_nm():
 
 
 def test_bootstrap_intervals_contain_the_point_shrink_with_n_and_are_seeded():
-    from rpe_core import statistics as st
+    from rpe_core.reports import statistics as st
     rng = np.random.default_rng(1)
     widths = []
     for n in (5, 20, 80):
@@ -231,7 +232,7 @@ def test_bootstrap_intervals_contain_the_point_shrink_with_n_and_are_seeded():
 
 
 def test_stratified_bootstrap_resamples_within_each_task():
-    from rpe_core import statistics as st
+    from rpe_core.reports import statistics as st
     # two tasks on different scales: a resample that mixed tasks would put task B's
     # values (1000s) into task A's rows; within-task resampling keeps every row's
     # per-task mean inside that task's range
@@ -254,7 +255,7 @@ def test_stratified_bootstrap_resamples_within_each_task():
 
 def test_welch_difference_ci_and_hedges_g_by_hand():
     from scipy.stats import ttest_ind
-    from rpe_core import statistics as st
+    from rpe_core.reports import statistics as st
     x, y = [4.0, 5.0, 6.0], [1.0, 2.0, 3.0]
     w = st.welch(x, y)
     # equal variances 1, n = m = 3: se = sqrt(1/3 + 1/3), df = 4 (Welch-Satterthwaite)
@@ -290,14 +291,14 @@ def _fake_grid(root, env, algo, scores_by_buffer, n_evals=21, eval_every=10000):
 
 def test_the_plans_quantities_on_a_sweep_grid(tmp_path):
     from scipy.stats import ttest_ind
-    from rpe_core import statistics as st
+    from rpe_core.reports import statistics as st
     uni = [3000.0, 3500.0, 4000.0, 4200.0, 5000.0]
     rpe = [3600.0, 4100.0, 4400.0, 5200.0, 6100.0]
     _fake_grid(tmp_path / 'grid', 'HalfCheetah-v4', 'td3', {'uniform': uni, 'rpe': rpe})
     out = tmp_path / 'out'
-    assert report.main([str(tmp_path / 'grid'), '--out', str(out), '--last', '10',
+    assert report_cli.main([str(tmp_path / 'grid'), '--out', str(out), '--last', '10',
                         '--no-plots']) == 0
-    res = report.report([tmp_path / 'grid'], None, last_n=10)
+    res = reports.report([tmp_path / 'grid'], None, last_n=10)
     by = {r['buffer']: r for r in res['summary']}
     r, u = by['rpe'], by['uniform']
     # the paper's metric: the mean of the evaluations at 110k..200k = the final score
@@ -330,10 +331,10 @@ def test_the_plans_quantities_on_a_sweep_grid(tmp_path):
     assert float(rows['rpe']['iqm']) == pytest.approx(r['iqm'])
     assert rows['uniform']['diff'] == '' and rows['uniform']['poi'] == ''
     # the same seed gives the same intervals; another resample count other ones
-    again = report.report([tmp_path / 'grid'], None, last_n=10)
+    again = reports.report([tmp_path / 'grid'], None, last_n=10)
     assert {k: again['summary'][0][k] for k in ('iqm_lo', 'poi_lo')} == \
         {k: res['summary'][0][k] for k in ('iqm_lo', 'poi_lo')}
-    assert report.main([str(tmp_path / 'grid'), '--bootstrap-reps', '0']) == 2
+    assert report_cli.main([str(tmp_path / 'grid'), '--bootstrap-reps', '0']) == 2
 
 
 def test_curve_png_draws_every_seeds_trace(tmp_path):
@@ -341,10 +342,10 @@ def test_curve_png_draws_every_seeds_trace(tmp_path):
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
     _fake_grid(tmp_path, 'Hopper-v4', 'td3', {'uniform': [100, 200, 300], 'rpe': [150, 250]})
-    groups = report.group_runs([report.load_run(p) for p in report.find_runs([tmp_path])])
+    groups = reports.group_runs([reports.load_run(p) for p in reports.find_runs([tmp_path])])
     fig, ax = plt.subplots()
-    report.plot_env(ax, groups, 'Hopper-v4')
-    traces = [ln for ln in ax.lines if ln.get_gid() == report.SEED_TRACE]
+    reports.plot_env(ax, groups, 'Hopper-v4')
+    traces = [ln for ln in ax.lines if ln.get_gid() == reports.SEED_TRACE]
     assert len(traces) == 5
     assert sorted(t.get_ydata()[-1] for t in traces) == [100, 150, 200, 250, 300]
     means = [ln for ln in ax.lines if ln.get_label().startswith('TD3 ')]
@@ -356,7 +357,7 @@ def test_curve_png_draws_every_seeds_trace(tmp_path):
 
 
 def test_holm_adjusted_p_by_hand():
-    from rpe_core import statistics as st
+    from rpe_core.reports import statistics as st
     # sorted: 0.005 x 4 = 0.02, 0.01 x 3 = 0.03, 0.03 x 2 = 0.06, 0.04 x 1 = 0.04 -> 0.06
     # (never below the one before), given back in the input order
     assert st.holm([0.01, 0.04, 0.03, 0.005]) == pytest.approx([0.03, 0.06, 0.06, 0.02])
@@ -366,20 +367,20 @@ def test_holm_adjusted_p_by_hand():
 
 
 def test_comparisons_parse_and_bad_ones_are_refused():
-    c = report.parse_comparison('HalfCheetah-v4/td3/rpe:emcn_uniform')
-    assert c == report.Comparison('HalfCheetah-v4', 'td3', 'rpe', 'emcn_uniform', None)
-    c = report.parse_comparison('ALE/Pong-v5/sac/rpe:uniform@300000')
+    c = reports.parse_comparison('HalfCheetah-v4/td3/rpe:emcn_uniform')
+    assert c == reports.Comparison('HalfCheetah-v4', 'td3', 'rpe', 'emcn_uniform', None)
+    c = reports.parse_comparison('ALE/Pong-v5/sac/rpe:uniform@300000')
     assert (c.env, c.algo, c.at_step) == ('ALE/Pong-v5', 'sac', 300000)
     for bad in ('rpe:uniform', 'Hopper-v4/td3/rpe', 'Hopper-v4/td3/rpe:uniform@x',
                 'Hopper-v4//rpe:uniform'):
         with pytest.raises(ValueError, match='ENV/ALGO/BUFFER:BUFFER'):
-            report.parse_comparison(bad)
-    assert report.main(['.', '--family', 'Hopper-v4/td3/rpe']) == 2
+            reports.parse_comparison(bad)
+    assert report_cli.main(['.', '--family', 'Hopper-v4/td3/rpe']) == 2
 
 
 def test_a_holm_family_of_the_plans_secondary_comparisons(tmp_path):
     from scipy.stats import ttest_ind
-    from rpe_core import statistics as st
+    from rpe_core.reports import statistics as st
     uni = [3000.0, 3500.0, 4000.0, 4200.0, 5000.0]
     emcn = [3100.0, 3600.0, 3900.0, 4600.0, 5200.0]
     rpe = [4600.0, 5100.0, 5400.0, 6200.0, 7100.0]
@@ -389,10 +390,10 @@ def test_a_holm_family_of_the_plans_secondary_comparisons(tmp_path):
               'Hopper-v4/td3/rpe:uniform',                # not run: no Hopper runs
               'HalfCheetah-v4/td3/rpe:uniform@100000']   # cut: evaluations at 10k..100k
     out = tmp_path / 'out'
-    assert report.main([str(tmp_path / 'grid'), '--out', str(out), '--no-plots',
+    assert report_cli.main([str(tmp_path / 'grid'), '--out', str(out), '--no-plots',
                         '--family', *family]) == 0
-    res = report.report([tmp_path / 'grid'], None,
-                        family=[report.parse_comparison(c) for c in family])
+    res = reports.report([tmp_path / 'grid'], None,
+                        family=[reports.parse_comparison(c) for c in family])
     a1, a2, hopper, cut = res['family']
     p1 = ttest_ind(emcn, uni, equal_var=False).pvalue
     p2 = ttest_ind(rpe, emcn, equal_var=False).pvalue
@@ -418,6 +419,6 @@ def test_a_holm_family_of_the_plans_secondary_comparisons(tmp_path):
     assert float(rows[1]['p_holm']) == pytest.approx(holm[1]) and rows[1]['rejected'] == 'True'
     assert rows[2]['p'] == '' and rows[3]['at_step'] == '100000'
     # a cut that no run has reached (runs not yet extended to 300k): not run, no seeds
-    res = report.report([tmp_path / 'grid'], None,
-                        family=[report.parse_comparison('HalfCheetah-v4/td3/rpe:uniform@300000')])
+    res = reports.report([tmp_path / 'grid'], None,
+                        family=[reports.parse_comparison('HalfCheetah-v4/td3/rpe:uniform@300000')])
     assert res['family'][0]['n'] == 0 and res['family'][0]['rejected'] is None

@@ -8,7 +8,8 @@ import sys
 
 import pytest
 
-from rpe_core.cli import sweep
+from rpe_core import sweeps
+from rpe_core.cli import sweep as sweep_cli
 from rpe_core.training.run_dir import read_csv, read_evaluations
 
 # A tiny grid: Pendulum-v1 (200-step episodes), 200 random steps then 200 updates on
@@ -26,57 +27,57 @@ def _sweep_argv(out, buffers=('uniform', 'rpe'), seeds=('0-1',)):
 
 
 def test_seeds_per_task_default_is_the_measured_one():
-    assert sweep.build_parser().parse_args(
+    assert sweep_cli.build_parser().parse_args(
         ['--envs', 'A', '--buffers', 'rpe', '--seeds', '0', '--steps', '1', '--out', 'x']
-    ).seeds_per_task == sweep.SEEDS_PER_TASK == 4
+    ).seeds_per_task == sweep_cli.SEEDS_PER_TASK == 4
 
 
 def test_grid_order_and_commands(tmp_path):
-    runs = sweep.grid(['A-v4', 'B-v4'], ['td3'], ['uniform', 'rpe'], [0, 1])
+    runs = sweeps.grid(['A-v4', 'B-v4'], ['td3'], ['uniform', 'rpe'], [0, 1])
     assert len(runs) == 8
     assert [r.seed for r in runs[:4]] == [0] * 4          # seed-major
     r = runs[0]
     assert r.path(tmp_path) == tmp_path / 'A-v4' / 'td3-uniform' / 'seed_0'
-    fresh = sweep.command(r, tmp_path, 500, ['--eval-every', '100'], False, 'new')
+    fresh = sweeps.command(r, tmp_path, 500, ['--eval-every', '100'], False, 'new')
     assert fresh[:3] == [sys.executable, '-m', 'rpe_core.cli.train']
     assert fresh[3:] == ['--algo', 'td3', '--buffer', 'uniform', '--env', 'A-v4',
                          '--seed', '0', '--steps', '500', '--out', str(r.path(tmp_path)),
                          '--eval-every', '100', '--no-progress']
-    resume = sweep.command(r, tmp_path, 500, [], True, 'resume')
+    resume = sweeps.command(r, tmp_path, 500, [], True, 'resume')
     assert resume == ['ros2', 'run', 'rpe_learner_node', 'train', '--resume',
                       str(r.path(tmp_path)), '--steps', '500',
                       '--bag', str(r.path(tmp_path) / 'bag'), '--no-progress']
-    assert '--bag' not in sweep.command(r, tmp_path, 500, ['--no-record'], True, 'new')
+    assert '--bag' not in sweeps.command(r, tmp_path, 500, ['--no-record'], True, 'new')
     # a task's threads follow its CPUs, unless passed through
-    assert sweep.command(r, tmp_path, 500, [], False, 'new', threads=2)[-3:] \
+    assert sweeps.command(r, tmp_path, 500, [], False, 'new', threads=2)[-3:] \
         == ['--threads', '2', '--no-progress']
-    assert sweep.command(r, tmp_path, 500, ['--threads=1'], False, 'new', threads=2)[-2:] \
+    assert sweeps.command(r, tmp_path, 500, ['--threads=1'], False, 'new', threads=2)[-2:] \
         == ['--threads=1', '--no-progress']
     # several new seeds of one group: one rpe-train --seeds process over the group directory
-    r1 = sweep.Run('A-v4', 'td3', 'uniform', 1)
-    both = sweep.command([r, r1], tmp_path, 500, [], False, 'new', threads=1)
+    r1 = sweeps.Run('A-v4', 'td3', 'uniform', 1)
+    both = sweeps.command([r, r1], tmp_path, 500, [], False, 'new', threads=1)
     assert both[3:] == ['--algo', 'td3', '--buffer', 'uniform', '--env', 'A-v4',
                         '--seeds', '0', '1', '--steps', '500',
                         '--out', str(tmp_path / 'A-v4' / 'td3-uniform'),
                         '--threads', '1', '--no-progress']
-    assert sweep.task_log([r, r1], tmp_path) == tmp_path / 'A-v4' / 'td3-uniform' \
+    assert sweeps.task_log([r, r1], tmp_path) == tmp_path / 'A-v4' / 'td3-uniform' \
         / 'sweep-seeds_0-1.log'
-    assert sweep.task_log(r, tmp_path) == r.path(tmp_path) / 'sweep.log'
+    assert sweeps.task_log(r, tmp_path) == r.path(tmp_path) / 'sweep.log'
     for bad in (dict(stack=True, state='new'), dict(stack=False, state='resume')):
         with pytest.raises(ValueError):
-            sweep.command([r, r1], tmp_path, 500, [], **bad)
+            sweeps.command([r, r1], tmp_path, 500, [], **bad)
     with pytest.raises(ValueError):
-        sweep.command([r, runs[1]], tmp_path, 500, [], False, 'new')   # two groups
+        sweeps.command([r, runs[1]], tmp_path, 500, [], False, 'new')   # two groups
 
 
 def test_bad_arguments_are_refused_before_anything_runs(tmp_path, capsys):
     base = ['--envs', 'Pendulum-v1', '--buffers', 'uniform', '--steps', '10',
             '--out', str(tmp_path / 'g')]
-    assert sweep.main(base + ['--seeds', '0', '--seed', '3']) == 2
+    assert sweep_cli.main(base + ['--seeds', '0', '--seed', '3']) == 2
     assert '--seed is set per run' in capsys.readouterr().err
-    assert sweep.main(base + ['--seeds', '0', '--no-such-flag']) == 2
+    assert sweep_cli.main(base + ['--seeds', '0', '--no-such-flag']) == 2
     assert 'does not accept --no-such-flag' in capsys.readouterr().err
-    assert sweep.main(base + ['--seeds', '3-1']) == 2
+    assert sweep_cli.main(base + ['--seeds', '3-1']) == 2
     assert 'bad seed' in capsys.readouterr().err
     assert not (tmp_path / 'g').exists()
 
@@ -104,7 +105,7 @@ def _loopback(fam, local) -> bool:
 
 def test_local_ray_listens_on_loopback_only():
     before = _listening()
-    ray = sweep.start_ray(None, 1)
+    ray = sweeps.start_ray(None, 1)
     try:
         assert ray.util.get_node_ip_address() == '127.0.0.1'
         assert ray.get(ray.remote(lambda: 41 + 1).remote()) == 42
@@ -120,8 +121,8 @@ def _partial_run(out, buffer, seed, interrupt_at):
     """An interrupted rpe-train run in the sweep's layout (checkpoints from step 200)."""
     from rpe_core.cli.train import build_parser, config_from_args
     from rpe_core.training.loop import train
-    run = sweep.Run('Pendulum-v1', 'td3', buffer, seed)
-    argv = sweep.command(run, out, STEPS, TRAIN_FLAGS, False, 'new')[3:]
+    run = sweeps.Run('Pendulum-v1', 'td3', buffer, seed)
+    argv = sweeps.command(run, out, STEPS, TRAIN_FLAGS, False, 'new')[3:]
     config, path, _ = config_from_args(build_parser().parse_args(argv))
     s = train(config, path, progress=False, interrupt_at=interrupt_at)
     assert s['interrupted'] and not (path / 'summary.json').exists()
@@ -131,13 +132,13 @@ def _partial_run(out, buffer, seed, interrupt_at):
 def test_tiny_grid_runs_reports_and_resumes(tmp_path, capsys):
     out = tmp_path / 'grid'
     interrupted = _partial_run(out, 'uniform', 1, interrupt_at=300)   # checkpoint at 200
-    assert sweep.run_state(interrupted, STEPS) == 'resume'
+    assert sweeps.run_state(interrupted, STEPS) == 'resume'
     early = _partial_run(out, 'rpe', 0, interrupt_at=150)            # no checkpoint yet
-    assert sweep.run_state(early, STEPS) == 'restart'
+    assert sweeps.run_state(early, STEPS) == 'restart'
 
-    assert sweep.main(_sweep_argv(out)) == 0
+    assert sweep_cli.main(_sweep_argv(out)) == 0
     printed = capsys.readouterr().out
-    runs = sweep.grid(['Pendulum-v1'], ['td3'], ['uniform', 'rpe'], [0, 1])
+    runs = sweeps.grid(['Pendulum-v1'], ['td3'], ['uniform', 'rpe'], [0, 1])
     for r in runs:
         d = r.path(out)
         s = json.loads((d / 'summary.json').read_text())
@@ -166,7 +167,7 @@ def test_tiny_grid_runs_reports_and_resumes(tmp_path, capsys):
 
     # a second invocation finds every run finished: nothing is started or rewritten
     mtimes = {r: os.stat(r.path(out) / 'eval.csv').st_mtime_ns for r in runs}
-    assert sweep.main(_sweep_argv(out)) == 0
+    assert sweep_cli.main(_sweep_argv(out)) == 0
     assert '4 skipped' in capsys.readouterr().out
     assert all(os.stat(r.path(out) / 'eval.csv').st_mtime_ns == t for r, t in mtimes.items())
     assert [e['state'] for e in json.loads((out / 'sweep.json').read_text())['runs']] \
@@ -177,8 +178,8 @@ def test_seeds_per_task_batches_new_seeds_and_resumes_the_others_alone(tmp_path,
     out = tmp_path / 'grid'
     resumed = _partial_run(out, 'rpe', 2, interrupt_at=300)          # checkpoint at 200
     argv = _sweep_argv(out, buffers=('rpe',), seeds=('0-2',)) + ['--seeds-per-task', '2']
-    assert sweep.main(argv + ['--no-report']) == 0
-    runs = sweep.grid(['Pendulum-v1'], ['td3'], ['rpe'], [0, 1, 2])
+    assert sweep_cli.main(argv + ['--no-report']) == 0
+    runs = sweeps.grid(['Pendulum-v1'], ['td3'], ['rpe'], [0, 1, 2])
     group_log = out / 'Pendulum-v1' / 'td3-rpe' / 'sweep-seeds_0-1.log'
     assert '--seeds 0 1 ' in group_log.read_text()
     for r in runs:
@@ -196,7 +197,7 @@ def test_seeds_per_task_batches_new_seeds_and_resumes_the_others_alone(tmp_path,
 
 def test_a_failing_run_is_retried_once_and_listed(tmp_path, capsys):
     out = tmp_path / 'grid'
-    run = sweep.Run('Pendulum-v1', 'td3', 'uniform', 0)
+    run = sweeps.Run('Pendulum-v1', 'td3', 'uniform', 0)
     bad = run.path(out)
     bad.mkdir(parents=True)
     # a run directory whose config disagrees with the sweep's flags: --resume refuses it
@@ -204,7 +205,7 @@ def test_a_failing_run_is_retried_once_and_listed(tmp_path, capsys):
                                      'seed: 0\nagent: {hidden: [64, 64]}\n')
     (bad / 'checkpoints').mkdir()
     (bad / 'checkpoints' / 'latest').write_text('step_200\n')
-    rc = sweep.main(_sweep_argv(out, buffers=('uniform',), seeds=('0',)) + ['--no-report'])
+    rc = sweep_cli.main(_sweep_argv(out, buffers=('uniform',), seeds=('0',)) + ['--no-report'])
     assert rc == 1
     err = capsys.readouterr().err
     assert 'FAILED Pendulum-v1 td3/uniform seed 0' in err and str(bad / 'sweep.log') in err
@@ -224,13 +225,13 @@ def test_stack_tasks_each_hold_their_own_ros_domain(tmp_path, monkeypatch):
     (tmp_path / 'locks').mkdir()
     held = open(tmp_path / 'locks' / '1.lock', 'w')
     fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)   # domain 1 is taken by someone else
-    res = sweep.execute(probe, str(tmp_path / 'run' / 'sweep.log'), stack=True)
+    res = sweeps.execute(probe, str(tmp_path / 'run' / 'sweep.log'), stack=True)
     assert res['rc'] == 0 and res['domain'] == 2
     assert 'domain 2 LOCALHOST' in (tmp_path / 'run' / 'sweep.log').read_text()
-    res2 = sweep.execute(probe, str(tmp_path / 'run2' / 'sweep.log'), stack=True)
+    res2 = sweeps.execute(probe, str(tmp_path / 'run2' / 'sweep.log'), stack=True)
     assert res2['domain'] == 2                          # released when the task ended
     held.close()
-    missing = sweep.execute(['/nonexistent/ros2'], str(tmp_path / 'run3' / 'sweep.log'),
+    missing = sweeps.execute(['/nonexistent/ros2'], str(tmp_path / 'run3' / 'sweep.log'),
                             stack=False)
     assert missing['rc'] == 127 and 'cannot start' in (tmp_path / 'run3' / 'sweep.log').read_text()
 
@@ -259,10 +260,10 @@ def test_sigterm_stops_the_grid_cleanly_and_leaves_it_resumable(tmp_path):
     argv[argv.index(str(STEPS))] = '20000'          # far more than the test waits for
     proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                             start_new_session=True)
-    run_dir = sweep.Run('Pendulum-v1', 'td3', 'uniform', 0).path(out)
+    run_dir = sweeps.Run('Pendulum-v1', 'td3', 'uniform', 0).path(out)
     try:
         deadline = time.monotonic() + 120
-        while not sweep.has_checkpoint(run_dir):     # a run is going and can be resumed
+        while not sweeps.has_checkpoint(run_dir):     # a run is going and can be resumed
             assert proc.poll() is None and time.monotonic() < deadline
             time.sleep(0.5)
         proc.send_signal(signal.SIGTERM)
@@ -273,7 +274,7 @@ def test_sigterm_stops_the_grid_cleanly_and_leaves_it_resumable(tmp_path):
     assert proc.returncode == 130 and b'run the same command again' in err, err[-3000:]
     time.sleep(2)
     assert _processes_mentioning(str(run_dir)) == []   # no run outlives the sweep
-    assert sweep.run_state(run_dir, 20000) == 'resume'
+    assert sweeps.run_state(run_dir, 20000) == 'resume'
     status = json.loads((out / 'sweep.json').read_text())
     assert [e['state'] for e in status['runs']] == ['stopped']
 
@@ -284,13 +285,13 @@ def test_a_committed_study_run_is_skipped_and_an_unfinished_one_is_not(tmp_path)
     rpe-sweep in any clone; a shorter or interrupted summary is not."""
     import json
 
-    run = sweep.Run('HalfCheetah-v4', 'td3', 'rpe', 0)
+    run = sweeps.Run('HalfCheetah-v4', 'td3', 'rpe', 0)
     d = run.path(tmp_path)
     d.mkdir(parents=True)
     for f in ('config.yaml', 'eval.csv', 'train.csv', 'evaluations.npz'):
         (d / f).write_text('x')
     (d / 'summary.json').write_text(json.dumps({'steps': 200000, 'interrupted': False}))
-    assert sweep.run_state(d, 200000) == 'done'
-    assert sweep.run_state(d, 300000) == 'restart'     # extending needs its checkpoints
+    assert sweeps.run_state(d, 200000) == 'done'
+    assert sweeps.run_state(d, 300000) == 'restart'     # extending needs its checkpoints
     (d / 'summary.json').write_text(json.dumps({'steps': 200000, 'interrupted': True}))
-    assert sweep.run_state(d, 200000) == 'restart'
+    assert sweeps.run_state(d, 200000) == 'restart'

@@ -12,7 +12,8 @@ import pytest
 import torch
 import yaml
 
-from rpe_core.cli import sweep
+from rpe_core import sweeps
+from rpe_core.cli import sweep as sweep_cli
 from rpe_core.agents import resolve_device
 from rpe_core.config import load_config
 from rpe_core.cli import train as cli
@@ -137,28 +138,28 @@ def test_steps_within_the_warm_up_warn_once_before_the_run(capsys, tmp_path):
 def test_rpe_sweep_warns_and_refuses_before_any_run(capsys, tmp_path):
     base = ['--envs', 'Pendulum-v1', '--buffers', 'uniform', '--seeds', '0', '--out',
             str(tmp_path / 'g')]
-    code, err = _exit_code(capsys, sweep.main, base + ['--steps', '500', '--set',
+    code, err = _exit_code(capsys, sweep_cli.main, base + ['--steps', '500', '--set',
                                                        'agent.batchsize=3'])
     assert code == 2
     assert "rpe-sweep: invalid configuration: agent: unknown key(s) ['batchsize'] " \
            '(did you mean batch_size?)' == _one_line(err)
-    code, err = _exit_code(capsys, sweep.main, base + ['--steps', '500', '--device', 'cuda:99'])
+    code, err = _exit_code(capsys, sweep_cli.main, base + ['--steps', '500', '--device', 'cuda:99'])
     assert code == 2 and _one_line(err).startswith("rpe-sweep: device 'cuda:99': ")
-    code, err = _exit_code(capsys, sweep.main, base + ['--steps', '500', '--bogus'])
+    code, err = _exit_code(capsys, sweep_cli.main, base + ['--steps', '500', '--bogus'])
     assert code == 2 and 'does not accept --bogus' in _one_line(err)
-    code, err = _exit_code(capsys, sweep.main, ['--envs', 'Pendulum-v1', '--steps', '5'])
+    code, err = _exit_code(capsys, sweep_cli.main, ['--envs', 'Pendulum-v1', '--steps', '5'])
     assert code == 2 and _one_line(err).startswith('rpe-sweep: the following arguments are '
                                                    'required: --buffers')
     assert not (tmp_path / 'g').exists()
     # --steps all warm-up: the warning, once, before the grid starts (here: a bad flag
     # then stops it, so nothing runs)
-    code, err = _exit_code(capsys, sweep.main, base + ['--steps', '500', '--start-steps',
+    code, err = _exit_code(capsys, sweep_cli.main, base + ['--steps', '500', '--start-steps',
                                                        '600', '--retries', '-1'])
     assert code == 2 and 'warning' not in err      # the sweep's own checks come first
-    code, err = _exit_code(capsys, sweep.main, base + ['--steps', '500', '--start-steps', '600',
+    code, err = _exit_code(capsys, sweep_cli.main, base + ['--steps', '500', '--start-steps', '600',
                                                        '--set', 'agent.nope=1'])
     assert code == 2 and 'warning' not in err      # refused: no warning for a run not made
-    assert sweep.check_run_flags(sweep.build_parser().parse_known_args(
+    assert sweep_cli.check_run_flags(sweep_cli.build_parser().parse_known_args(
         base + ['--steps', '500'])[0], ['--start-steps', '600']) is False
     assert _one_line(capsys.readouterr().err).startswith(
         'rpe-sweep: warning: --steps 500 <= start_steps 600')

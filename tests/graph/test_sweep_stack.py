@@ -6,7 +6,8 @@ import re
 
 import pytest
 
-from rpe_core.cli import sweep
+from rpe_core import sweeps
+from rpe_core.cli import sweep as sweep_cli
 from rpe_core.training.run_dir import read_csv
 
 pytestmark = [pytest.mark.graph, pytest.mark.slow]
@@ -22,10 +23,10 @@ def test_two_stacks_run_side_by_side_on_their_own_domains(tmp_path, monkeypatch,
             '--refresh', '1', '--start-steps', '200', '--eval-every', '200',
             '--eval-episodes', '1', '--set', 'agent.hidden=[32,32]',
             '--set', 'agent.batch_size=32']
-    assert sweep.main(argv) == 0
+    assert sweep_cli.main(argv) == 0
     domains = []
     for buf in ('uniform', 'rpe'):
-        d = sweep.Run('Pendulum-v1', 'td3', buf, 0).path(out)
+        d = sweeps.Run('Pendulum-v1', 'td3', buf, 0).path(out)
         summary = json.loads((d / 'summary.json').read_text())
         assert summary['mode'] == 'ros2-stack' and summary['steps'] == 400
         assert [int(r['step']) for r in read_csv(d / 'eval.csv')][-1] == 400

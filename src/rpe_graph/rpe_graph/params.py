@@ -265,9 +265,14 @@ def __getattr__(name: str):
     raise AttributeError(f'module {__name__!r} has no attribute {name!r}')
 
 
+def param(table, name: str) -> Param:
+    """Parameter ``name`` of ``table`` (for launchers such as ``train``)."""
+    return next(p for p in table if p.name == name)
+
+
 def default(table, name: str):
     """The default of parameter ``name`` in ``table`` (for launchers such as ``train``)."""
-    return next(p.default for p in table if p.name == name)
+    return param(table, name).default
 
 
 def _type_name(value) -> str:

@@ -39,12 +39,12 @@ import torch
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
 from rpe_core.transport import wire
-from rpe_core.agents import SACAgent, TD3Agent
 from rpe_core.training.checkpoint import load_checkpoint, non_finite_tensors, save_checkpoint
 from rpe_core.config import TrainConfig, load_config
 from rpe_core.envs import EnvSpec, env_options, get_env_spec
 from rpe_core.replay.api import ROLE_SCORE, SampledBatch, TransitionBatch
 from rpe_core.replay.strategies import make_strategy
+from rpe_core.training.factory import make_agent
 from rpe_core.training.run_dir import KEEP_CHECKPOINTS, STACK_MODE
 from rpe_interfaces.msg import PolicyParameters, PriorityUpdate, ReplayStats, TrainingStats
 from rpe_interfaces.srv import SampleBatch
@@ -112,9 +112,7 @@ class LearnerNode(Node):
         # The learner uses the learning half of the strategy only (priorities, losses);
         # its sampling state lives in the replay node.
         self.strategy = make_strategy(self.config.buffer, 1, **self.config.strategy_options())
-        agent_cls = TD3Agent if self.config.algo == 'td3' else SACAgent
-        self.agent = agent_cls(spec.obs_dim, spec.act_dim, self.strategy, self.config.agent,
-                               seed=self.config.seed)
+        self.agent = make_agent(self.config, spec.obs_dim, spec.act_dim, self.strategy)
         self.batch_size = self.config.agent.batch_size
         self.policy_version = 0
         self.backoff_until = 0.0

@@ -47,6 +47,7 @@ from rpe_core.envs import EVAL_SEED_OFFSET, env_options, get_env_spec
 from rpe_core.training.run_dir import (CHECKPOINTS, LOG_EVERY, REPLAY_FILE, STACK_MODE, RunDir,
                               check_new_run, is_stack_run, read_config)
 from rpe_core.cli.train import build_parser, config_from_args
+from rpe_core.usage import usage_error
 from rpe_graph import graph, one_name, params
 
 from .monitor import Monitor, log_train_row
@@ -492,6 +493,28 @@ def _let_the_learner_finish(executor, monitor, in_flight: int, timeout: float = 
         _spin_once(executor, 0.1)
 
 
+# Stack flags that set a node parameter, checked against its range before anything starts
+# (the node would refuse it only once the run is up).
+PARAM_FLAGS = (('requests_in_flight', 'LEARNER'), ('policy_period', 'LEARNER'),
+               ('transitions_per_message', 'SIM'), ('snapshot_period', 'REPLAY'))
+
+
+def check_stack_flags(args) -> None:
+    """Refuse a stack flag that cannot work: one line, exit 2 (as rpe-train's)."""
+    if args.sims < 1:
+        raise usage_error('train: --sims must be >= 1')
+    if args.seeds:
+        raise usage_error('train: --seeds is supported by rpe-train only; start one stack '
+                          'per seed')
+    if args.max_restarts < 0:
+        raise usage_error('train: --max-restarts must be >= 0')
+    for name, table in PARAM_FLAGS:
+        p, value = params.param(getattr(params, table), name), getattr(args, name)
+        if not p.low <= value <= p.high:
+            raise usage_error(f'train: --{name.replace("_", "-")} {value:g} is out of range '
+                              f'{p.range_text()}')
+
+
 def main(argv=None) -> int:
     args = build_stack_parser().parse_args(argv)
     config, out, resume = config_from_args(args, prog='train')
@@ -499,11 +522,7 @@ def main(argv=None) -> int:
         print(f'train: {out} is an rpe-train run (its buffer is in checkpoints/step_<N>/); '
               f'continue it with rpe-train --resume {out}', file=sys.stderr)
         return 2
-    if args.sims < 1:
-        raise SystemExit('train: --sims must be >= 1')
-    if args.seeds:
-        raise SystemExit('train: --seeds is supported by rpe-train only; start one stack '
-                         'per seed')
+    check_stack_flags(args)
     if args.offline_bag:
         from rpe_core.training.offline import train_offline
         try:

@@ -5,8 +5,8 @@ evaluations' ``return_mean`` (a 200k run evaluated every 10k from step 0: the ev
 at 110k-200k; the tables name the steps). Per (env, algo, buffer) group: the mean across
 seeds with the half-width of its 95% confidence interval, ``t_{0.975, n-1} * s / sqrt(n)``
 (``s`` the sample std, ddof=1; one seed: n/a), and the interquartile mean (IQM) with its
-95% stratified-bootstrap interval (rliable's method, ``rpe_core.statistics``: runs
-resampled with replacement within the group, seeded, ``--bootstrap-reps`` resamples).
+95% stratified-bootstrap interval (rliable's method, ``rpe_core.reports.statistics``:
+runs resampled with replacement within the group, seeded, ``--bootstrap-reps`` resamples).
 Against the ``--baseline`` buffer (default uniform, in-process, same env and algorithm):
 Welch's two-sided p, the difference of means with its Welch 95% CI, Hedges' g, and the
 probability of improvement P(buffer > baseline) (ties half; the Mann-Whitney U over n m)
@@ -41,86 +41,21 @@ directory above run directories (searched recursively).
 """
 from __future__ import annotations
 
-import argparse
 import csv
 import math
 import sys
 from collections import OrderedDict
 from pathlib import Path
-from typing import NamedTuple
 
 import numpy as np
 
-from ..training.run_dir import RunDir, is_stack_run, read_config, read_csv
-from ..statistics import (BOOTSTRAP_REPS, holm, iqm_ci95, mean_ci95, poi_ci95,  # noqa: F401
-                         t_ppf, welch, welch_p)
+from .curves import plot_curves
+from .family import FAMILY_ALPHA, Comparison, family_tests
+from .runs import (IN_PROCESS, LAST_N, cut_at, find_runs, group_runs, label, load_run,
+                   metric_steps, run_score)
+from .statistics import BOOTSTRAP_REPS, iqm_ci95, mean_ci95, poi_ci95, welch, welch_p
 
-LAST_N = 10
-WINDOW = 10
 BASELINE = 'uniform'
-IN_PROCESS, STACK = 'in-process', 'stack'
-SEED_TRACE = 'seed trace'       # the gid of a seed's line in a curve plot
-FAMILY_ALPHA = 0.05
-
-
-# --- loading runs -----------------------------------------------------------------------
-
-def find_runs(paths) -> list[Path]:
-    runs, seen = [], set()
-    for p in paths:
-        p = Path(p)
-        if (p / RunDir.CONFIG).is_file():
-            cands = [p]
-        elif p.is_dir():
-            cands = sorted(c.parent for c in p.rglob(RunDir.CONFIG))
-        else:
-            raise FileNotFoundError(f'{p}: not a run directory')
-        for c in cands:
-            # checkpoints hold copies of config.yaml; dot-directories hold set-aside runs
-            if 'checkpoints' in c.parts or any(q.startswith('.') and q not in ('.', '..')
-                                               for q in c.relative_to(p).parts):
-                continue
-            r = c.resolve()
-            if r not in seen and (c / RunDir.EVAL).is_file():
-                seen.add(r)
-                runs.append(c)
-    return runs
-
-
-def load_run(path: Path) -> dict:
-    cfg = read_config(path)
-    rows = [r for r in read_csv(path / RunDir.EVAL) if math.isfinite(r.get('return_mean', math.nan))]
-    rows.sort(key=lambda r: r['step'])
-    steps = np.array([r['step'] for r in rows], dtype=np.float64)
-    returns = np.array([r['return_mean'] for r in rows], dtype=np.float64)
-    return {'path': path, 'env': str(cfg.get('env')), 'algo': str(cfg.get('algo')),
-            'buffer': str(cfg.get('buffer')), 'seed': cfg.get('seed'), 'steps': steps,
-            'returns': returns, 'mode': STACK if is_stack_run(cfg) else IN_PROCESS}
-
-
-def label(buffer: str, mode: str) -> str:
-    """A group's column name: the buffer, marked when the runs came from the ROS stack."""
-    return buffer if mode == IN_PROCESS else f'{buffer} ({mode})'
-
-
-def run_score(run: dict, last_n: int = LAST_N) -> float:
-    r = run['returns']
-    return float(np.mean(r[-last_n:])) if r.size else float('nan')
-
-
-def group_runs(runs: list[dict]) -> 'OrderedDict[tuple, list[dict]]':
-    groups: OrderedDict = OrderedDict()
-    for run in sorted(runs, key=lambda r: (r['env'], r['algo'], r['buffer'], r['mode'],
-                                           str(r['seed']))):
-        groups.setdefault((run['env'], run['algo'], run['buffer'], run['mode']),
-                          []).append(run)
-    return groups
-
-
-def metric_steps(run: dict, last_n: int = LAST_N) -> tuple[int, int] | None:
-    """(first, last) step of the evaluations a run's score averages."""
-    s = run['steps'][-last_n:]
-    return (int(s[0]), int(s[-1])) if s.size else None
 
 
 def summarise(groups, last_n: int = LAST_N, baseline: str = BASELINE,
@@ -170,65 +105,6 @@ def summarise(groups, last_n: int = LAST_N, baseline: str = BASELINE,
             else welch_p(r['scores'], same)
     return out
 
-
-class Comparison(NamedTuple):
-    """One test of a pre-registered family: in-process ``buffer`` against ``versus`` on
-    (env, algo), each run cut at ``at_step`` (None: the report's own cut)."""
-    env: str
-    algo: str
-    buffer: str
-    versus: str
-    at_step: int | None = None
-
-    @property
-    def name(self) -> str:
-        at = f' at {self.at_step}' if self.at_step is not None else ''
-        return f'{self.env} {self.algo}: {self.buffer} vs {self.versus}{at}'
-
-
-def parse_comparison(text: str) -> Comparison:
-    """``ENV/ALGO/BUFFER:VERSUS[@STEP]``, e.g. ``Hopper-v4/td3/rpe:uniform`` or
-    ``HalfCheetah-v4/td3/rpe:uniform@300000`` (an env id may itself hold '/')."""
-    spec, at, step = text.partition('@')
-    parts = spec.rsplit('/', 2)
-    pair = parts[-1].split(':')
-    if len(parts) != 3 or len(pair) != 2 or not all(parts[:2] + pair) \
-            or (at and not step.isdigit()):
-        raise ValueError(f'{text!r}: a comparison is ENV/ALGO/BUFFER:BUFFER[@STEP], '
-                         f'e.g. HalfCheetah-v4/td3/rpe:uniform')
-    return Comparison(parts[0], parts[1], pair[0], pair[1], int(step) if at else None)
-
-
-def family_tests(groups, family: list[Comparison], last_n: int = LAST_N,
-                 at_step: int | None = None, alpha: float = FAMILY_ALPHA) -> list[dict]:
-    """Welch's test of each comparison of ``family`` on the uncut ``groups``, with Holm's
-    adjusted p over the comparisons that could be run (both sides with >= 2 seeds). A
-    comparison with its own ``at_step`` counts only the runs evaluated at that step (a
-    run not yet extended to it is left out, not scored at its shorter end)."""
-    rows = []
-    for c in family:
-        cut = c.at_step if c.at_step is not None else at_step
-        sides = []
-        for buf in (c.buffer, c.versus):
-            runs = groups.get((c.env, c.algo, buf, IN_PROCESS), [])
-            if c.at_step is not None:       # its own cut: only runs that reached it
-                runs = [r for r in runs if np.any(r['steps'] == c.at_step)]
-            runs = [r for r in (runs if cut is None else [cut_at(r, cut) for r in runs])
-                    if r['returns'].size]
-            sides.append(([run_score(r, last_n) for r in runs],
-                          {metric_steps(r, last_n) for r in runs}))
-        (x, steps_x), (y, steps_y) = sides
-        rows.append({'comparison': c, 'n': len(x), 'n_versus': len(y),
-                     'steps': sorted(steps_x | steps_y), **welch(x, y)._asdict()})
-    done = [r for r in rows if r['p'] is not None]
-    adjusted = dict(zip(map(id, done), holm([r['p'] for r in done])))
-    for r in rows:
-        r['p_holm'] = adjusted.get(id(r))
-        r['rejected'] = None if r['p_holm'] is None else r['p_holm'] <= alpha
-    return rows
-
-
-# --- output -----------------------------------------------------------------------------
 
 def _cell(row) -> str:
     if not math.isfinite(row['mean']):
@@ -375,118 +251,6 @@ def write_csv(summary: list[dict], path: Path) -> None:
             w.writerow([_csv_value(row[c]) for c in CSV_COLUMNS])
 
 
-def auto_window(n_evals: int, paper_window: int = WINDOW) -> int:
-    """The paper's window (10) for >= 100 evaluations, proportionally less for fewer."""
-    return int(max(1, min(paper_window, n_evals // 10)))
-
-
-def smooth(values: np.ndarray, window: int = WINDOW) -> np.ndarray:
-    """Centred moving mean of up to ``window`` points that shrinks near both ends, so the
-    first and last points are the raw values (see the module docstring)."""
-    v = np.asarray(values, dtype=np.float64)
-    n = v.size
-    if n == 0 or window <= 1:
-        return v.copy()
-    c = np.concatenate([[0.0], np.cumsum(v)])
-    i = np.arange(n)
-    edge = np.minimum(i, n - 1 - i)                 # distance to the nearer end
-    lo = i - np.minimum((window - 1) // 2, edge)
-    hi = i + np.minimum(window // 2, edge) + 1      # exclusive
-    return (c[hi] - c[lo]) / (hi - lo)
-
-
-def shared_steps(runs: list[dict]) -> np.ndarray:
-    common = None
-    for r in runs:
-        s = set(r['steps'].tolist())
-        common = s if common is None else common & s
-    return np.array(sorted(common or ()), dtype=np.float64)
-
-
-def curve(runs: list[dict], window: int = WINDOW):
-    """(steps, mean, std) of the smoothed curves at the steps all seeds share."""
-    steps = shared_steps(runs)
-    if steps.size == 0:
-        return steps, steps, steps
-    curves = []
-    for r in runs:
-        keep = np.isin(r['steps'], steps)
-        curves.append(smooth(r['returns'][keep], window))
-    arr = np.asarray(curves)
-    return steps, arr.mean(axis=0), arr.std(axis=0)
-
-
-def raw_points(runs: list[dict]):
-    """(steps, mean across seeds of the raw returns) at the steps all seeds share."""
-    steps = shared_steps(runs)
-    if steps.size == 0:
-        return steps, steps
-    arr = np.asarray([r['returns'][np.isin(r['steps'], steps)] for r in runs])
-    return steps, arr.mean(axis=0)
-
-
-def window_label(window: int) -> str:
-    return 'raw, no smoothing' if window <= 1 else \
-        f'centred mean of {window} evals, shrinking at the ends'
-
-
-def plot_env(ax, groups, env: str, window: int | None = None) -> None:
-    """Draw ``env``'s groups onto ``ax``: smoothed mean ± std band and the raw points."""
-    for (e, algo, buf, mode), runs in groups.items():
-        if e != env:
-            continue
-        name = label(buf, mode)
-        steps = shared_steps(runs)
-        if steps.size == 0:
-            print(f'rpe-report: {env} {algo}/{name}: its seeds share no evaluation step; '
-                  f'no curve drawn', file=sys.stderr)
-            continue
-        w = auto_window(steps.size) if window is None else int(window)
-        steps, mean, std = curve(runs, w)
-        line, = ax.plot(steps, mean, zorder=3,
-                        label=f'{algo.upper()} {name} (n={len(runs)}; {window_label(w)})')
-        colour = line.get_color()
-        ax.fill_between(steps, mean - std, mean + std, alpha=0.2, color=colour, zorder=2)
-        ps, pm = raw_points(runs)
-        ax.plot(ps, pm, linestyle='none', marker='o', markersize=3, alpha=0.6,
-                color=colour, zorder=3)
-        for r in runs:                  # every seed's raw evaluations, under the mean
-            trace, = ax.plot(r['steps'], r['returns'], linewidth=0.6, alpha=0.35,
-                             color=colour, zorder=1)
-            trace.set_gid(SEED_TRACE)
-    ax.set_title(env)
-    ax.set_xlabel('environment steps')
-    ax.set_ylabel('evaluation return (points: raw mean over seeds; thin lines: each seed)')
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7)
-
-
-def plot_curves(groups, out_dir: Path, window: int | None = None) -> list[Path]:
-    try:
-        import matplotlib
-        matplotlib.use('Agg')
-        import matplotlib.pyplot as plt
-    except ImportError:
-        print('rpe-report: matplotlib is not installed; skipping learning-curve PNGs '
-              '(pip install matplotlib)', file=sys.stderr)
-        return []
-    written = []
-    for env in sorted({k[0] for k in groups}):
-        fig, ax = plt.subplots(figsize=(8, 5))
-        plot_env(ax, groups, env, window)
-        fig.tight_layout()
-        path = out_dir / f"curves_{env.replace('/', '_')}.png"
-        fig.savefig(path, dpi=120)
-        plt.close(fig)
-        written.append(path)
-    return written
-
-
-def cut_at(run: dict, step: int) -> dict:
-    keep = run['steps'] <= step
-    return {**run, 'steps': run['steps'][keep], 'returns': run['returns'][keep]}
-
-
 def report(paths, out_dir=None, last_n: int = LAST_N, plots: bool = True,
            window: int | None = None, at_step: int | None = None,
            baseline: str = BASELINE, reps: int = BOOTSTRAP_REPS,
@@ -512,53 +276,3 @@ def report(paths, out_dir=None, last_n: int = LAST_N, plots: bool = True,
         if plots:
             out['pngs'] = plot_curves(groups, out_dir, window)
     return out
-
-
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog='rpe-report', description=__doc__.split('\n')[0])
-    ap.add_argument('runs', nargs='+', help='run directories or directories above them')
-    ap.add_argument('--out', default='.', help='where report.md, report.csv, PNGs go')
-    ap.add_argument('--last', type=int, default=LAST_N,
-                    help='evaluations averaged per seed (paper: 10)')
-    ap.add_argument('--window', type=int, default=None,
-                    help='curve smoothing window in evaluations (default: the paper\'s 10 '
-                         'for >= 100 evaluations, n_evals // 10 for fewer)')
-    ap.add_argument('--at-step', type=int, default=None,
-                    help='use only the evaluations at or before this step')
-    ap.add_argument('--baseline', default=BASELINE,
-                    help='the in-process buffer every group is Welch-tested against')
-    ap.add_argument('--bootstrap-reps', type=int, default=BOOTSTRAP_REPS,
-                    help='bootstrap resamples of the IQM and P(improvement) intervals')
-    ap.add_argument('--family', nargs='+', metavar='ENV/ALGO/BUFFER:VERSUS[@STEP]',
-                    default=None,
-                    help='a family of comparisons, Welch-tested with Holm\'s correction at '
-                         f'family-wise alpha {FAMILY_ALPHA} (family.csv; @STEP: cut that '
-                         'comparison\'s runs at STEP instead of --at-step)')
-    ap.add_argument('--no-plots', action='store_true')
-    args = ap.parse_args(argv)
-    if args.last < 1 or (args.window is not None and args.window < 1) \
-            or args.bootstrap_reps < 1:
-        print('rpe-report: --last, --window and --bootstrap-reps must be >= 1',
-              file=sys.stderr)
-        return 2
-    try:
-        family = [parse_comparison(c) for c in args.family] if args.family else None
-    except ValueError as exc:
-        print(f'rpe-report: --family: {exc}', file=sys.stderr)
-        return 2
-    try:
-        res = report(args.runs, args.out, args.last, plots=not args.no_plots,
-                     window=args.window, at_step=args.at_step, baseline=args.baseline,
-                     reps=args.bootstrap_reps, family=family)
-    except FileNotFoundError as exc:
-        print(f'rpe-report: {exc}', file=sys.stderr)
-        return 2
-    print(res['markdown'])
-    written = ['report.md', 'report.csv'] + (['family.csv'] if family else [])
-    print('wrote ' + ', '.join(str(Path(args.out) / f) for f in written)
-          + ''.join(f', {p}' for p in res['pngs']))
-    return 0
-
-
-if __name__ == '__main__':
-    sys.exit(main())
