@@ -1,0 +1,58 @@
+"""``ros2 run rpe_learner_node train``'s refusals of its own flags: one line and exit 2,
+like rpe-train's, before any run directory or node exists."""
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from rpe_learner_node import train_stack
+
+BASE = ['--env', 'Pendulum-v1', '--steps', '20000']
+
+
+def _refusal(capsys, argv) -> tuple[int, str]:
+    """(exit code, the one stderr line) of train's main on ``argv``."""
+    try:
+        code = train_stack.main(argv)
+    except SystemExit as exc:
+        code = exc.code
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and 'Traceback' not in err, err
+    return code, lines[0]
+
+
+@pytest.mark.parametrize('flags, line', [
+    (['--sims', '0'], 'train: --sims must be >= 1'),
+    (['--seeds', '0-3'], 'train: --seeds is supported by rpe-train only; start one stack per '
+                         'seed'),
+    (['--seeds', '3-x'], 'train: --seeds is supported by rpe-train only; start one stack per '
+                         'seed'),
+    (['--max-restarts', '-1'], 'train: --max-restarts must be >= 0'),
+    (['--requests-in-flight', '0'], 'train: --requests-in-flight 0 is out of range [1, 256]'),
+    (['--policy-period', '0'], 'train: --policy-period 0 is out of range [1, inf]'),
+    (['--transitions-per-message', '0'],
+     'train: --transitions-per-message 0 is out of range [1, 100000]'),
+    (['--snapshot-period', '-1'], 'train: --snapshot-period -1 is out of range [0, 86400]'),
+])
+def test_bad_stack_flag_exits_2_with_one_line(capsys, tmp_path, flags, line):
+    out = tmp_path / 'run'
+    assert _refusal(capsys, BASE + ['--out', str(out)] + flags) == (2, line)
+    assert not out.exists()
+
+
+def test_the_stack_flags_defaults_pass_their_own_check():
+    args = train_stack.build_stack_parser().parse_args(BASE + ['--out', 'x'])
+    assert train_stack.check_stack_flags(args) is None
+
+
+def test_bad_sims_exits_2_as_a_process(tmp_path):
+    out = tmp_path / 'run'
+    proc = subprocess.run([sys.executable, '-m', 'rpe_learner_node.train_stack', *BASE,
+                           '--out', str(out), '--sims', '0'],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.strip().splitlines() == ['train: --sims must be >= 1']
+    assert not out.exists()
