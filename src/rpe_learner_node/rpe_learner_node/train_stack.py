@@ -606,6 +606,8 @@ def check_stack_flags(args) -> None:
                           'per seed')
     if args.max_restarts < 0:
         raise usage_error('train: --max-restarts must be >= 0')
+    if args.bag_chunk_size is not None and args.bag_chunk_size < 1:
+        raise usage_error('train: --bag-chunk-size must be >= 1')
     for name, table in PARAM_FLAGS:
         p, value = params.param(getattr(params, table), name), getattr(args, name)
         if not p.low <= value <= p.high:
