@@ -111,6 +111,7 @@ class ReplayNode(Node):
         self.snapshot_covered = 0   # steps received that the last snapshot written covers
         if self.buffer_file:
             self.load_buffer()
+            self.snapshot_covered = self.server.received
         if p['snapshot_period'] > 0 and self.buffer_file:
             self.create_timer(p['snapshot_period'], self.save_buffer)
         if p['preload_bag']:
@@ -185,8 +186,10 @@ class ReplayNode(Node):
             'rejected_transitions', 'rejected_requests', 'rejected_updates', 'foreign_messages')}
         counters.update({f'rejected[{k}]': v for k, v in self.rejections.items()})
         # A disk error stops the node (rpe_graph.graph.run_node): the last snapshot stays.
-        with writing(self.buffer_file, f'the previous snapshot ({self.snapshot_covered} '
-                     f'steps received) in {self.buffer_file} or its .1 copy'):
+        durable = (f'the previous snapshot ({self.snapshot_covered} steps received) in '
+                   f'{self.buffer_file} or its .1 copy' if os.path.exists(self.buffer_file)
+                   else 'no snapshot yet')
+        with writing(self.buffer_file, durable):
             covered = self.server.snapshot(self.buffer_file, counters)
         self.snapshot_covered = covered
         self.get_logger().info(f'snapshot: {covered} transitions to {self.buffer_file} '
