@@ -33,6 +33,7 @@ from rclpy.serialization import deserialize_message
 from rpe_core.transport import wire
 from rpe_core.transport.auth import Authenticator
 from rpe_core.envs import get_env_spec
+from rpe_core.disk import writing
 from rpe_core.integrity import CorruptFile
 from rpe_core.replay import server as core
 from rpe_core.replay.server import ReplayServer
@@ -111,8 +112,10 @@ class ReplayNode(Node):
         self.create_timer(p['flow_period'], lambda: self.publish_flow(force=True))
 
         self.buffer_file = p['buffer_file']
+        self.snapshot_covered = 0   # steps received that the last snapshot written covers
         if self.buffer_file:
             self.load_buffer()
+            self.snapshot_covered = self.server.received
         if p['snapshot_period'] > 0 and self.buffer_file:
             self.create_timer(p['snapshot_period'], self.save_buffer)
         if p['preload_bag']:
@@ -188,7 +191,13 @@ class ReplayNode(Node):
             'rejected_transitions', 'rejected_requests', 'rejected_updates', 'foreign_messages')}
         counters.update({f'rejected[{k}]': v for k, v in self.rejections.items()})
         counters['unauthenticated'] = self.auth.unauthenticated
-        covered = self.server.snapshot(self.buffer_file, counters)
+        # A disk error stops the node (rpe_graph.graph.run_node): the last snapshot stays.
+        durable = (f'the previous snapshot ({self.snapshot_covered} steps received) in '
+                   f'{self.buffer_file} or its .1 copy' if os.path.exists(self.buffer_file)
+                   else 'no snapshot yet')
+        with writing(self.buffer_file, durable):
+            covered = self.server.snapshot(self.buffer_file, counters)
+        self.snapshot_covered = covered
         self.get_logger().info(f'snapshot: {covered} transitions to {self.buffer_file} '
                                f'({time.monotonic() - t0:.2f} s)')
         import rclpy
