@@ -20,6 +20,7 @@ EPISODES = 'episodes'                  # rpe_interfaces/msg/EpisodeStats
 EVALUATION = 'evaluation'              # rpe_interfaces/msg/EvaluationResult
 DIAGNOSTICS = '/diagnostics'           # diagnostic_msgs/msg/DiagnosticArray
 RECORDER_STATUS = 'recorder/status'    # diagnostic_msgs/msg/DiagnosticArray (1 Hz)
+ENV_SPEC = 'env_spec'                  # std_msgs/msg/String (JSON, latched)  sim -> replay, learner
 
 # Experience must not be dropped: reliable, deep queue. KEEP_LAST overwrites the oldest
 # sample once ``depth`` are unacknowledged, so the sims never have more than
@@ -38,6 +39,9 @@ LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 STATS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
+# The env's spec (rpe_graph.env_spec): announced once by each sim, latched, so a replay or
+# learner started later sizes itself from it without making the env.
+ENV_SPEC_QOS = LATCHED_QOS
 # Evaluations are rare and must reach the run-directory writer even if it joins late.
 EVALUATION_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
                             durability=DurabilityPolicy.TRANSIENT_LOCAL)

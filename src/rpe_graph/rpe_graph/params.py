@@ -115,6 +115,15 @@ def env_option_values(config) -> dict:
     return {p.name: _yaml_text(getattr(config, p.name)) for p in ENV_OPTIONS}
 
 
+# Sizing from the sims' announced env spec (rpe_graph.env_spec), for a node given no sizes.
+SPEC_WAIT = (
+    _seconds('spec_wait', 2.0, 'to wait for a sim\'s announced env spec before making the '
+             'env in this process', low=0.0),
+    _seconds('spec_timeout', 0.0, 'more to wait for an announced spec when this process '
+             'cannot make the env; 0 = for ever', low=0.0),
+)
+
+
 # ---------------------------------------------------------------------------- sim
 SIM = (
     Param('env', _TRAIN.env, 'Gymnasium id with a Box action space (config: env)'),
@@ -156,9 +165,9 @@ SIM = (
 REPLAY = (
     Param('env', '', 'Gymnasium id the transitions must come from (config: env); \'\' = any, '
           'dimensions from obs_dim/act_dim or the first message'),
-    Param('obs_dim', 0, 'observation size; 0 = from env, else from the first message',
-          0, 1_000_000),
-    Param('act_dim', 0, 'action size; 0 = from env, else from the first message', 0, 1_000_000),
+    Param('obs_dim', 0, 'observation size; 0 = from env (a sim\'s announced spec, else the '
+          'env made here), else from the first message', 0, 1_000_000),
+    Param('act_dim', 0, 'action size; 0 = as obs_dim', 0, 1_000_000),
     Param('buffer', _TRAIN.buffer, 'replay strategy (config: buffer)', choices=BUFFERS),
     Param('buffer_size', _TRAIN.buffer_size, 'capacity in transitions (config: buffer_size)',
           1, INT_MAX),
@@ -185,6 +194,7 @@ REPLAY = (
     Param('preload_bag', '', 'rosbag2 directory to load before serving (\'\' = none)'),
     Param('buffer_file', '', '.npz snapshot: restored at start, saved every snapshot_period '
           'and at exit (\'\' = none)'),
+    *SPEC_WAIT,
 )
 
 # ---------------------------------------------------------------------------- learner
@@ -221,6 +231,7 @@ LEARNER = (
           INT_MAX),
     Param('debug_poison_update', 0, 'testing only: make the actor\'s weights NaN after this '
           'update (0 = never)', 0, INT_MAX),
+    *SPEC_WAIT,
 )
 
 

@@ -48,7 +48,7 @@ from rpe_core.replay.strategies import make_strategy
 from rpe_core.training.run_dir import KEEP_CHECKPOINTS, STACK_MODE
 from rpe_interfaces.msg import PolicyParameters, PriorityUpdate, ReplayStats, TrainingStats
 from rpe_interfaces.srv import SampleBatch
-from rpe_graph import graph, params
+from rpe_graph import env_spec, graph, params
 from rpe_graph.helpers import Waiting, diagnostic_array, diagnostic_status
 
 # The config-backed parameters: parameter name -> key in TrainConfig.to_dict().
@@ -102,13 +102,17 @@ class LearnerNode(Node):
         if p['threads'] > 0:
             torch.set_num_threads(int(p['threads']))
         torch.manual_seed(self.config.seed)
-        spec = recorded_env_spec(p['config'], self.config.env)
-        if spec is None:          # no recorded spec: make the env to read its sizes
+        spec, source = recorded_env_spec(p['config'], self.config.env), 'recorded in config'
+        if spec is None:
+            # No recorded spec: a sim's announced one, else the env made here.
             try:
-                spec = get_env_spec(self.config.env, **env_options(self.config))
+                spec, source = env_spec.resolve_spec(
+                    self, self.config.env, p['run_id'],
+                    lambda: get_env_spec(self.config.env, **env_options(self.config)),
+                    p['spec_wait'], p['spec_timeout'])
             except ValueError as exc:
                 raise ValueError(f'parameter env: {exc}') from None
-        self.spec = spec
+        self.spec, self.spec_source = spec, source
         # The learner uses the learning half of the strategy only (priorities, losses);
         # its sampling state lives in the replay node.
         self.strategy = make_strategy(self.config.buffer, 1, **self.config.strategy_options())
@@ -151,7 +155,7 @@ class LearnerNode(Node):
         self.publish_policy()
         self.get_logger().info(
             f'{self.config.algo} + {self.config.buffer} on {self.config.env} '
-            f'(obs {spec.obs_dim}, act {spec.act_dim}), batch {self.batch_size}, '
+            f'(obs {spec.obs_dim}, act {spec.act_dim}: the spec {source}), batch {self.batch_size}, '
             f'{p["requests_in_flight"]} requests in flight, resumed at '
             f'{self.agent.updates} updates')
 

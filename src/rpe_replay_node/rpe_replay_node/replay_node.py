@@ -37,7 +37,7 @@ from rpe_core.replay import server as core
 from rpe_core.replay.server import ReplayServer
 from rpe_interfaces.msg import FlowControl, PriorityUpdate, ReplayStats, Transitions
 from rpe_interfaces.srv import SampleBatch
-from rpe_graph import graph, one_name, params
+from rpe_graph import env_spec, graph, one_name, params
 from rpe_graph.helpers import diagnostic_array, diagnostic_status, foreign_run
 
 Response = SampleBatch.Response
@@ -64,11 +64,16 @@ class ReplayNode(Node):
         self.max_abs_value = float(p['max_abs_value'])
         obs_dim, act_dim = p['obs_dim'], p['act_dim']
         if (obs_dim <= 0 or act_dim <= 0) and self.env_id:
+            # A sim's announced spec first: the env need not be buildable here.
             try:
-                spec = get_env_spec(self.env_id)   # unknown / discrete ids
-            except ValueError as exc:
+                spec, source = env_spec.resolve_spec(
+                    self, self.env_id, self.run_id, lambda: get_env_spec(self.env_id),
+                    p['spec_wait'], p['spec_timeout'])
+            except ValueError as exc:   # unknown / discrete ids, and no announcement
                 raise ValueError(f'parameter env: {exc}') from None
             obs_dim, act_dim = spec.obs_dim, spec.act_dim
+            self.get_logger().info(f'sized obs {obs_dim}, act {act_dim}: the spec of '
+                                   f'{self.env_id} {source}')
         if p['error_buffer'] < max(1.0, p['updates_per_step']):
             raise ValueError(f'parameter error_buffer: {p["error_buffer"]:g} must be >= '
                              f'max(1, updates_per_step) = {max(1.0, p["updates_per_step"]):g}')

@@ -4,6 +4,8 @@
   published on ``policy`` (validated first: newer version, shapes matching the env, all
   finite; otherwise ignored with a logged, counted reason), plus exploration noise
   (TD3: Gaussian; SAC: its own stochastic policy).
+- Announces its env's spec (sizes, bounds, episode limit, id) on ``env_spec``, latched
+  (``rpe_graph.env_spec``): the replay and the learner size themselves from it.
 - Publishes ``transitions`` (K steps per message), ``episodes``, ``sim/stats`` and,
   every ``eval_every`` steps, ``evaluation``: the paper's protocol, deterministic
   episodes on a separately seeded env.
@@ -42,6 +44,7 @@ from rpe_core.envs import (env_spec, evaluate_with_lengths,
 from rpe_interfaces.msg import (EpisodeStats, EvaluationResult, FlowControl, PolicyParameters,
                                 SimStats, Transitions)
 from rpe_graph import graph, one_name, params
+from rpe_graph.env_spec import announce as announce_spec
 from rpe_graph.helpers import Waiting, foreign_run
 
 
@@ -88,6 +91,8 @@ class SimNode(Node):
         self.spec = env_spec(env)
         self.policy = LatestPolicy(self.env_id, self.spec.obs_dim, self.spec.act_dim,
                                    exploration_noise=lambda: p['exploration_noise'])
+        # Latched: a replay or learner that cannot make this env sizes itself from it.
+        self.spec_pub = announce_spec(self, self.spec, self.env_id, self.run_id)
         self.transitions_pub = self.create_publisher(Transitions, graph.TRANSITIONS,
                                                      graph.TRANSITIONS_QOS)
         outbox = Outbox(('replay', 'recorder') if p['require_recorder'] else ('replay',),

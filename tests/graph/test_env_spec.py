@@ -1,0 +1,73 @@
+"""The env's spec on the graph: a sim announces it (latched), and a replay and a learner
+whose processes cannot make the env size themselves from it (real processes, real DDS)."""
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import pytest
+import yaml
+
+pytestmark = pytest.mark.graph
+
+REPO = Path(__file__).resolve().parents[2]
+# RpeDictPoint-v0 is registered by tests/_gym_pkg.py, importable only where PYTHONPATH
+# holds tests/: the sim's process, not the replay's or the learner's.
+ENV = 'RpeDictPoint-v0'
+
+
+def test_announcement_round_trip_and_refusals():
+    from rpe_core.envs import EnvSpec
+    from rpe_graph.env_spec import announcement, parse_announcement
+
+    spec = EnvSpec('_gym_pkg:RpeDictPoint-v0', 6, 3, (-0.5,) * 3, (0.5,) * 3, None)
+    text = announcement(spec, ENV, 'run1', '/ns/sim')
+    got, run_id, sim_id = parse_announcement(text)
+    assert got.env_id == ENV and (got.obs_dim, got.act_dim) == (6, 3)
+    assert got.action_low == (-0.5,) * 3 and got.max_episode_steps is None
+    assert (run_id, sim_id) == ('run1', '/ns/sim')
+    with pytest.raises(ValueError, match='not an env spec announcement'):
+        parse_announcement('{"spec": 1}')
+    with pytest.raises(ValueError, match='not an env spec'):
+        parse_announcement(json.dumps({'env_spec': {**spec.to_dict(), 'obs_dim': 0}}))
+
+
+def test_a_replay_and_learner_that_cannot_make_the_env_size_from_the_sims_spec(
+        spawn, listener, tmp_path):
+    from rpe_interfaces.msg import ReplayStats, TrainingStats
+    from rpe_graph import graph
+    from std_msgs.msg import String
+
+    config = tmp_path / 'config.yaml'
+    config.write_text(yaml.safe_dump({'env': ENV, 'agent': {'batch_size': 32,
+                                                            'hidden': [32, 32]}}))
+    listener.watch(ReplayStats, graph.REPLAY_STATS)
+    listener.watch(TrainingStats, graph.LEARNER_STATS)
+    listener.watch(String, graph.ENV_SPEC, graph.ENV_SPEC_QOS)
+    common = ['-p', f'env:={ENV}', '-p', 'stats_period:=0.2', '-p', 'spec_wait:=0.5']
+    replay = spawn(['ros2', 'run', 'rpe_replay_node', 'replay', '--ros-args', *common,
+                    '-p', 'start_steps:=100'], name='replay')
+    learner = spawn(['ros2', 'run', 'rpe_learner_node', 'learner', '--ros-args', *common,
+                     '-p', f'config:={config}'], name='learner')
+    # both say what they wait for before any sim runs
+    listener.spin_until(lambda: 'waiting for a sim to announce its spec' in replay.log()
+                        and 'waiting for a sim to announce its spec' in learner.log(), 90,
+                        'the replay and the learner to wait for the spec')
+    assert 'cannot make env' in learner.log() and learner.alive() and replay.alive()
+    spawn(['ros2', 'run', 'rpe_sim_node', 'sim', '--ros-args', '-p', f'env:={ENV}',
+           '-p', "gym_packages:='[_gym_pkg]'", '-p', "wrappers:='[flatten_observation]'",
+           '-p', "env_kwargs:='{size: 3}'", '-p', 'steps:=400', '-p', 'start_steps:=100',
+           '-p', 'eval_every:=0'], env={'PYTHONPATH': os.pathsep.join(
+               [str(REPO / 'tests'), os.environ.get('PYTHONPATH', '')])}, name='sim')
+    listener.spin_until(lambda: (s := listener.latest.get(graph.LEARNER_STATS)) is not None
+                        and s.updates > 0, 120, 'learner updates')
+    listener.spin_until(lambda: (s := listener.latest.get(graph.REPLAY_STATS)) is not None
+                        and s.inserts == 400, 60, 'every step stored')
+    announced = json.loads(listener.latest[graph.ENV_SPEC].data)
+    assert announced['env_spec']['obs_dim'] == 6 and announced['env_spec']['act_dim'] == 3
+    assert announced['env_spec']['env_id'] == ENV and announced['sim_id'].endswith('/sim')
+    assert 'sized obs 6, act 3: the spec of RpeDictPoint-v0 announced by /sim' in replay.log()
+    assert '(obs 6, act 3: the spec announced by /sim on /env_spec)' in learner.log()
+    r = listener.latest[graph.REPLAY_STATS]
+    assert r.rejected_transitions == 0 and r.lost_transitions == 0
