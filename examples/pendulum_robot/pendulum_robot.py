@@ -39,7 +39,9 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 
 class PendulumRobot(Node):
     def __init__(self):
-        super().__init__('pendulum_robot')
+        # No parameter services: fewer entities in every wait of the spin loop, so a
+        # command is answered sooner (the parameters are still read at start).
+        super().__init__('pendulum_robot', start_parameter_services=False)
         p = {name: self.declare_parameter(name, default).value for name, default in (
             ('model', os.path.join(HERE, 'inverted_pendulum.xml')),
             ('mode', 'lockstep'), ('frame_skip', 2), ('reset_noise', 0.01), ('seed', 0),

@@ -373,3 +373,63 @@ def test_the_learner_sizes_itself_from_the_recorded_spec(tmp_path):
     path.write_text(yaml.safe_dump({'meta': {'env_spec': {**spec.to_dict(), 'act_dim': 2}}}))
     with pytest.raises(ValueError, match='meta.env_spec: not an env spec'):
         recorded_env_spec(str(path), ENV)
+
+
+@pytest.mark.slow
+def test_a_restarted_robot_is_resumed_and_the_stack_loses_nothing(spawn, listener, tmp_path):
+    """The robot is killed mid-run: the sim node stops with the stale topic named, train
+    restarts it, it connects to the robot started again and continues the stream where
+    the replay's receipts end; the buffer and the bag hold every step, once."""
+    from rpe_core.bags import load_transitions
+    from rpe_interfaces.msg import ReplayStats
+    from rpe_graph import graph
+
+    robot = spawn(robot_cmd('mode:=lockstep'), name='robot')
+    out, bag = tmp_path / 'run', tmp_path / 'bag'
+    ns = f'/rpe_robot_restart_{os.getpid()}'
+    steps, kill_at = 800, 300
+    listener.watch(ReplayStats, f'{ns}/{graph.REPLAY_STATS}')
+    proc = spawn(['ros2', 'run', 'rpe_learner_node', 'train', '--env', ENV,
+                  *kwargs(timeout=1.0), '--steps', str(steps),
+                  '--eval-every', '400', '--eval-episodes', '1', '--out', str(out), '--bag',
+                  str(bag), '--namespace', ns, *TRAIN, '--checkpoint-every', str(steps)],
+                 name='train')
+
+    def inserts():
+        s = listener.latest.get(f'{ns}/{graph.REPLAY_STATS}')
+        return s.inserts if s is not None else 0
+    listener.spin_until(lambda: inserts() >= kill_at or not proc.alive(), 300, 'steps')
+    assert proc.alive(), proc.log()[-3000:]
+    robot.stop(signal.SIGKILL)
+    killed_at = inserts()
+    listener.spin_until(lambda: 'exited with code 1' in proc.log() or not proc.alive(), 60,
+                        'the sim to stop')
+    spawn(robot_cmd('mode:=lockstep'), name='robot-again')
+    assert proc.popen.wait(400) == 0, proc.log()[-3000:]
+    sim_log = (out / 'logs' / 'sim.log').read_text()
+    assert re.search(r'stopped: stale topic /joint_states: no answer within 1 s after the '
+                     r'(action|reset)|stopped: reset service /reset_simulation did not answer',
+                     sim_log), sim_log[-3000:]
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['restarts'] == {'sim': 1}, summary
+    assert summary['lost_transitions'] == 0 and summary['sim_lost'] == {'sim': 0}, summary
+    assert summary['duplicate_transitions'] == 0 and summary['steps'] == steps, summary
+    with np.load(out / 'checkpoints' / 'replay.npz', allow_pickle=False) as saved:
+        stored = {k: saved[k] for k in saved.files}
+    arrays, _, report = load_transitions(bag, obs_dim=4, act_dim=1)
+    assert report.skipped == 0
+    assert int(stored['storage/inserts']) == steps == len(arrays.reward)
+    for name in ('obs', 'action', 'reward', 'next_obs', 'terminated', 'truncated'):
+        np.testing.assert_array_equal(stored[f'storage/{name}'], getattr(arrays, name),
+                                      err_msg=name)
+    # the stream continues its episodes but for episode ends, the evaluation's cut, and
+    # one break where the restarted sim began from a fresh reset
+    joined = np.all(arrays.next_obs[:-1] == arrays.obs[1:], axis=1)
+    ended = (arrays.terminated[:-1] + arrays.truncated[:-1]) > 0
+    cut = (np.arange(steps - 1) + 1) % 400 == 0
+    breaks = np.flatnonzero(~(joined | ended | cut))
+    assert len(breaks) <= 1 and all(b + 1 >= killed_at - 50 for b in breaks), \
+        (breaks, killed_at)
+    rows = eval_rows(out)
+    assert [int(r['step']) for r in rows] == [0, 400, 800], rows
+    assert {r['eval_mode'] for r in rows} == {'training_env'}

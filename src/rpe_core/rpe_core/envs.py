@@ -29,6 +29,9 @@ from typing import Callable
 import numpy as np
 
 EVAL_SEED_OFFSET = 100
+# eval.csv's eval_mode: where the deterministic evaluation episodes ran
+EVAL_SECOND_INSTANCE = 'second_instance'   # a separate env seeded seed + EVAL_SEED_OFFSET
+EVAL_TRAINING_ENV = 'training_env'         # the one robot itself, between training episodes
 DEFAULT_EVAL_EPISODES = 10
 ROS_ENV_PREFIX = 'ros:'
 # name -> (argument it takes, or None; what it does): ``name`` or ``name:ARG`` in a list
@@ -77,6 +80,11 @@ def single_instance(env) -> bool:
     return bool(getattr(env.unwrapped, 'single_instance', False))
 
 
+def eval_mode(shared: bool) -> str:
+    """eval.csv's eval_mode of an evaluation env (``shared``: the training env itself)."""
+    return EVAL_TRAINING_ENV if shared else EVAL_SECOND_INSTANCE
+
+
 def make_train_and_eval_envs(env_id: str, seed: int, **options):
     """(training env, evaluation env, shared): the evaluation env is a second instance
     seeded seed + EVAL_SEED_OFFSET, or the training env itself for one robot
@@ -97,11 +105,13 @@ class EnvSpec:
     action_low: tuple          # the env's own bounds, per dimension
     action_high: tuple
     max_episode_steps: int | None
+    single_instance: bool = False   # one robot: evaluated on itself (:func:`single_instance`)
 
     def to_dict(self) -> dict:
         return {'env_id': self.env_id, 'obs_dim': self.obs_dim, 'act_dim': self.act_dim,
                 'action_low': list(self.action_low), 'action_high': list(self.action_high),
-                'max_episode_steps': self.max_episode_steps}
+                'max_episode_steps': self.max_episode_steps,
+                'single_instance': self.single_instance}
 
     @classmethod
     def from_dict(cls, d: dict) -> 'EnvSpec':
@@ -111,7 +121,8 @@ class EnvSpec:
                        tuple(float(x) for x in d['action_low']),
                        tuple(float(x) for x in d['action_high']),
                        None if d.get('max_episode_steps') is None
-                       else int(d['max_episode_steps']))
+                       else int(d['max_episode_steps']),
+                       bool(d.get('single_instance', False)))
         except (KeyError, TypeError, ValueError) as exc:
             raise ValueError(f'not an env spec ({type(exc).__name__}: {exc}): {d!r}') from None
         if spec.obs_dim < 1 or spec.act_dim < 1 or len(spec.action_low) != spec.act_dim \
@@ -282,6 +293,7 @@ def env_spec(env) -> EnvSpec:
         action_low=tuple(float(x) for x in np.asarray(inner_space.low).ravel()),
         action_high=tuple(float(x) for x in np.asarray(inner_space.high).ravel()),
         max_episode_steps=_episode_limit(env),
+        single_instance=single_instance(env),
     )
 
 

@@ -7,6 +7,7 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
+from rpe_core.envs import EVAL_SECOND_INSTANCE
 from rpe_core.training.run_dir import RunDir
 from rpe_interfaces.msg import (EpisodeStats, EvaluationResult, ReplayStats, SimStats,
                                 TrainingStats)
@@ -16,10 +17,12 @@ from rpe_graph import graph
 class Monitor(Node):
     """Collects evaluations and statistics from the graph for the run directory."""
 
-    def __init__(self, run: RunDir, sims: int, namespace: str, episodes: int = 0):
+    def __init__(self, run: RunDir, sims: int, namespace: str, episodes: int = 0,
+                 eval_mode: str = EVAL_SECOND_INSTANCE):
         super().__init__('train_monitor', namespace=namespace)
         self.run = run
         self.sims = sims
+        self.eval_mode = eval_mode               # eval.csv's: where the sim evaluates
         self.episodes = episodes                 # training episodes ended, all sims
         self.episode_returns: list[float] = []   # their returns since the last train.csv row
         self.replay: ReplayStats | None = None
@@ -120,7 +123,7 @@ class Monitor(Node):
         self.evaluations.append(msg)
         self.last_eval = (step, float(msg.return_mean))
         self.run.log_eval(step, msg.return_mean, msg.return_std, msg.episodes,
-                          updates=int(msg.policy_updates),
+                          updates=int(msg.policy_updates), eval_mode=self.eval_mode,
                           return_min=min(msg.returns) if len(msg.returns) else None,
                           return_max=max(msg.returns) if len(msg.returns) else None,
                           # every episode, in evaluations.npz (as rpe-train)

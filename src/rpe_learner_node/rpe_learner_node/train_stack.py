@@ -43,7 +43,7 @@ import yaml
 from ament_index_python.packages import PackageNotFoundError, get_package_prefix
 from rclpy.executors import SingleThreadedExecutor
 from rpe_core.children import die_with_parent
-from rpe_core.envs import EVAL_SEED_OFFSET, env_options, get_env_spec
+from rpe_core.envs import EVAL_SEED_OFFSET, env_options, eval_mode, get_env_spec
 from rpe_core.training.run_dir import (CHECKPOINTS, LOG_EVERY, REPLAY_FILE, STACK_MODE, RunDir,
                               check_new_run, is_stack_run, read_config)
 from rpe_core.cli.train import build_parser, config_from_args
@@ -359,7 +359,8 @@ def run_stack(args, config, out: Path, resume: bool) -> int:
     rows = run.train_rows()
     episodes = rows[-1].get('episodes', float('nan')) if rows else float('nan')
     monitor = Monitor(run, args.sims, namespace,
-                      episodes=int(episodes) if math.isfinite(episodes) else 0)
+                      episodes=int(episodes) if math.isfinite(episodes) else 0,
+                      eval_mode=eval_mode(spec.single_instance))
     stack.on_start = monitor.process_started
     executor = SingleThreadedExecutor()
     executor.add_node(monitor)

@@ -124,6 +124,7 @@ class ReplayNode(Node):
             f'updates_per_step={self.limiter.samples_per_insert} '
             f'start_steps={self.limiter.min_size_to_sample} '
             f'error_buffer={self.limiter.error_buffer} run_id={self.run_id!r}')
+        self.get_logger().info(self.limiter.describe())
 
     @property
     def buffer(self):
@@ -398,6 +399,9 @@ class ReplayNode(Node):
                   'batches_served': stats.batches_served, 'staged': stats.staged,
                   'waiting_for': stats.waiting_for,
                   'sample_insert_ratio': f'{stats.sample_insert_ratio:.4f}',
+                  'target_ratio': f'{stats.target_ratio:g}',
+                  'limiter_holds': self.limiter.holding(stats.inserts,
+                                                        stats.batches_served) or 'none',
                   'rate_limited_requests': self.server.counters.rate_limited_requests,
                   'rejected_transitions': stats.rejected_transitions,
                   'rejected_requests': stats.rejected_requests,

@@ -39,7 +39,7 @@ from rpe_core.transport import wire
 from rpe_core.transport.collector import (Collector, EpisodeEnd, LatestPolicy, StreamingCollector,
                                 TransitionStream)
 from rpe_core.transport.delivery import Outbox
-from rpe_core.envs import (env_spec, evaluate_with_lengths,
+from rpe_core.envs import (EnvError, env_spec, evaluate_with_lengths,
                            make_train_and_eval_envs)
 from rpe_interfaces.msg import (EpisodeStats, EvaluationResult, FlowControl, PolicyParameters,
                                 SimStats, Transitions)
@@ -245,6 +245,13 @@ class SimNode(Node):
 
     # ------------------------------------------------------------------ main loop
     def run(self, executor) -> None:
+        try:
+            self._run(executor)
+        except EnvError as exc:   # e.g. a robot's topic went stale: one line, exit 1
+            self.get_logger().error(f'{self.env_id}: stopped: {exc}')
+            raise SystemExit(1) from None
+
+    def _run(self, executor) -> None:
         max_steps, eval_every = int(self.p['steps']), int(self.p['eval_every'])
         collector = self.collector
         while rclpy.ok():

@@ -419,6 +419,13 @@ class TopicRobot:
         if c.reset_service:
             self.reset_client = self.node.create_client(_msg_class(c.reset_type),
                                                         c.reset_service)
+        # A step's answer is awaited on the topics alone, in a wait set of their own: the
+        # executor's general wait (every entity, guard conditions, callback tasks) costs
+        # more per step than the MuJoCo step of a fast simulator.
+        from rclpy.impl.implementation_singleton import rclpy_implementation
+        with self.context.handle:
+            self._wait_set = rclpy_implementation.WaitSet(len(self._subs), 0, 0, 0, 0, 0,
+                                                          self.context.handle)
         self.seq = 0
         self._connected = False
         self._last_step = None
@@ -433,6 +440,26 @@ class TopicRobot:
             if left <= 0:
                 return done()
             self.executor.spin_once(timeout_sec=min(left, 0.1))
+        return True
+
+    def spin_topics_until(self, done, timeout: float) -> bool:
+        """``spin_until`` for the topics' messages only (a step's answer): one wait on
+        the subscriptions, then every message they hold goes to its slot."""
+        deadline = time.monotonic() + timeout
+        ws, subs = self._wait_set, self._subs
+        while not done():
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return done()
+            ws.clear_entities()
+            for sub in subs:
+                with sub.handle:
+                    ws.add_subscription(sub.handle)
+            ws.wait(int(min(left, 0.1) * 1e9))
+            for sub in subs:
+                with sub.handle:
+                    while (taken := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
+                        sub.callback(taken[0])
         return True
 
     def _connect(self) -> None:
@@ -457,13 +484,14 @@ class TopicRobot:
                                  f'{c.connect_timeout:g} s')
         self._connected = True
 
-    def _wait_fresh(self, slots, marks, what: str, answered=None) -> None:
+    def _wait_fresh(self, slots, marks, what: str, answered=None, spin=None) -> None:
         """Wait until every slot has a message after its mark (and ``answered`` holds)."""
         c = self.config
 
         def ok(slot, mark):
             return slot.count > mark and (answered is None or answered(slot))
-        if self.spin_until(lambda: all(ok(s, m) for s, m in zip(slots, marks)), c.timeout):
+        if (spin or self.spin_until)(lambda: all(ok(s, m) for s, m in zip(slots, marks)),
+                                     c.timeout):
             return
         for s, m in zip(slots, marks):
             if not ok(s, m):
@@ -556,7 +584,8 @@ class TopicRobot:
                     layout = getattr(slot.msg, 'layout', None)
                     return layout is None or layout.data_offset == seq
             self.send(action)
-            self._wait_fresh(slots, marks, 'after the action', answered)
+            self._wait_fresh(slots, marks, 'after the action', answered,
+                             spin=self.spin_topics_until)
         else:
             next_at = (self._last_step or time.monotonic()) + c.control_period
             # the caller's work since the last step (learner updates) took the whole period

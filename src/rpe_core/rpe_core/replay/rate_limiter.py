@@ -11,6 +11,13 @@ lower bound is held back (the learner waits); inserts beyond the upper bound are
 back at the sims (back-pressure through ``allowed_inserts``). The achieved ratio
 batches / (inserts - min_size_to_sample) therefore deviates from the target by at most
 error_buffer / (inserts - min_size_to_sample), plus what is in flight.
+
+In real time (a robot stepped at its control rate, slower than the learner can update)
+the limiter is what paces the learner: between two robot steps the learner takes the
+batches the credit allows, up to ``samples_per_insert`` per stored step (plus the
+``error_buffer`` slack), and then waits for the next step; a learner slower than the
+robot holds the robot back instead (the sims wait at ``allowed_inserts``).
+``describe`` says this in one line, ``holding`` which side is held back now.
 """
 from __future__ import annotations
 
@@ -51,6 +58,25 @@ class SampleToInsertRatio:
             return 2 ** 63 - 1
         return self.min_size_to_sample + int(
             math.floor((batches + self.error_buffer) / self.samples_per_insert))
+
+    def describe(self) -> str:
+        """The limiter's rule in one line (for a node's start-up log)."""
+        if not self.enabled:
+            return (f'sample-to-insert limiter off: the learner samples freely once '
+                    f'{self.min_size_to_sample} steps are stored')
+        return (f'sample-to-insert limiter: after {self.min_size_to_sample} stored steps, '
+                f'{self.samples_per_insert:g} batches per stored step (+-{self.error_buffer:g}):'
+                f' learner updates go on between sim or robot steps up to that ratio, then '
+                f'wait for the next step; a slower learner holds the sims back')
+
+    def holding(self, inserts: int, batches: int) -> str:
+        """Who the limiter holds back now: 'learner' (it waits for steps: a slow sim or a
+        robot's control rate), 'sims' (they wait for updates), or '' (neither)."""
+        if not self.can_sample(inserts, batches):   # the warm-up too
+            return 'learner'
+        if inserts >= self.allowed_inserts(batches):
+            return 'sims'
+        return ''
 
     def ratio(self, inserts: int, batches: int) -> float:
         """Achieved batches per insert since sampling became possible (NaN before)."""

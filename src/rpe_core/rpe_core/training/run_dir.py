@@ -41,8 +41,10 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+# eval_mode (rpe_core.envs.eval_mode): second_instance or training_env; older runs' files
+# have no such column (read as a second instance).
 EVAL_COLUMNS = ['step', 'return_mean', 'return_std', 'episodes', 'wall_time', 'updates',
-                'return_min', 'return_max']
+                'return_min', 'return_max', 'eval_mode']
 TRAIN_COLUMNS = ['step', 'updates', 'episodes', 'episode_return', 'episode_length',
                  'critic_loss', 'actor_loss',
                  'q_loss', 'q_mean', 'td_abs_mean', 'rpe_mean', 'reward_loss', 'state_loss',

@@ -20,9 +20,11 @@ import torch
 from .. import __version__
 from .checkpoint import load_checkpoint, save_checkpoint, set_torch_rng_state
 from ..config import TrainConfig
-from ..envs import (EVAL_SEED_OFFSET, env_options, env_spec, evaluate_with_lengths,
+from ..envs import (EVAL_SEED_OFFSET, env_options, env_spec, eval_mode,
+                    evaluate_with_lengths,
                     get_env_rng_state, make_train_and_eval_envs, set_env_rng_state)
 from ..replay.strategies import option_sources
+from ..transport.collector import AgentPolicy, Collector, EpisodeEnd
 from .run_dir import KEEP_CHECKPOINTS, LOG_EVERY, STACK_MODE, RunDir, check_new_run
 from .factory import make_components
 from .rng import generator_state, python_rng_state, set_python_rng_state, setup_determinism
@@ -77,9 +79,7 @@ class SeedRun:
         self.warmup_log_prob = (-self.spec.act_dim * math.log(2.0)
                                 if self.strategy.needs_log_prob else None)
         self.t = 0
-        self.episodes = 0
-        self.ep_return = 0.0
-        self.ep_len = 0
+        self.episodes = 0            # episodes ended and counted in the stats window
         self.last_eval_step = -1
         self.last_eval = None
         self.window = StatsWindow()
@@ -87,10 +87,13 @@ class SeedRun:
         self.ckpt_pending = False
         self.last_ckpt_step = -1
         self.resumed_from = None
-        self.needs_reset = False     # an episode ended and env.reset() is still due
-        self.episode_over = False    # the last stored transition ended its episode
-        obs, _ = self.env.reset(seed=c.seed)
-        self.obs = np.asarray(obs, dtype=np.float32)
+        # The env's stepping and episodes: the core collector (resets the env with the
+        # seed now, and after an episode's end at the start of the next step). The loop
+        # acts for it (one learner for every seed), from this seed's Generator.
+        policy = AgentPolicy(self.agent, with_log_prob=self.strategy.needs_log_prob)
+        self.collector = Collector(self.env, policy, seed=c.seed, start_steps=c.start_steps,
+                                   rng=self.rng)
+        self.ended: EpisodeEnd | None = None   # the episode the last step ended, if any
         wall_offset = self._restore(ckpt) if ckpt is not None else 0.0
         # the run directory is touched only once everything above succeeded
         # resuming without a checkpoint starts over: no logged row survives (-1)
@@ -128,8 +131,8 @@ class SeedRun:
             'at_episode_boundary': bool(at_boundary),
             'config': self.config.to_dict(),
             't': self.t, 'episodes': self.episodes,
-            'ep_return': self.ep_return, 'ep_len': self.ep_len,
-            'obs': None if at_boundary else self.obs.tolist(),
+            'ep_return': self.collector.ep_return, 'ep_len': self.collector.ep_len,
+            'obs': None if at_boundary else self.collector.obs.tolist(),
             'rng': generator_state(self.rng),
             'python_rng': python_rng_state(),
             'env_rng': get_env_rng_state(self.env),
@@ -171,9 +174,8 @@ class SeedRun:
         if not s['at_episode_boundary']:
             warnings.warn(f'checkpoint at step {self.t} was taken mid-episode; the episode is '
                           f'restarted, so the continuation is not bit-exact')
-        obs, _ = self.env.reset()
-        self.obs = np.asarray(obs, dtype=np.float32)
-        self.ep_return, self.ep_len = 0.0, 0
+        self.collector.steps = self.t
+        self.collector.begin_episode()
         self.resumed_from = self.t
         return float(s['wall_time'])
 
@@ -195,7 +197,8 @@ class SeedRun:
         row = self.run.log_eval(self.t, mean, std, c.eval_episodes,
                                 updates=int(self.agent.updates),
                                 return_min=float(returns.min()), return_max=float(returns.max()),
-                                episode_returns=returns, episode_lengths=lengths)
+                                episode_returns=returns, episode_lengths=lengths,
+                                eval_mode=eval_mode(self.shared_eval_env))
         self.last_eval_step = self.t
         self.last_eval = {'step': self.t, 'return_mean': mean, 'return_std': std}
         self.after_evaluation()
@@ -205,14 +208,12 @@ class SeedRun:
         """A shared eval env (one robot) moved: the training episode it was in ends here
         (its transitions stay as stored; none spans the evaluation) and a new one starts.
         An episode that ended with the last step is left to ``end_step``."""
-        if not self.shared_eval_env or self.episode_over or self.t >= self.config.steps:
+        if not self.shared_eval_env or self.ended is not None or self.t >= self.config.steps:
             return
-        if self.ep_len > 0:
+        end = self.collector.cut_episode()
+        if end is not None:
             self.episodes += 1
-            self.window.end_episode(self.ep_return, self.ep_len)
-            self.ep_return, self.ep_len = 0.0, 0
-        o, _ = self.env.reset()
-        self.obs = np.asarray(o, dtype=np.float32)
+            self.window.end_episode(end.episode_return, end.length)
 
     def priority_stats(self) -> dict:
         ps = self.buffer.priority_stats()
@@ -229,30 +230,33 @@ class SeedRun:
         self.window = StatsWindow()
 
     # --- the phases of one step ----------------------------------------------------------
+    @property
+    def obs(self) -> np.ndarray:
+        """The observation the next step acts on (the env is reset first after an
+        episode's end)."""
+        return self.collector.observation()
+
+    @property
+    def needs_reset(self) -> bool:
+        """An episode ended and the env's reset is still due (an exact boundary)."""
+        return self.collector.needs_reset
+
     def start(self) -> None:
-        """Before the loop: reset the env if the last episode ended where a run stopped."""
-        if self.needs_reset and self.t < self.config.steps:
-            o, _ = self.env.reset()
-            self.obs = np.asarray(o, dtype=np.float32)
-            self.needs_reset = False
+        """Before the loop: nothing to do; a reset still due (the last episode ended where
+        a run stopped) happens at the next step."""
 
     def warmup_action(self) -> tuple[np.ndarray, float | None]:
-        """A uniform random action in [-1, 1]^A from this seed's Generator, and its log-prob
-        (None unless the strategy stores log-probs)."""
-        action = self.rng.uniform(-1.0, 1.0, size=self.spec.act_dim).astype(np.float32)
+        """A uniform random action in [-1, 1]^A from this seed's Generator (the
+        collector's warm-up), and its log-prob (None unless the strategy stores them)."""
+        action, _ = self.collector.act()
         return action, self.warmup_log_prob
 
     def store(self, action, log_prob=None) -> int:
         """Step the env with ``action`` and store the transition; returns its buffer slot."""
-        next_obs, reward, terminated, truncated, _ = self.env.step(action)
-        next_obs = np.asarray(next_obs, dtype=np.float32)
-        idx = self.buffer.add(self.obs, action, float(reward), next_obs, bool(terminated),
-                              bool(truncated), log_prob=log_prob)
-        self.ep_return += float(reward)
-        self.ep_len += 1
-        self.obs = next_obs
-        self.episode_over = bool(terminated or truncated)
-        return idx
+        step, self.ended = self.collector.step(
+            action, float('nan') if log_prob is None else log_prob)
+        return self.buffer.add(step.obs, action, step.reward, step.next_obs, step.terminated,
+                               step.truncated, log_prob=log_prob)
 
     def ready_to_learn(self) -> bool:
         """Learning starts with transition t >= start_steps once a batch can be sampled."""
@@ -278,23 +282,19 @@ class SeedRun:
         if ckpt_every > 0 and self.next_ckpt is not None and t >= self.next_ckpt:
             self.ckpt_pending = True
             self.next_ckpt = (t // ckpt_every + 1) * ckpt_every
-        if not self.episode_over:
+        end, self.ended = self.ended, None
+        if end is None:
             return
-        self.episode_over = False
         self.episodes += 1
-        self.window.end_episode(self.ep_return, self.ep_len)
-        self.ep_return, self.ep_len = 0.0, 0
+        self.window.end_episode(end.episode_return, end.length)
         if t >= self.config.steps:
-            # the run ends on an episode boundary: leave the env un-reset so the final
+            # the run ends on an episode boundary: the env stays un-reset so the final
             # checkpoint is an exact boundary one (extendable)
-            self.needs_reset = True
             return
         if self.ckpt_pending:
             export()
             self.save_checkpoint(at_boundary=True)
             self.ckpt_pending = False
-        o, _ = self.env.reset()
-        self.obs = np.asarray(o, dtype=np.float32)
 
     def finish(self, interrupted: bool) -> dict:
         """The final evaluation and checkpoint (unless interrupted) and the summary."""
