@@ -26,7 +26,6 @@ import json
 import os
 import pathlib
 import random
-import signal
 import subprocess
 import sys
 import time
@@ -36,22 +35,15 @@ import numpy as np
 REPO = pathlib.Path(__file__).resolve().parents[1]
 ROBOT = REPO / 'examples' / 'pendulum_robot'
 TARGET = 0.8
+sys.path.insert(0, str(REPO / 'bench'))
+from stack_speed import _stop  # noqa: E402  (SIGINT the process group, then SIGKILL)
+
 VARIANTS = {'topic_env': f'ros:{ROBOT / "robot.yaml"}', 'builtin': 'InvertedPendulum-v5'}
 
 
 def _start(cmd: list[str]) -> subprocess.Popen:
     return subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL,
                             stderr=subprocess.STDOUT)
-
-
-def _stop(proc: subprocess.Popen) -> None:
-    if proc.poll() is None:
-        os.killpg(proc.pid, signal.SIGINT)
-        try:
-            proc.wait(20)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
 
 
 def sim_rate(node, executor, name: str, steps: int, skip: int, ns: str,

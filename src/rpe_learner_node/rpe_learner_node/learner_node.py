@@ -155,7 +155,8 @@ class LearnerNode(Node):
         self.publish_policy()
         self.get_logger().info(
             f'{self.config.algo} + {self.config.buffer} on {self.config.env} '
-            f'(obs {spec.obs_dim}, act {spec.act_dim}: the spec {source}), batch {self.batch_size}, '
+            f'(obs {spec.obs_dim}, act {spec.act_dim}: the spec {source}), '
+            f'batch {self.batch_size}, '
             f'{p["requests_in_flight"]} requests in flight, resumed at '
             f'{self.agent.updates} updates')
 
