@@ -71,3 +71,31 @@ def test_a_replay_and_learner_that_cannot_make_the_env_size_from_the_sims_spec(
     assert '(obs 6, act 3: the spec announced by /sim on /env_spec)' in learner.log()
     r = listener.latest[graph.REPLAY_STATS]
     assert r.rejected_transitions == 0 and r.lost_transitions == 0
+
+
+def test_train_stops_for_a_sim_that_announces_another_spec(ros_domain, tmp_path):
+    """train's monitor checks each sim's announcement against the spec the replay and
+    the learner were sized with; another run's announcement is not its business."""
+    import rclpy
+    from rpe_core.envs import EnvSpec
+    from rpe_core.training.run_dir import RunDir
+    from rpe_graph.env_spec import announcement
+    from rpe_learner_node.monitor import Monitor
+    from std_msgs.msg import String
+
+    spec = EnvSpec(ENV, 6, 3, (-0.5,) * 3, (0.5,) * 3, None)
+    other = EnvSpec(ENV, 4, 2, (-0.5,) * 2, (0.5,) * 2, None)
+    rclpy.init()
+    try:
+        monitor = Monitor(RunDir(tmp_path / 'run'), 1, '/spec_check', spec=spec, run_id='r1')
+        monitor.on_spec(String(data=announcement(spec, ENV, 'r1', '/spec_check/sim')))
+        monitor.on_spec(String(data=announcement(other, ENV, 'r2', '/elsewhere/sim')))
+        assert monitor.spec_problem == ''
+        monitor.on_spec(String(data=announcement(other, ENV, 'r1', '/spec_check/sim')))
+        assert monitor.spec_problem.startswith(
+            f"/spec_check/sim announces env '{ENV}' with {{'obs_dim': 4, 'act_dim': 2")
+        assert "but the replay and learner were sized for {'obs_dim': 6" in \
+            monitor.spec_problem
+        monitor.destroy_node()
+    finally:
+        rclpy.try_shutdown()

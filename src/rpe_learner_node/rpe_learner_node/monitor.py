@@ -18,7 +18,7 @@ class Monitor(Node):
     """Collects evaluations and statistics from the graph for the run directory."""
 
     def __init__(self, run: RunDir, sims: int, namespace: str, episodes: int = 0,
-                 eval_mode: str = EVAL_SECOND_INSTANCE):
+                 eval_mode: str = EVAL_SECOND_INSTANCE, spec=None, run_id: str = ''):
         super().__init__('train_monitor', namespace=namespace)
         self.run = run
         self.sims = sims
@@ -45,6 +45,28 @@ class Monitor(Node):
         self.recorder_status = None
         self.create_subscription(DiagnosticArray, graph.RECORDER_STATUS, self.on_recorder,
                                  graph.STATS_QOS)
+        # The sims' announced env spec must be the one the replay and learner were sized
+        # with (``spec``): a sim of another env stops the run (``spec_problem``).
+        self.spec, self.run_id, self.spec_problem = spec, run_id, ''
+        if spec is not None:
+            from std_msgs.msg import String
+            self.create_subscription(String, graph.ENV_SPEC, self.on_spec, graph.ENV_SPEC_QOS)
+
+    def on_spec(self, msg) -> None:
+        from rpe_graph.env_spec import parse_announcement
+        from rpe_graph.helpers import foreign_run
+        try:
+            got, run_id, sim_id = parse_announcement(msg.data)
+        except ValueError as exc:
+            self.spec_problem = f'{graph.ENV_SPEC}: {exc}'
+            return
+        if foreign_run(run_id, self.run_id) is not None:
+            return
+        keys = ('obs_dim', 'act_dim', 'action_low', 'action_high')
+        want, have = ({k: getattr(x, k) for k in keys} for x in (self.spec, got))
+        if want != have:
+            self.spec_problem = (f'{sim_id} announces env {got.env_id!r} with {have}, but the '
+                                 f'replay and learner were sized for {want}')
 
     def on_episode(self, msg: EpisodeStats) -> None:
         self.episodes += 1

@@ -360,7 +360,7 @@ def run_stack(args, config, out: Path, resume: bool) -> int:
     episodes = rows[-1].get('episodes', float('nan')) if rows else float('nan')
     monitor = Monitor(run, args.sims, namespace,
                       episodes=int(episodes) if math.isfinite(episodes) else 0,
-                      eval_mode=eval_mode(spec.single_instance))
+                      eval_mode=eval_mode(spec.single_instance), spec=spec, run_id=run_id)
     stack.on_start = monitor.process_started
     executor = SingleThreadedExecutor()
     executor.add_node(monitor)
@@ -396,7 +396,7 @@ def run_stack(args, config, out: Path, resume: bool) -> int:
                 log_train_row(run, monitor, steps, t0, resume_steps or 0)
                 next_log = (steps // LOG_EVERY + 1) * LOG_EVERY
             reason = stack.supervise(lambda: graph.nodes_in_namespace(monitor, namespace)) \
-                or names.check(monitor)
+                or names.check(monitor) or monitor.spec_problem
             if reason:
                 print(f'\ntrain: ERROR: {reason}', file=sys.stderr)
                 status = 1
