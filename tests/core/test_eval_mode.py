@@ -8,7 +8,7 @@ import shutil
 import pytest
 
 from rpe_core import envs
-from rpe_core.cli import report
+from rpe_core.reports import report
 from rpe_core.config import TrainConfig
 from rpe_core.training.loop import train
 from rpe_core.training.run_dir import EVAL_COLUMNS, read_csv
@@ -42,7 +42,7 @@ def test_a_new_run_says_second_instance_and_an_old_run_without_the_column_still_
         w.writeheader()
         w.writerows(table)
     assert 'eval_mode' not in read_csv(old / 'eval.csv')[0]
-    res = report.report([tmp_path / 'runs'], None)
+    res = report([tmp_path / 'runs'], None)
     (group,) = res['summary']
     assert len(group['scores']) == 2, group           # both runs read
     assert group['scores'][0] == pytest.approx(group['scores'][1])

@@ -41,6 +41,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from ..disk import writing
+
 # eval_mode (rpe_core.envs.eval_mode): second_instance or training_env; older runs' files
 # have no such column (read as a second instance).
 EVAL_COLUMNS = ['step', 'return_mean', 'return_std', 'episodes', 'wall_time', 'updates',
@@ -98,11 +100,12 @@ class CsvLog:
             if header:
                 self.columns = header  # keep the file's header (older/newer column sets)
         else:
-            with open(self.path, 'w', newline='') as fh:
+            with writing(self.path, 'nothing of it'), open(self.path, 'w', newline='') as fh:
                 csv.writer(fh).writerow(self.columns)
 
     def append(self, row: dict) -> None:
-        with open(self.path, 'a', newline='') as fh:
+        with writing(self.path, f'{self.path} up to its previous row'), \
+                open(self.path, 'a', newline='') as fh:
             csv.writer(fh).writerow([_fmt(row.get(c)) for c in self.columns])
             fh.flush()
 
@@ -237,7 +240,8 @@ class RunDir:
     # --- config ---
     def write_config(self, config: dict) -> None:
         tmp = self.path / (self.CONFIG + '.tmp')
-        with open(tmp, 'w') as fh:
+        with writing(self.path / self.CONFIG, 'the previous config.yaml, if any'), \
+                open(tmp, 'w') as fh:
             yaml.safe_dump(to_plain(config), fh, sort_keys=False, default_flow_style=False)
         os.replace(tmp, self.path / self.CONFIG)
 
@@ -286,7 +290,7 @@ class RunDir:
 
     def _write_evaluations(self) -> None:
         tmp = self.path / (self.EVALUATIONS + '.tmp')
-        with open(tmp, 'wb') as fh:
+        with writing(self.path / self.EVALUATIONS, 'its previous rows'), open(tmp, 'wb') as fh:
             np.savez(fh, **self._evals)
         os.replace(tmp, self.path / self.EVALUATIONS)
 
@@ -310,7 +314,8 @@ class RunDir:
 
     def write_summary(self, summary: dict) -> None:
         tmp = self.path / (self.SUMMARY + '.tmp')
-        with open(tmp, 'w') as fh:
+        with writing(self.path / self.SUMMARY, 'the previous summary.json, if any'), \
+                open(tmp, 'w') as fh:
             json.dump(summary, fh, indent=2, sort_keys=True, default=float)
         os.replace(tmp, self.path / self.SUMMARY)
 

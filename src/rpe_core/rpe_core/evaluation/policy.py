@@ -1,0 +1,151 @@
+"""The trained policy of a run directory, either kind (rpe-train's or the ROS stack's), or
+of one checkpoint inside it: ``RUN/checkpoints/step_<N>/agent.pt`` + ``state.json``
+(rpe_core.training.checkpoint; the stack's ``state.json`` says ``mode: ros2-stack``). Files
+are read with ``torch.load(weights_only=True)`` only. The actor is rebuilt from the
+checkpoint's own config (else ``RUN/config.yaml``) and acts deterministically (TD3: mu(s);
+SAC: tanh(mean)). Also: its export as a TorchScript actor (rpe_core.agents.torchscript).
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..training.checkpoint import latest_checkpoint
+from ..training.run_dir import STACK_MODE
+
+
+class EvalError(Exception):
+    """A problem with the input, reported as one line (exit 2)."""
+
+
+@dataclass
+class LoadedPolicy:
+    agent: object             # TD3Agent | SACAgent with the checkpoint's actor weights
+    config: object            # TrainConfig the agent was trained with
+    checkpoint: Path          # the file or directory the weights came from
+    layout: str               # 'rpe-train' | 'stack' | 'offline'
+    step: int | None          # env steps at the checkpoint (offline: updates; None: unknown)
+    updates: int
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """Deterministic action in [-1, 1] (the env wrapper rescales it)."""
+        return self.agent.act(obs, explore=False, rng=None)
+
+
+def _torch_load(path: Path) -> dict:
+    import torch
+    try:
+        data = torch.load(path, map_location='cpu', weights_only=True)
+    except Exception as exc:    # truncated, not a torch file, or holds non-weight objects
+        raise EvalError(f'{path}: not a checkpoint that loads with torch.load(weights_only='
+                        f'True) ({type(exc).__name__})') from None
+    if not isinstance(data, dict):
+        raise EvalError(f'{path}: expected a dict, got {type(data).__name__}')
+    return data
+
+
+def _find_checkpoint(path: Path) -> Path:
+    """The checkpoint directory for a run directory, a step_<N>/ directory or a file in one."""
+    if path.is_file():
+        path = path.parent
+    if (path / 'state.json').is_file() and (path / 'agent.pt').is_file():
+        return path
+    if not path.is_dir():
+        raise EvalError(f'{path}: no such run directory')
+    found = latest_checkpoint(path)
+    if found is not None:
+        return found
+    raise EvalError(f'{path}: no checkpoint (expected {path}/checkpoints/step_<N>/)')
+
+
+def _run_dir_config(run_dir: Path) -> dict | None:
+    from ..training.run_dir import RunDir, read_config
+    if not (run_dir / RunDir.CONFIG).is_file():
+        return None
+    d = dict(read_config(run_dir))
+    d.pop('meta', None)
+    return d
+
+
+def load_policy(path, device: str = 'cpu') -> LoadedPolicy:
+    """The deterministic policy of the checkpoint at (or the latest one in) ``path``."""
+    from ..config import TrainConfig
+
+    path = Path(path)
+    ckpt = _find_checkpoint(path)
+    try:
+        with open(ckpt / 'state.json') as fh:
+            state = json.load(fh)
+        step = int(state['step'])
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise EvalError(f'{ckpt}/state.json: unreadable ({exc})') from None
+    agent_state = _torch_load(ckpt / 'agent.pt')
+    config_dict = state.get('config')
+    run_dir = ckpt.parent.parent
+    layout = {STACK_MODE: 'stack', 'offline': 'offline'}.get(state.get('mode'), 'rpe-train')
+    if config_dict is None:
+        config_dict = _run_dir_config(run_dir)
+    if config_dict is None:
+        raise EvalError(f'{ckpt}: the checkpoint holds no config and {run_dir}/config.yaml '
+                        f'is missing')
+    try:
+        config = TrainConfig.from_dict(config_dict)
+        config.agent = dataclasses.replace(config.agent, device=device)
+    except (TypeError, ValueError) as exc:
+        raise EvalError(f'{ckpt}: invalid config: {exc}') from None
+    return LoadedPolicy(agent=_agent(config, agent_state, ckpt), config=config,
+                        checkpoint=ckpt, layout=layout, step=step,
+                        updates=int(agent_state.get('updates', 0)))
+
+
+def _agent(config, agent_state: dict, ckpt: Path):
+    """An agent of the run's kind with the checkpoint's actor weights (the rest unused)."""
+    from ..envs import env_options, get_env_spec
+    from ..replay.strategies import make_strategy
+    from ..training.factory import make_agent
+
+    try:
+        spec = get_env_spec(config.env, **env_options(config))
+    except Exception as exc:      # unknown id, or the simulator itself does not import
+        raise EvalError(f'cannot make {config.env}: {type(exc).__name__}: {exc}') from None
+    for key, want in (('algorithm', config.algo), ('obs_dim', spec.obs_dim),
+                      ('act_dim', spec.act_dim)):
+        if agent_state.get(key) != want:
+            raise EvalError(f'{ckpt}: checkpoint {key}={agent_state.get(key)!r} does not match '
+                            f'{config.algo} on {config.env} ({want!r})')
+    if 'actor' not in agent_state:
+        raise EvalError(f'{ckpt}: the checkpoint holds no actor weights')
+    strategy = make_strategy(config.buffer, 1, **config.strategy_options())
+    agent = make_agent(config, spec.obs_dim, spec.act_dim, strategy)
+    try:
+        agent.actor.load_state_dict(agent_state['actor'])
+    except RuntimeError as exc:
+        raise EvalError(f'{ckpt}: actor weights do not fit the config '
+                        f'(agent.hidden={list(config.agent.hidden)}): '
+                        f'{str(exc).splitlines()[0]}') from None
+    agent.actor.eval()
+    return agent
+
+
+def export_run(path, out) -> dict:
+    """Write the TorchScript actor of ``path`` to ``out``; returns what was written."""
+    from .. import __version__
+    from ..envs import env_options, get_env_spec
+    from ..agents.torchscript import export_actor
+
+    policy = load_policy(path)
+    c = policy.config
+    spec = get_env_spec(c.env, **env_options(c))
+    meta = {'env': c.env, 'buffer': c.buffer, 'checkpoint': str(policy.checkpoint),
+            'layout': policy.layout, 'step': policy.step, 'updates': policy.updates,
+            'rpe_core_version': __version__}
+    if not Path(out).parent.is_dir():
+        raise EvalError(f'--export: {Path(out).parent}: no such directory')
+    export_actor(policy.agent.actor, c.algo, spec.action_low, spec.action_high, out, meta)
+    return {'export': str(out), 'algo': c.algo, 'env': c.env, 'obs_dim': spec.obs_dim,
+            'act_dim': spec.act_dim, 'checkpoint': str(policy.checkpoint),
+            'layout': policy.layout, 'step': policy.step, 'updates': policy.updates}
