@@ -44,7 +44,7 @@ from ament_index_python.packages import PackageNotFoundError, get_package_prefix
 from rclpy.executors import SingleThreadedExecutor
 from rpe_core.children import die_with_parent
 from rpe_core.disk import EXIT_DISK_ERROR, DiskError, is_disk_error
-from rpe_core.envs import EVAL_SEED_OFFSET, env_options, get_env_spec
+from rpe_core.envs import EVAL_SEED_OFFSET, env_options, eval_mode, get_env_spec
 from rpe_core.training.run_dir import (CHECKPOINTS, LEDGER_FILE, LOG_EVERY, REPLAY_FILE,
                                        STACK_MODE, RunDir, check_new_run, is_stack_run,
                                        read_config)
@@ -421,7 +421,8 @@ def run_stack(args, config, out: Path, resume: bool) -> int:
     rows = run.train_rows()
     episodes = rows[-1].get('episodes', float('nan')) if rows else float('nan')
     monitor = Monitor(run, args.sims, namespace,
-                      episodes=int(episodes) if math.isfinite(episodes) else 0)
+                      episodes=int(episodes) if math.isfinite(episodes) else 0,
+                      eval_mode=eval_mode(spec.single_instance), spec=spec, run_id=run_id)
     stack.on_start = monitor.process_started
     executor = SingleThreadedExecutor()
     executor.add_node(monitor)
@@ -457,7 +458,7 @@ def run_stack(args, config, out: Path, resume: bool) -> int:
                 log_train_row(run, monitor, steps, t0, resume_steps or 0)
                 next_log = (steps // LOG_EVERY + 1) * LOG_EVERY
             reason = stack.supervise(lambda: graph.nodes_in_namespace(monitor, namespace)) \
-                or names.check(monitor)
+                or names.check(monitor) or monitor.spec_problem
             if reason:
                 print(f'\ntrain: ERROR: {reason}', file=sys.stderr)
                 status = EXIT_DISK_ERROR if stack.gave_up_code == EXIT_DISK_ERROR else 1
