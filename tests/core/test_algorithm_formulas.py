@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 import torch
 
-import rpe_core.agents.base as agents_mod
+import rpe_core.agents.sac as sac_mod
+import rpe_core.agents.td3 as td3_mod
 from rpe_core.agents import SACAgent, TD3Agent
 from rpe_core.config import AgentConfig
 from rpe_core.replay.api import (ROLE_ACTOR, ROLE_CRITIC_AND_ACTOR, ROLE_CRITIC_PRIORITISED,
@@ -211,12 +212,13 @@ def _la3p_agent(algo, monkeypatch, **cfg):
         actor_inputs.append(obs.detach().clone())
         return actor_forward(obs)
     agent.actor.forward = on_actor
-    real_polyak = agents_mod.polyak
+    real_polyak = td3_mod.polyak
 
     def on_polyak(target, online, tau):
         events.append('polyak')
         real_polyak(target, online, tau)
-    monkeypatch.setattr(agents_mod, 'polyak', on_polyak)
+    for mod in (td3_mod, sac_mod):      # each algorithm's module calls it
+        monkeypatch.setattr(mod, 'polyak', on_polyak)
     return agent, events, actor_inputs
 
 

@@ -3,7 +3,7 @@ same seed does alone.
 
 * One batched update == S single-agent updates on the same batches, to float rounding
   (on this machine most weights come out bit-identical; the tolerance allows the
-  summation-order differences a batched GEMM may have).
+  summation-order differences a batched GEMM may have): TD3 and SAC, every buffer.
 * End to end on Pendulum: the run directories have the single-seed layout, the evaluation
   before learning is bit-identical to the single-seed run's, and the learning curves of
   the batched seeds are statistically indistinguishable from the same seeds run alone
@@ -27,8 +27,9 @@ import yaml
 
 from rpe_core.training import checkpoint as ckpt_mod
 from rpe_core.agents import SACAgent, TD3Agent
+from rpe_core.agents.batched_sac import SeedBatchedSAC
 from rpe_core.agents.batched_td3 import SeedBatchedTD3
-from rpe_core.config import AgentConfig, TrainConfig
+from rpe_core.config import BUFFERS, STOCHASTIC_POLICY_BUFFERS, AgentConfig, TrainConfig
 from rpe_core.training.multiseed import seed_dir, train_seeds
 from rpe_core.replay.buffer import ReplayBuffer
 from rpe_core.replay.strategies import make_strategy
@@ -36,7 +37,9 @@ from rpe_core.cli.train import main
 from rpe_core.training.loop import train
 
 OBS, ACT, B = 5, 2, 64
-TD3_BUFFERS = ('uniform', 'per', 'lap', 'maper', 'rpe')
+AGENTS = {'td3': (TD3Agent, SeedBatchedTD3), 'sac': (SACAgent, SeedBatchedSAC)}
+COMBINATIONS = [(algo, b) for algo in AGENTS for b in BUFFERS
+                if algo == 'sac' or b not in STOCHASTIC_POLICY_BUFFERS]
 
 
 def _buffer(name, seed):
@@ -47,24 +50,34 @@ def _buffer(name, seed):
             rng.uniform(-1, 1, (n, ACT)).astype(np.float32),
             rng.standard_normal(n).astype(np.float32),
             rng.standard_normal((n, OBS)).astype(np.float32),
-            rng.random(n) < 0.05, np.zeros(n, bool))
+            rng.random(n) < 0.05, np.zeros(n, bool),
+            log_prob=rng.uniform(-3, 0, n).astype(np.float32))
     return buf
 
 
 def _params(agent):
-    return [p.detach().clone() for m in (agent.critic, agent.critic_target, agent.actor,
-                                         agent.actor_target) for p in m.parameters()]
+    modules = [agent.critic, agent.critic_target, agent.actor]
+    if hasattr(agent, 'actor_target'):
+        modules.append(agent.actor_target)
+    tensors = [p.detach().clone() for m in modules for p in m.parameters()]
+    if hasattr(agent, 'log_alpha'):
+        tensors.append(agent.log_alpha.detach().clone())
+    return tensors
 
 
-@pytest.mark.parametrize('name', TD3_BUFFERS)
-def test_one_batched_update_is_each_seeds_own_update(name):
+@pytest.mark.parametrize('algo,name', COMBINATIONS)
+def test_one_batched_update_is_each_seeds_own_update(algo, name):
+    """Same initial weights, same batches: every seed of the batched learner follows its
+    own single agent through 4 updates, priorities, losses, weights and Adam state to
+    float tolerance (TD3's policy delay and LA3P's two-step plan included)."""
     torch.set_num_threads(1)
-    seeds, cfg, updates = [0, 1, 2], AgentConfig(hidden=(64, 64), batch_size=B), 8
+    Agent, Batched = AGENTS[algo]
+    seeds, cfg, updates = [0, 1, 2], AgentConfig(hidden=(64, 64), batch_size=B), 4
     alone_bufs = [_buffer(name, 10 + s) for s in seeds]
-    alone = [TD3Agent(OBS, ACT, b.strategy, cfg, seed=s) for b, s in zip(alone_bufs, seeds)]
+    alone = [Agent(OBS, ACT, b.strategy, cfg, seed=s) for b, s in zip(alone_bufs, seeds)]
     batch_bufs = [_buffer(name, 10 + s) for s in seeds]
-    agents = [TD3Agent(OBS, ACT, b.strategy, cfg, seed=s) for b, s in zip(batch_bufs, seeds)]
-    batched = SeedBatchedTD3(agents)
+    agents = [Agent(OBS, ACT, b.strategy, cfg, seed=s) for b, s in zip(batch_bufs, seeds)]
+    batched = Batched(agents)
     rngs_a = [np.random.default_rng(s) for s in seeds]
     rngs_b = [np.random.default_rng(s) for s in seeds]
     for _ in range(updates):
@@ -72,7 +85,11 @@ def test_one_batched_update_is_each_seeds_own_update(name):
         rb = batched.update([b.sample(B, r) for b, r in zip(batch_bufs, rngs_b)])
         for res_a, res_b, ba, bb in zip(ra, rb, alone_bufs, batch_bufs):
             np.testing.assert_array_equal(res_a.indices, res_b.indices)
-            for k in ('critic_loss', 'q_mean', 'td_abs_mean', 'actor_loss', 'rpe_mean'):
+            for k in ('critic_loss', 'q_mean', 'td_abs_mean', 'actor_loss', 'rpe_mean',
+                      'alpha', 'entropy', 'critic_steps'):
+                assert (k in res_a.stats) == (k in res_b.stats), k
+                if k not in res_a.stats:
+                    continue
                 va, vb = res_a.stats[k], res_b.stats[k]
                 assert (math.isnan(va) and math.isnan(vb)) or np.isclose(va, vb, rtol=1e-5,
                                                                          atol=1e-6), k
@@ -90,27 +107,33 @@ def test_one_batched_update_is_each_seeds_own_update(name):
         sa, sb = a.critic_opt.state_dict()['state'], b.critic_opt.state_dict()['state']
         assert sa.keys() == sb.keys()
         for k in sa:
-            assert float(sa[k]['step']) == float(sb[k]['step']) == updates
+            steps = updates * res_a.stats['critic_steps']     # LA3P: two per update
+            assert float(sa[k]['step']) == float(sb[k]['step']) == steps
             torch.testing.assert_close(sb[k]['exp_avg_sq'], sa[k]['exp_avg_sq'],
                                        rtol=1e-4, atol=1e-10)
     # the seeds really differ from each other (no accidental sharing)
     assert not torch.equal(_params(agents[0])[0], _params(agents[1])[0])
     # the exported state is a valid single-agent checkpoint
-    fresh = TD3Agent(OBS, ACT, make_strategy(name, 512), cfg, seed=99)
+    fresh = Agent(OBS, ACT, make_strategy(name, 512), cfg, seed=99)
     fresh.load_state_dict(agents[1].state_dict())
     assert all(torch.equal(p, q) for p, q in zip(_params(fresh), _params(agents[1])))
 
 
-def test_batched_acting_and_scoring_match_the_single_agents():
+@pytest.mark.parametrize('algo', AGENTS)
+def test_batched_acting_and_scoring_match_the_single_agents(algo):
     torch.set_num_threads(1)
+    Agent, Batched = AGENTS[algo]
     cfg = AgentConfig(hidden=(64, 64), batch_size=B)
     bufs = [_buffer('rpe', s) for s in (3, 4)]
-    agents = [TD3Agent(OBS, ACT, b.strategy, cfg, seed=s) for b, s in zip(bufs, (3, 4))]
-    batched = SeedBatchedTD3(agents)
+    agents = [Agent(OBS, ACT, b.strategy, cfg, seed=s) for b, s in zip(bufs, (3, 4))]
+    batched = Batched(agents)
     obs = [np.random.default_rng(s).standard_normal(OBS).astype(np.float32) for s in (0, 1)]
-    acts = batched.act(obs, True, [np.random.default_rng(7), np.random.default_rng(8)])
-    for ag, o, a, g in zip(agents, obs, acts, (7, 8)):
-        np.testing.assert_allclose(a, ag.act(o, True, np.random.default_rng(g)), atol=1e-6)
+    acts, logps = batched.act(obs, True, [np.random.default_rng(7), np.random.default_rng(8)],
+                              with_log_prob=True)
+    for ag, o, a, lp, g in zip(agents, obs, acts, logps, (7, 8)):
+        a1, lp1 = ag.act(o, True, np.random.default_rng(g), with_log_prob=True)
+        np.testing.assert_allclose(a, a1, atol=1e-6)
+        np.testing.assert_allclose(lp, lp1, rtol=1e-5, atol=1e-5, equal_nan=True)
         assert a.shape == (ACT,) and a.dtype == np.float32
     datas = [b.storage.get(np.array([5])) for b in bufs]
     for ag, d, p in zip(agents, datas, batched.score(datas)):
@@ -119,10 +142,10 @@ def test_batched_acting_and_scoring_match_the_single_agents():
 
 def test_unsupported_agents_are_refused():
     cfg = AgentConfig(hidden=(16,), batch_size=8)
-    with pytest.raises(ValueError, match='TD3 only'):
+    with pytest.raises(ValueError, match='trains TD3Agent agents, got SACAgent'):
         SeedBatchedTD3([SACAgent(OBS, ACT, make_strategy('uniform', 64), cfg, seed=0)])
-    with pytest.raises(ValueError, match='la3p'):
-        SeedBatchedTD3([TD3Agent(OBS, ACT, make_strategy('la3p', 64), cfg, seed=0)])
+    with pytest.raises(ValueError, match='trains SACAgent agents, got TD3Agent'):
+        SeedBatchedSAC([TD3Agent(OBS, ACT, make_strategy('uniform', 64), cfg, seed=0)])
     with pytest.raises(ValueError, match='share config'):
         SeedBatchedTD3([TD3Agent(OBS, ACT, make_strategy('uniform', 64), cfg, seed=0),
                         TD3Agent(OBS, ACT, make_strategy('per', 64), cfg, seed=1)])

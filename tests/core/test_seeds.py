@@ -19,6 +19,5 @@ def test_parse_seeds_ranges_lists_and_duplicates():
 
 def test_seed_dir_and_batchable(tmp_path):
     assert seed_dir(tmp_path, 3) == tmp_path / 'seed_3'
-    batchable = {b for b in BUFFERS if seed_batchable('td3', b)}
-    assert batchable == {'uniform', 'per', 'lap', 'maper', 'rpe', 'emcn_uniform'}
-    assert not any(seed_batchable('sac', b) for b in BUFFERS)
+    assert all(seed_batchable(algo, b) for algo in ('td3', 'sac') for b in BUFFERS)
+    assert not seed_batchable('ddpg', 'uniform') and not seed_batchable('td3', 'nope')

@@ -38,9 +38,9 @@ from typing import Any, NamedTuple
 ALGORITHMS = ('td3', 'sac')
 BUFFERS = ('uniform', 'per', 'lap', 'la3p', 'maper', 'rpe', 'signed_rpe', 'entropy_rpe',
            'emcn_uniform')
-# TD3 buffers that --seeds trains in one batched update: every row feeds both the critic
-# and the actor step (la3p and signed_rpe sample the actor's rows apart).
-SEED_BATCHED_BUFFERS = ('uniform', 'per', 'lap', 'maper', 'rpe', 'emcn_uniform')
+# Buffers that --seeds trains in one batched update, with TD3 and SAC (agents/batched.py):
+# all of them; LA3P's two-step plan and the actor rows of la3p and signed_rpe batch too.
+SEED_BATCHED_BUFFERS = BUFFERS
 XI_MODES = ('calibrate', 'fixed')
 PRECISIONS = ('fp32', 'bf16')     # agent.precision (precision.py)
 PRESETS = ('paper', 'reference')

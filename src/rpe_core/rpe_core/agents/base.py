@@ -1,4 +1,4 @@
-"""TD3 and SAC agents with a twin critic that is plain or has model heads (EMCN / MaCN).
+"""What the TD3 and SAC agents (td3.py, sac.py) share: a twin critic that is plain or has model heads (EMCN / MaCN).
 
 One ``update(batch)`` = the strategy's ``update_plan``: one critic gradient step (+ the
 actor / target / entropy steps that fall on it) per planned step, two for LA3P's official
@@ -13,7 +13,7 @@ the SAME critic forward pass as each step's loss. The replay strategy decides:
     (LA3P, signed RPE: ROLE_ACTOR rows train the actor only).
 
 The maths (EMCN loss, target smoothing, exploration noise, priorities, the stats
-transfer) is ``training.agent_maths``'s, shared with the seed-batched TD3 (batched.py).
+transfer) is ``agents.maths``'s, shared with the seed-batched learners.
 
 EMCN critic loss (paper eq. 12), per sample i, summed over the critics k = 1, 2:
     L_i = xi1 * td_loss(Q_k - y)_i + xi2 * (R_k - r)_i^2 + xi3 * mean_d (T_k - s')_{i,d}^2
@@ -29,17 +29,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 from ..config import AgentConfig
-from .nets import LOG_2, DeterministicActor, GaussianActor, TwinCritic
-from .precision import autocast
-from .policy import PolicyParameters, actor_to_parameters
 from ..replay.api import ReplayStrategy, SampledBatch
-from .maths import (clipped_double_q, critic_scalars, emcn_loss,
-                                   insert_priorities, model_errors, priorities,
-                                   smoothed_target_action, td_target, to_host)
-from .maths import explore as explore_with_noise
+from .maths import (critic_scalars, emcn_loss, insert_priorities, model_errors, priorities,
+                    td_target, to_host)
+from .nets import TwinCritic
+from .policy import PolicyParameters, actor_to_parameters
+from .precision import autocast
 
 
 def _mean_stats(steps: list[dict]) -> dict:
@@ -334,152 +331,3 @@ class _Agent:
         self.xi_calibrated = bool(d['xi_calibrated'])
         self.updates = int(d['updates'])
         self.generator.set_state(d['generator'].cpu())
-
-
-class TD3Agent(_Agent):
-    """TD3 (Fujimoto et al. 2018): clipped double Q, target policy smoothing, delayed actor."""
-
-    algorithm = 'td3'
-
-    def _build_actor(self) -> None:
-        self.actor = DeterministicActor(self.obs_dim, self.act_dim, self.cfg.hidden).to(self.device)
-        self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
-        self.actor_opt = _adam(self.actor.parameters(), self.cfg.actor_lr)
-
-    def _target_value(self, next_obs):
-        # target policy smoothing: a' = clip(mu'(s') + clip(N(0, 0.2), -0.5, 0.5), -1, 1)
-        a_next = self.actor_target(next_obs)
-        noise = torch.randn(a_next.shape, generator=self.generator, device=self.device)
-        a_next = smoothed_target_action(a_next, noise, self.cfg.policy_noise, self.cfg.noise_clip)
-        q_next, _, _ = self.critic_target(next_obs, a_next, heads=False)  # (2, B)
-        return clipped_double_q(q_next)
-
-    def _actor_step(self, rows):
-        if self.updates % self.cfg.policy_delay != 0:
-            return {}
-        # deterministic policy gradient through Q1 (critic weights frozen for this step)
-        self.critic.requires_grad_(False)
-        with self.autocast():
-            q1 = self.critic.q1(rows.obs, self.actor(rows.obs))             # (B,)
-        assert q1.shape == (rows.obs.shape[0],)
-        actor_loss = -q1.mean()
-        self.actor_opt.zero_grad(set_to_none=True)
-        actor_loss.backward()
-        self.actor_opt.step()
-        self.critic.requires_grad_(True)
-        # delayed Polyak updates of both targets
-        polyak(self.critic_target, self.critic, self.cfg.tau)
-        polyak(self.actor_target, self.actor, self.cfg.tau)
-        return {'actor_loss': actor_loss.detach()}
-
-    @torch.no_grad()
-    def act(self, obs, explore: bool, rng: np.random.Generator, with_log_prob: bool = False):
-        """Action(s) in [-1, 1]; ``with_log_prob``: (action, NaN log-prob), since the clipped
-        Gaussian exploration of a deterministic policy has no useful density."""
-        x, single = self._obs_tensor(obs)
-        a = self.actor(x).cpu().numpy()
-        if explore:
-            rng = rng if rng is not None else np.random.default_rng()
-            a = explore_with_noise(a[None], [rng], self.cfg.exploration_noise)[0]
-        a = a.astype(np.float32)
-        a = a[0] if single else a
-        if with_log_prob:
-            return a, np.full(a.shape[:-1], np.nan, dtype=np.float32)
-        return a
-
-    def _modules(self):
-        return {**super()._modules(), 'actor_target': self.actor_target}
-
-
-class SACAgent(_Agent):
-    """SAC (Haarnoja et al. 2018) with automatic entropy tuning; target critic only."""
-
-    algorithm = 'sac'
-
-    def _build_actor(self) -> None:
-        c = self.cfg
-        self.actor = GaussianActor(self.obs_dim, self.act_dim, c.hidden,
-                                   c.log_std_min, c.log_std_max).to(self.device)
-        self.actor_opt = _adam(self.actor.parameters(), c.actor_lr)
-        self.target_entropy = (float(-self.act_dim) if c.target_entropy is None
-                               else float(c.target_entropy))
-        self.log_alpha = torch.tensor(math.log(c.alpha_init), device=self.device,
-                                      requires_grad=c.autotune_alpha)
-        self.alpha_opt = _adam([self.log_alpha], c.alpha_lr) if c.autotune_alpha else None
-
-    @property
-    def alpha(self) -> torch.Tensor:
-        return self.log_alpha.detach().exp()
-
-    def _target_value(self, next_obs):
-        # soft value of s': min_k Q'_k(s', a') - alpha log pi(a'|s'), a' ~ pi(.|s')
-        a_next, logp_next = self.actor.sample(next_obs, self.generator)
-        q_next, _, _ = self.critic_target(next_obs, a_next, heads=False)
-        return q_next.min(0).values - self.alpha * logp_next
-
-    def _actor_step(self, rows):
-        alpha = self.alpha
-        # policy: minimise alpha log pi(a|s) - min_k Q_k(s, a), a reparameterised
-        self.critic.requires_grad_(False)
-        with self.autocast():
-            a, logp = self.actor.sample(rows.obs, self.generator)
-            q, _, _ = self.critic(rows.obs, a, heads=False)
-        q_min = q.min(0).values
-        assert q_min.shape == logp.shape == (rows.obs.shape[0],)
-        actor_loss = (alpha * logp - q_min).mean()
-        self.actor_opt.zero_grad(set_to_none=True)
-        actor_loss.backward()
-        self.actor_opt.step()
-        self.critic.requires_grad_(True)
-        stats = {'actor_loss': actor_loss.detach(), 'entropy': -logp.detach().mean(),
-                 'alpha': alpha}
-        # temperature: minimise -alpha (log pi + target entropy)
-        if self.alpha_opt is not None:
-            alpha_loss = -(self.log_alpha.exp() * (logp.detach() + self.target_entropy)).mean()
-            self.alpha_opt.zero_grad(set_to_none=True)
-            alpha_loss.backward()
-            self.alpha_opt.step()
-            stats['alpha_loss'] = alpha_loss.detach()
-        # one Polyak update of the target critic per update (the reference did two)
-        polyak(self.critic_target, self.critic, self.cfg.tau)
-        return stats
-
-    @torch.no_grad()
-    def act(self, obs, explore: bool, rng: np.random.Generator, with_log_prob: bool = False):
-        """Action(s) in [-1, 1]; ``with_log_prob``: (action, log pi(a|s)) of the tanh-Gaussian
-        (the stored behaviour log-prob ``entropy_rpe`` reads; NaN when not exploring)."""
-        x, single = self._obs_tensor(obs)
-        mean, log_std = self.actor(x)
-        if explore:
-            rng = rng if rng is not None else np.random.default_rng()
-            eps = self._tensor(rng.standard_normal(size=tuple(mean.shape)).astype(np.float32))
-            u = mean + log_std.exp() * eps
-        else:
-            u = mean
-        a = torch.tanh(u).cpu().numpy().clip(-1.0, 1.0).astype(np.float32)
-        a = a[0] if single else a
-        if not with_log_prob:
-            return a
-        if explore:   # the same density as GaussianActor.sample, for this eps
-            logp = (-0.5 * eps.pow(2) - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
-            logp = logp - (2.0 * (LOG_2 - u - F.softplus(-2.0 * u))).sum(-1)
-            logp = logp.cpu().numpy().astype(np.float32)
-        else:
-            logp = np.full(mean.shape[0], np.nan, dtype=np.float32)
-        return a, (logp[0] if single else logp)
-
-    def _modules(self):
-        m = super()._modules()
-        if self.alpha_opt is not None:
-            m['alpha_opt'] = self.alpha_opt
-        return m
-
-    def state_dict(self):
-        d = super().state_dict()
-        d['log_alpha'] = self.log_alpha.detach().clone()
-        return d
-
-    def load_state_dict(self, d):
-        super().load_state_dict(d)
-        with torch.no_grad():
-            self.log_alpha.copy_(d['log_alpha'])

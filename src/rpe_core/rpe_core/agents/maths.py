@@ -1,5 +1,6 @@
-"""The TD3/EMCN maths shared by the single-seed agents (agents.py) and the seed-batched
-TD3 (batched.py), as pure functions over tensors with any leading axes.
+"""The TD3/SAC/EMCN maths shared by the single-seed agents (td3.py, sac.py) and the
+seed-batched ones (batched_td3.py, batched_sac.py), as pure functions over tensors with
+any leading axes.
 
 Shapes: a leading ``...`` is empty for one agent and (S,) for S seeds. ``q``, ``r_hat``,
 ``td``, ``reward_err``, ``state_err``: (..., 2, B), the twin critics on axis -2;
@@ -96,6 +97,24 @@ def smoothed_target_action(a_next, noise, policy_noise: float, noise_clip: float
 def clipped_double_q(q_next):
     """min over the twin critics (axis -2): (..., 2, B) -> (..., B)."""
     return q_next.min(-2).values
+
+
+def soft_value(q_next, logp_next, alpha):
+    """SAC's soft value of s': min_k Q'_k(s', a') - alpha log pi(a'|s'), a' ~ pi(.|s'):
+    q_next (..., 2, B), logp_next (..., B), alpha a scalar or (..., 1) -> (..., B)."""
+    return clipped_double_q(q_next) - alpha * logp_next
+
+
+def sac_actor_loss(q, logp, alpha):
+    """SAC's policy loss mean_i (alpha log pi(a_i|s_i) - min_k Q_k(s_i, a_i)), a_i
+    reparameterised: q (..., 2, B), logp (..., B) -> (...,)."""
+    return (alpha * logp - clipped_double_q(q)).mean(-1)
+
+
+def sac_alpha_loss(log_alpha, logp, target_entropy: float):
+    """SAC's temperature loss -mean_i alpha (log pi(a_i|s_i) + target entropy): log_alpha a
+    scalar or (..., 1), logp (..., B) -> (...,)."""
+    return -(log_alpha.exp() * (logp.detach() + target_entropy)).mean(-1)
 
 
 def explore(actions: np.ndarray, rngs: list, sigma: float) -> np.ndarray:

@@ -144,6 +144,19 @@ class DeterministicActor(nn.Module):
 LOG_2 = math.log(2.0)
 
 
+def tanh_gaussian(mean: torch.Tensor, log_std: torch.Tensor, eps: torch.Tensor):
+    """a = tanh(u), u = mean + exp(log_std) eps, and log pi(a|s) summed over the last axis:
+    log N(u; mean, std) - sum log(1 - tanh(u)^2), the latter in the stable form
+    2 (log 2 - u - softplus(-2u)). Any leading axes."""
+    u = mean + log_std.exp() * eps
+    action = torch.tanh(u)
+    # log N(u; mean, std) summed over action dims
+    log_prob = (-0.5 * eps.pow(2) - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
+    # tanh change of variables
+    log_prob = log_prob - (2.0 * (LOG_2 - u - F.softplus(-2.0 * u))).sum(-1)
+    return action, log_prob
+
+
 class GaussianActor(nn.Module):
     """SAC actor: trunk MLP(obs -> 256 -> 256, ReLU), heads ``mean`` and ``log_std``.
 
@@ -173,13 +186,7 @@ class GaussianActor(nn.Module):
         """Reparameterised sample: (action in [-1, 1] (B, A), log_prob (B,))."""
         mean, log_std = self(obs)
         eps = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
-        u = mean + log_std.exp() * eps
-        action = torch.tanh(u)
-        # log N(u; mean, std) summed over action dims
-        log_prob = (-0.5 * eps.pow(2) - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
-        # tanh change of variables
-        log_prob = log_prob - (2.0 * (LOG_2 - u - F.softplus(-2.0 * u))).sum(-1)
-        return action, log_prob
+        return tanh_gaussian(mean, log_std, eps)
 
     def deterministic(self, obs: torch.Tensor) -> torch.Tensor:
         mean, _ = self(obs)

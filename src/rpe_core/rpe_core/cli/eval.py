@@ -136,7 +136,7 @@ def load_policy(path, device: str = 'cpu') -> LoadedPolicy:
 
 def _agent(config, agent_state: dict, ckpt: Path):
     """An agent of the run's kind with the checkpoint's actor weights (the rest unused)."""
-    from ..agents.base import SACAgent, TD3Agent
+    from ..agents import SACAgent, TD3Agent
     from ..envs import env_options, get_env_spec
     from ..replay.strategies import make_strategy
 
@@ -419,7 +419,7 @@ def main(argv=None) -> int:
         return EXIT_BAD_INPUT
     try:
         import torch
-        from ..agents.base import resolve_device
+        from ..agents import resolve_device
         torch.set_num_threads(max(1, int(args.threads)))
         device = str(resolve_device(args.device))
     except (RuntimeError, ValueError) as exc:

@@ -115,7 +115,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def check_device(config: TrainConfig) -> None:
     """ValueError for an explicit CUDA device this machine lacks ('auto' falls back)."""
-    from ..agents.base import resolve_device
+    from ..agents import resolve_device
     resolve_device(config.agent.device)
 
 

@@ -6,7 +6,7 @@ from ..config import TrainConfig
 
 def make_components(config: TrainConfig, obs_dim: int, act_dim: int):
     """(strategy, buffer, agent) for ``config``; one strategy object plays both halves."""
-    from ..agents.base import SACAgent, TD3Agent
+    from ..agents import SACAgent, TD3Agent
     from ..replay.buffer import ReplayBuffer
     from ..replay.strategies import make_strategy
 

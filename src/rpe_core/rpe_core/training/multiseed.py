@@ -2,8 +2,9 @@
 
 Each seed is a full single-seed run -- its own env and eval env, replay buffer, sum tree,
 strategy, numpy Generator, torch generator and run directory -- held by an ordinary
-``SeedRun``; only the networks are shared storage: ``SeedBatchedTD3`` (batched.py) trains
-the S agents in lockstep with one batched matmul per layer. The loop is the single-seed
+``SeedRun``; only the networks are shared storage: ``SeedBatchedTD3`` or ``SeedBatchedSAC``
+(agents/batched.py) trains the S agents in lockstep with one batched matmul per layer.
+Every algorithm and buffer batches. The loop is the single-seed
 one (``training.loop.train_runs``), run for every seed at each step:
 
     act (one batched actor pass; warm-up and noise from each seed's own Generator)
@@ -18,7 +19,7 @@ train.csv counts that seed's steps, so the process made S times as many seed-ste
 
 A seed's checkpoint is an ordinary single-seed checkpoint: ``rpe-train --resume OUT/seed_k``
 continues that seed on its own (statistically, not bitwise, the same continuation: see
-batched.py). Resuming all seeds together is not supported (their checkpoints fall on
+agents/batched.py). Resuming all seeds together is not supported (their checkpoints fall on
 different episode ends).
 """
 from __future__ import annotations
@@ -29,9 +30,10 @@ import sys
 from pathlib import Path
 
 from ..children import die_with_parent
-from ..config import SEED_BATCHED_BUFFERS, TrainConfig
+from ..config import ALGORITHMS, SEED_BATCHED_BUFFERS, TrainConfig
 from .run_dir import KEEP_CHECKPOINTS, check_new_run
 from .seeds import seed_batchable, seed_dir
+from .learner import seed_learner
 from .loop import LOG_EVERY, train_runs
 from .seed_run import SeedRun
 
@@ -40,8 +42,9 @@ def check_seed_batch(config: TrainConfig, seeds, out: Path) -> None:
     """Refuse a seed batch that cannot train (ValueError) or whose run directories hold
     runs already (FileExistsError)."""
     if not seed_batchable(config.algo, config.buffer):
-        raise ValueError(f'--seeds trains TD3 with {", ".join(SEED_BATCHED_BUFFERS)}; got '
-                         f'{config.algo}/{config.buffer} (run its seeds one by one)')
+        raise ValueError(f'--seeds trains {", ".join(ALGORITHMS)} with '
+                         f'{", ".join(SEED_BATCHED_BUFFERS)}; got {config.algo}/{config.buffer} '
+                         f'(run its seeds one by one)')
     for s in seeds:
         d = seed_dir(out, s)
         check_new_run(d, f'choose another --out (or continue that seed alone with --resume {d})')
@@ -97,14 +100,14 @@ def main_seed_processes(argv: list[str], config: TrainConfig, seeds, out: Path,
 
 
 class MultiSeedTrainer:
-    """S ``SeedRun``s (one per seed) stepped in lockstep around one ``SeedBatchedTD3`` by
-    the one training loop (``training.loop.train_runs``)."""
+    """S ``SeedRun``s (one per seed) stepped in lockstep around one learner by the one
+    training loop (``training.loop.train_runs``): ``learner='batched'`` (the default, what
+    ``rpe-train --seeds`` runs) or ``'separate'`` (S ordinary agents, one after the other;
+    benchmarks compare the two)."""
 
     def __init__(self, config: TrainConfig, seeds, out_dir, progress: bool = True,
                  threads: int | None = None, log_every: int = LOG_EVERY,
-                 keep_checkpoints: int = KEEP_CHECKPOINTS):
-        from ..agents.batched_td3 import SeedBatchedTD3
-
+                 keep_checkpoints: int = KEEP_CHECKPOINTS, learner: str = 'batched'):
         config.validate()
         self.seeds = list(seeds)
         self.out = Path(out_dir)
@@ -117,7 +120,7 @@ class MultiSeedTrainer:
                                          threads=threads, log_every=log_every,
                                          keep_checkpoints=keep_checkpoints,
                                          seed_batch=self.seeds))
-            self.agent = SeedBatchedTD3([r.agent for r in self.runs])
+            self.agent = seed_learner([r.agent for r in self.runs], learner)
         except BaseException:
             self.close()
             raise
@@ -138,10 +141,12 @@ class MultiSeedTrainer:
 
 def train_seeds(config: TrainConfig, seeds, out_dir, progress: bool = True,
                 threads: int | None = None, log_every: int = LOG_EVERY,
-                interrupt_at: int | None = None, keep_checkpoints: int = KEEP_CHECKPOINTS) -> list[dict]:
+                interrupt_at: int | None = None, keep_checkpoints: int = KEEP_CHECKPOINTS,
+                learner: str = 'batched') -> list[dict]:
     """Train ``config`` for each of ``seeds`` in one process into ``out_dir/seed_<k>``."""
     trainer = MultiSeedTrainer(config, seeds, out_dir, progress=progress, threads=threads,
-                               log_every=log_every, keep_checkpoints=keep_checkpoints)
+                               log_every=log_every, keep_checkpoints=keep_checkpoints,
+                               learner=learner)
     try:
         return trainer.train(interrupt_at=interrupt_at)
     finally:

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..config import SEED_BATCHED_BUFFERS
+from ..config import ALGORITHMS, SEED_BATCHED_BUFFERS
 
 SEED_DIR = 'seed_{}'
 
@@ -43,4 +43,4 @@ def seed_dir(out, seed: int) -> Path:
 
 def seed_batchable(algo: str, buffer: str) -> bool:
     """Whether ``rpe-train --seeds`` trains this algo/buffer in one batched process."""
-    return algo == 'td3' and buffer in SEED_BATCHED_BUFFERS
+    return algo in ALGORITHMS and buffer in SEED_BATCHED_BUFFERS
