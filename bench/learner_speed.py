@@ -54,8 +54,9 @@ def resolve_threads(value) -> int:
 
 def ours(algo: str, buffer: str, env_id: str, warmup: int, settle: int, measure: int,
          device: str, threads: int, seed: int, precision: str = 'fp32',
-         seeds: list[int] | None = None) -> dict:
-    """rpe-train's loop in this process; with ``seeds``, ``rpe-train --seeds`` (batched).
+         seeds: list[int] | None = None, learner: str = 'batched') -> dict:
+    """rpe-train's loop in this process; with ``seeds``, ``rpe-train --seeds`` (``learner``
+    'batched', its default; 'separate': the S seeds' ordinary agents one after the other).
     ``steps_per_s`` counts seed-steps (S env steps per loop step)."""
     import rpe_core  # noqa: F401  (before torch: rpe-train's OpenMP settings)
     import torch
@@ -71,7 +72,8 @@ def ours(algo: str, buffer: str, env_id: str, warmup: int, settle: int, measure:
     try:
         if seeds:
             from rpe_core.training.multiseed import MultiSeedTrainer
-            tr = MultiSeedTrainer(cfg, seeds, out / 'run', progress=False, threads=threads)
+            tr = MultiSeedTrainer(cfg, seeds, out / 'run', progress=False, threads=threads,
+                                  learner=learner)
         else:
             tr = Trainer(cfg, out / 'run', progress=False, threads=threads)
         try:

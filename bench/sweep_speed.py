@@ -28,8 +28,11 @@ SB3's best (the faster of its thread settings), ratio = value / baseline, rows =
 of seeds batched in one process (``rpe-sweep --seeds-per-task``), in the study's
 configuration by default (``--env HalfCheetah-v4 --buffer rpe``): for each K, one process
 of K seeds on one thread, seed-steps per CPU-second (robust to other load on the machine,
-unlike seed-steps/s). The JSON's value is the best K's seed-steps per CPU-second; baseline
-is K = 1's; ``best`` names K.
+unlike seed-steps/s), for each ``--algo`` (td3, sac) and each ``--learner``: ``batched``
+(what ``rpe-train --seeds`` runs: the K seeds' networks batched) and ``separate`` (K
+ordinary agents in one process, one after the other). The JSON's value is the best K's
+seed-steps per CPU-second of the first algo and learner; baseline is its K = 1's; ``best``
+names K; ``rows`` holds every algo/learner/K.
 """
 from __future__ import annotations
 
@@ -47,8 +50,9 @@ import learner_speed as ls  # noqa: E402  (the two loops and the worker helpers)
 
 
 def _worker_cmd(args, kind: str, threads: str, seed: int, precision: str = 'fp32',
-                seeds: int | None = None) -> list:
+                seeds: int | None = None, algo: str = 'td3', learner: str = 'batched') -> list:
     return [sys.executable, str(Path(__file__).resolve()), '--worker', kind,
+            '--algo', algo, '--learner', learner,
             '--worker-seed', str(seed), '--threads', threads, '--precision', precision,
             '--seeds', str(seeds or args.seeds), '--env', args.env, '--buffer', args.buffer,
             '--warmup', str(args.warmup), '--settle', str(args.settle),
@@ -60,8 +64,8 @@ def worker(args) -> int:
               device=args.device)
     if args.worker == 'ours':
         seeds = list(range(args.worker_seed, args.worker_seed + args.seeds))
-        r = ls.ours('td3', args.buffer, seed=0, precision=args.precision, seeds=seeds,
-                    threads=ls.resolve_threads(args.threads), **kw)
+        r = ls.ours(args.algo[0], args.buffer, seed=0, precision=args.precision, seeds=seeds,
+                    threads=ls.resolve_threads(args.threads), learner=args.learner[0], **kw)
     else:                            # no rpe_core import here: SB3 gets its own defaults
         r = ls.sb3('td3', seed=args.worker_seed,
                    threads=None if args.threads == 'default' else int(args.threads), **kw)
@@ -70,36 +74,44 @@ def worker(args) -> int:
 
 
 def per_process(args) -> int:
-    """Seed-steps per CPU-second of one single-thread process of K batched seeds, per K,
-    measured ``--repeat`` times interleaved (one process at a time); medians."""
+    """Seed-steps per CPU-second of one single-thread process of K seeds, per algo, learner
+    and K, measured ``--repeat`` times interleaved (one process at a time); medians."""
     ks = sorted(set(args.per_process))
     if ks[0] < 1:
         print('sweep_speed: --per-process values must be >= 1', file=sys.stderr)
         return 2
-    runs = {k: [] for k in ks}
+    cases = [(algo, learner, k) for algo in args.algo for learner in args.learner for k in ks
+             if k > 1 or learner == args.learner[0]]      # K = 1: one agent either way
+    runs = {c: [] for c in cases}
     for _ in range(max(1, args.repeat)):
-        for k in ks:
-            r = ls.run_workers([_worker_cmd(args, 'ours', '1', 0, args.precision[0], seeds=k)])[0]
-            runs[k].append((r['steps_per_s'], k * args.measure / r['cpu_s']))
-    med = {k: (float(np.median([a for a, _ in v])), float(np.median([b for _, b in v])))
-           for k, v in runs.items()}
-    best = max(ks, key=lambda k: med[k][1])
-    print(f'TD3 + {args.buffer} on {args.env}: one process, one thread, K seeds batched; '
-          f'{args.measure} measured steps per seed after {args.warmup} random + '
-          f'{args.settle} learning steps; {args.repeat} interleaved repeat(s), medians')
-    print('| K seeds per process | seed-steps/s (this process) | seed-steps per CPU-s | '
-          'vs K = 1 |')
-    print('| --- | --- | --- | --- |')
-    for k in ks:
-        print(f'| {k} | {med[k][0]:.1f} | {med[k][1]:.1f} | {med[k][1] / med[ks[0]][1]:.2f}x |')
+        for algo, learner, k in cases:
+            r = ls.run_workers([_worker_cmd(args, 'ours', '1', 0, args.precision[0], seeds=k,
+                                            algo=algo, learner=learner)])[0]
+            runs[(algo, learner, k)].append((r['steps_per_s'], k * args.measure / r['cpu_s']))
+    med = {c: (float(np.median([a for a, _ in v])), float(np.median([b for _, b in v])))
+           for c, v in runs.items()}
+    first = [c for c in cases if c[0] == args.algo[0] and c[1] == args.learner[0]]
+    best = max(first, key=lambda c: med[c][1])
+    print(f'{"/".join(a.upper() for a in args.algo)} + {args.buffer} on {args.env}: one process, '
+          f'one thread, K seeds; {args.measure} measured steps per seed after {args.warmup} '
+          f'random + {args.settle} learning steps; {args.repeat} interleaved repeat(s), medians')
+    print('| algo | learner | K seeds per process | seed-steps/s (this process) | '
+          'seed-steps per CPU-s | vs K = 1 |')
+    print('| --- | --- | --- | --- | --- | --- |')
+    for algo, learner, k in cases:
+        one = med[(algo, args.learner[0], ks[0])][1]
+        print(f'| {algo} | {learner} | {k} | {med[(algo, learner, k)][0]:.1f} | '
+              f'{med[(algo, learner, k)][1]:.1f} | {med[(algo, learner, k)][1] / one:.2f}x |')
+    base = med[first[0]][1]
     print(json.dumps({'bench': 'sweep_speed_per_process', 'value': round(med[best][1], 2),
-                      'unit': 'seed-steps per CPU-s', 'baseline': round(med[ks[0]][1], 2),
-                      'ratio': round(med[best][1] / med[ks[0]][1], 3), 'best': best,
+                      'unit': 'seed-steps per CPU-s', 'baseline': round(base, 2),
+                      'ratio': round(med[best][1] / base, 3), 'best': best[2],
+                      'algo': args.algo[0], 'learner': args.learner[0],
                       'env': args.env, 'buffer': args.buffer, 'precision': args.precision[0],
                       'repeat': args.repeat,
-                      'rows': {str(k): {'seed_steps_per_s': round(a, 2),
-                                        'seed_steps_per_cpu_s': round(b, 2)}
-                               for k, (a, b) in med.items()}}))
+                      'rows': {f'{a}/{lrn}/{k}': {'seed_steps_per_s': round(v[0], 2),
+                                                  'seed_steps_per_cpu_s': round(v[1], 2)}
+                               for (a, lrn, k), v in med.items()}}))
     return 0
 
 
@@ -117,6 +129,10 @@ def main(argv=None) -> int:
     ap.add_argument('--sb3-threads', nargs='+', default=['default', '1'],
                     help="SB3 per-process torch threads: 'default' and/or N")
     ap.add_argument('--precision', nargs='+', default=['fp32'], choices=['fp32', 'bf16'])
+    ap.add_argument('--algo', nargs='+', default=['td3'], choices=['td3', 'sac'],
+                    help='--per-process: the algorithms measured (the first: the JSON value)')
+    ap.add_argument('--learner', nargs='+', default=['batched'], choices=['batched', 'separate'],
+                    help='--per-process: the seed learners measured (batched: rpe-train --seeds)')
     ap.add_argument('--repeat', type=int, default=1)
     ap.add_argument('--per-process', type=int, nargs='+', metavar='K',
                     help='measure seed-steps per CPU-second of one process of K seeds for '
