@@ -169,9 +169,9 @@ def _welch_p(a, b) -> float:
     return float(stats.ttest_ind(a, b, equal_var=False).pvalue)
 
 
-@pytest.mark.parametrize('buf', ['uniform', 'rpe'])
-def test_batched_seeds_learn_like_the_same_seeds_alone(tmp_path, buf):
-    cfg = TrainConfig(algo='td3', buffer=buf, agent=AgentConfig(hidden=(64, 64), batch_size=64),
+@pytest.mark.parametrize('algo,buf', [('td3', 'uniform'), ('td3', 'rpe'), ('sac', 'entropy_rpe')])
+def test_batched_seeds_learn_like_the_same_seeds_alone(tmp_path, algo, buf):
+    cfg = TrainConfig(algo=algo, buffer=buf, agent=AgentConfig(hidden=(64, 64), batch_size=64),
                       **PENDULUM)
     summaries = train_seeds(cfg, SEEDS, tmp_path / 'batch', progress=False, threads=1)
     assert [s['seed'] for s in summaries] == SEEDS
@@ -221,11 +221,11 @@ def test_batched_seed_checkpoint_resumes_alone_and_cli(tmp_path, capsys):
     assert [st for st, _ in _curve(seed_dir(out, 7))] == [0, 300, 600, 900]
     # errors are clear and create nothing
     assert main(common + ['--seeds', '5', '--out', str(out)]) == 2        # exists
-    for bad in (['--seeds', '0-1', '--buffer', 'la3p'], ['--seeds', '0-1', '--algo', 'sac']):
-        assert main(common + bad + ['--out', str(tmp_path / 'bad')]) == 2
-        assert not (tmp_path / 'bad').exists()
+    bad = ['--seeds', '0-1', '--buffer', 'entropy_rpe']      # needs SAC's log-probs
+    assert main(common + bad + ['--out', str(tmp_path / 'bad')]) == 2
+    assert not (tmp_path / 'bad').exists()
     err = capsys.readouterr().err
-    assert 'already holds a run' in err and 'la3p' in err
+    assert 'already holds a run' in err and 'entropy_rpe' in err
     for bad in (['--seeds', '3-1'], ['--seeds', '0-1', '--seed', '2']):
         with pytest.raises(SystemExit):
             main(common + bad + ['--out', str(tmp_path / 'bad2')])
@@ -250,8 +250,9 @@ def test_seeds_without_threads_run_one_process_per_core(tmp_path, capsys, monkey
         assert meta['seed_batch'] == batch and meta['torch_threads'] == 1, meta
         assert [st for st, _ in _curve(seed_dir(out, seed))] == [0, 300]
     # refused up front, once, before any process starts
-    assert main(common + ['--seeds', '0-1', '--buffer', 'la3p', '--out', str(tmp_path / 'b')]) == 2
-    assert capsys.readouterr().err.count('la3p') == 1 and not (tmp_path / 'b').exists()
+    assert main(common + ['--seeds', '0-1', '--buffer', 'entropy_rpe',
+                          '--out', str(tmp_path / 'b')]) == 2
+    assert capsys.readouterr().err.count('entropy_rpe') == 1 and not (tmp_path / 'b').exists()
     assert main(common + ['--seeds', '0-1', '--out', str(out)]) == 2         # exists
 
 
