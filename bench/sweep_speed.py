@@ -88,6 +88,8 @@ def per_process(args) -> int:
             r = ls.run_workers([_worker_cmd(args, 'ours', '1', 0, args.precision[0], seeds=k,
                                             algo=algo, learner=learner)])[0]
             runs[(algo, learner, k)].append((r['steps_per_s'], k * args.measure / r['cpu_s']))
+            print(f'{algo} {learner} K={k}: {r["steps_per_s"]:.1f} seed-steps/s, '
+                  f'{k * args.measure / r["cpu_s"]:.1f} per CPU-s', flush=True)
     med = {c: (float(np.median([a for a, _ in v])), float(np.median([b for _, b in v])))
            for c, v in runs.items()}
     first = [c for c in cases if c[0] == args.algo[0] and c[1] == args.learner[0]]

@@ -1,4 +1,5 @@
-"""What the TD3 and SAC agents (td3.py, sac.py) share: a twin critic that is plain or has model heads (EMCN / MaCN).
+"""What the TD3 and SAC agents (td3.py, sac.py) share: the twin critic, plain or with model
+heads (EMCN / MaCN), its update, priorities, xi and state.
 
 One ``update(batch)`` = the strategy's ``update_plan``: one critic gradient step (+ the
 actor / target / entropy steps that fall on it) per planned step, two for LA3P's official
@@ -92,7 +93,8 @@ def polyak(target: torch.nn.Module, online: torch.nn.Module, tau: float) -> None
 
 @dataclass
 class _Rows:
-    """Torch tensors of the rows that train one network."""
+    """Torch tensors of the rows that train one network. A seed-batched learner's have a
+    leading seed axis, and its roles, indices and log_prob are lists of per-seed arrays."""
 
     obs: torch.Tensor
     action: torch.Tensor
