@@ -28,10 +28,9 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import subprocess
 import sys
 import tempfile
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -41,11 +40,31 @@ DEFAULT_COMBOS = ('sac+rpe', 'td3+la3p', 'td3+maper')
 
 def command(algo: str, buffer: str, seeds: list[int], args, out: Path) -> list[str]:
     seed_flag = ['--seed', str(seeds[0])] if len(seeds) == 1 else ['--seeds', *map(str, seeds)]
-    return ['rpe-train', '--algo', algo, '--buffer', buffer, '--env', args.env,
+    return ['--algo', algo, '--buffer', buffer, '--env', args.env,
             '--steps', str(args.steps), '--start-steps', str(args.start_steps),
             '--eval-every', str(args.eval_every), '--eval-episodes', str(args.eval_episodes),
             '--checkpoint-every', '0', *seed_flag, '--threads', '1', '--out', str(out),
-            '--no-progress', *args.extra]
+            '--no-progress', *(f'--set={kv}' for kv in args.set)]
+
+
+def train_one(job) -> dict:
+    """One job in a worker process, ``rpe-train``'s own ``main`` called in it (``--threads
+    1``: no child processes): ('batched', combo) is ``rpe-train --seeds`` of all seeds,
+    ('alone', combo) is ``rpe-train --seed s`` for each seed. Returns {seed: curve}."""
+    mode, combo, args, root = job
+    from rpe_core.cli.train import main
+    from rpe_core.training.seeds import seed_dir
+    algo, buffer = combo.split('+')
+    out = Path(root) / combo / mode
+    groups = [args.seeds] if mode == 'batched' else [[s] for s in args.seeds]
+    for seeds in groups:
+        where = out if mode == 'batched' else seed_dir(out, seeds[0])
+        code = main(command(algo, buffer, seeds, args, where))
+        if code != 0:
+            raise SystemExit(f'seed_batch_science: {combo} {mode} seeds {seeds}: rpe-train '
+                             f'exit {code}')
+    print(f'done: {combo} {mode}', flush=True)
+    return {s: read_curve(seed_dir(out, s)) for s in args.seeds}
 
 
 def read_curve(run_dir: Path) -> list[tuple[int, float]]:
@@ -54,33 +73,13 @@ def read_curve(run_dir: Path) -> list[tuple[int, float]]:
 
 
 def train_all(combos, args, root: Path) -> dict:
-    """{(combo, mode): {seed: curve}}, every run of every combination, ``--jobs`` at a time."""
-    jobs = []
-    for combo in combos:
-        algo, buffer = combo.split('+')
-        jobs.append((combo, 'batched', None, command(algo, buffer, args.seeds, args,
-                                                     root / combo / 'batched')))
-        for s in args.seeds:
-            jobs.append((combo, 'alone', s, command(algo, buffer, [s], args,
-                                                    root / combo / f'alone_{s}')))
-
-    def launch(job):
-        combo, mode, seed, cmd = job
-        done = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-        if done.returncode != 0:
-            raise SystemExit(f'seed_batch_science: {" ".join(cmd)} failed '
-                             f'(exit {done.returncode}): {done.stderr.strip()[-500:]}')
-        print(f'done: {combo} {mode}{"" if seed is None else f" seed {seed}"}', flush=True)
-    with ThreadPoolExecutor(max(1, args.jobs)) as pool:
-        list(pool.map(launch, jobs))
-    from rpe_core.training.seeds import seed_dir
-    curves = {}
-    for combo in combos:
-        curves[(combo, 'batched')] = {s: read_curve(seed_dir(root / combo / 'batched', s))
-                                      for s in args.seeds}
-        curves[(combo, 'alone')] = {s: read_curve(root / combo / f'alone_{s}')
-                                    for s in args.seeds}
-    return curves
+    """{(combo, mode): {seed: curve}}, every combination both ways, in ``--jobs`` worker
+    processes (the runs are the library's own ``rpe-train`` loops, without a process start
+    per run)."""
+    jobs = [(mode, combo, args, str(root)) for combo in combos for mode in ('batched', 'alone')]
+    with ProcessPoolExecutor(max(1, args.jobs)) as pool:
+        return {(combo, mode): curves for (mode, combo, _, _), curves
+                in zip(jobs, pool.map(train_one, jobs))}
 
 
 def welch_ci(a: np.ndarray, b: np.ndarray, level: float = 0.95) -> tuple[float, float]:
@@ -128,8 +127,8 @@ def main(argv=None) -> int:
     ap.add_argument('--last', type=int, default=3, help='evaluations in the final score')
     ap.add_argument('--alpha', type=float, default=0.05, help='family-wise error rate')
     ap.add_argument('--jobs', type=int, default=2, help='rpe-train processes at a time')
-    ap.add_argument('--set', dest='extra', action='append', default=[], metavar='KEY=VALUE',
-                    type=lambda kv: f'--set={kv}', help='passed to every rpe-train as --set')
+    ap.add_argument('--set', action='append', default=[], metavar='KEY=VALUE',
+                    help="a config key for every run, as rpe-train's --set")
     args = ap.parse_args(argv)
     if len(args.seeds) < 3:
         ap.error('--seeds: at least 3 (the t-tests need a spread)')
