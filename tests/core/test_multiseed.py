@@ -222,8 +222,9 @@ def test_batched_seed_checkpoint_resumes_alone_and_cli(tmp_path, capsys):
     # errors are clear and create nothing
     assert main(common + ['--seeds', '5', '--out', str(out)]) == 2        # exists
     bad = ['--seeds', '0-1', '--buffer', 'entropy_rpe']      # needs SAC's log-probs
-    assert main(common + bad + ['--out', str(tmp_path / 'bad')]) == 2
-    assert not (tmp_path / 'bad').exists()
+    with pytest.raises(SystemExit) as refused:
+        main(common + bad + ['--out', str(tmp_path / 'bad')])
+    assert refused.value.code == 2 and not (tmp_path / 'bad').exists()
     err = capsys.readouterr().err
     assert 'already holds a run' in err and 'entropy_rpe' in err
     for bad in (['--seeds', '3-1'], ['--seeds', '0-1', '--seed', '2']):
@@ -250,8 +251,9 @@ def test_seeds_without_threads_run_one_process_per_core(tmp_path, capsys, monkey
         assert meta['seed_batch'] == batch and meta['torch_threads'] == 1, meta
         assert [st for st, _ in _curve(seed_dir(out, seed))] == [0, 300]
     # refused up front, once, before any process starts
-    assert main(common + ['--seeds', '0-1', '--buffer', 'entropy_rpe',
-                          '--out', str(tmp_path / 'b')]) == 2
+    with pytest.raises(SystemExit) as refused:
+        main(common + ['--seeds', '0-1', '--buffer', 'entropy_rpe', '--out', str(tmp_path / 'b')])
+    assert refused.value.code == 2
     assert capsys.readouterr().err.count('entropy_rpe') == 1 and not (tmp_path / 'b').exists()
     assert main(common + ['--seeds', '0-1', '--out', str(out)]) == 2         # exists
 
