@@ -84,7 +84,7 @@ def main(argv=None) -> int:
         return EXIT_BAD_INPUT
     try:
         import torch
-        from ..agents.base import resolve_device
+        from ..agents import resolve_device
         torch.set_num_threads(max(1, int(args.threads)))
         device = str(resolve_device(args.device))
     except (RuntimeError, ValueError) as exc:

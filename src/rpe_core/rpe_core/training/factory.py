@@ -8,7 +8,7 @@ from ..config import TrainConfig
 def make_agent(config: TrainConfig, obs_dim: int, act_dim: int, strategy):
     """The single-seed agent of ``config.algo`` (TD3Agent or SACAgent), scoring with
     ``strategy``, seeded with ``config.seed``."""
-    from ..agents.base import SACAgent, TD3Agent
+    from ..agents import SACAgent, TD3Agent
 
     cls = {'td3': TD3Agent, 'sac': SACAgent}[config.algo]
     return cls(obs_dim, act_dim, strategy, config.agent, seed=config.seed)
