@@ -10,8 +10,8 @@ to ``sweep.log`` in that directory). Flags that rpe-sweep does not know are hand
 every run unchanged, e.g. ``--eval-every 5000 --set agent.hidden=[64,64]``.
 
 ``--seeds-per-task N`` trains up to N seeds of one (env, algo, buffer) in one process
-(``rpe-train --seeds``: one batched update for all of them, TD3 with the buffers of
-``SEED_BATCHED_BUFFERS``); each seed still writes its own run directory, and the task's
+(``rpe-train --seeds``: one batched update for all of them, TD3 or SAC with any buffer);
+each seed still writes its own run directory, and the task's
 output goes to ``OUT/<env>/<algo>-<buffer>/sweep-seeds_<a>-<b>.log``. Only runs that start
 from scratch are batched; a run resumed from its checkpoint continues alone.
 

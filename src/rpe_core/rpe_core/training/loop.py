@@ -1,6 +1,7 @@
 """The in-process training loop of ``rpe-train``: S >= 1 seeds, each a ``SeedRun`` (its env,
 replay buffer and run directory), stepped in lockstep around one learner (``learner.py``):
-one TD3/SAC agent for a single seed, ``SeedBatchedTD3`` for ``rpe-train --seeds``.
+one TD3/SAC agent for a single seed, ``SeedBatchedTD3`` or ``SeedBatchedSAC`` for
+``rpe-train --seeds``.
 
 Loop, per environment step t = 0, 1, ... (``t`` counts the transitions stored before it),
 for every seed:
