@@ -82,6 +82,18 @@ def assert_complete(out, steps):
     return summary
 
 
+def assert_no_repair(out, summary, restarts=None):
+    """Nothing had to be repaired: no child restarted but ``restarts`` ({name: count}),
+    no step received twice, no message after a gap, no step resent by a sim."""
+    assert summary['restarts'] == (restarts or {}), summary
+    assert summary['duplicate_transitions'] == 0, summary
+    assert summary['out_of_order_messages'] == 0, summary
+    assert not any(summary['sim_resent'].values()), summary
+    stored = saved_buffer(out)
+    assert int(stored['counters/duplicate_transitions']) == 0
+    assert int(stored['counters/out_of_order_messages']) == 0
+
+
 def test_replay_stall_during_warmup_loses_nothing(spawn, tmp_path):
     """Fault 1: SIGSTOP of the replay for 3 s during the random warm-up (when the sim
     could otherwise run thousands of steps ahead): the sim stops within its credit
@@ -99,7 +111,7 @@ def test_replay_stall_during_warmup_loses_nothing(spawn, tmp_path):
     time.sleep(3.0)
     os.kill(replay, signal.SIGCONT)
     assert proc.popen.wait(300) == 0, proc.log()[-3000:]
-    assert_complete(out, 3000)
+    assert_no_repair(out, assert_complete(out, 3000))
 
 
 def test_recorder_stall_is_named_by_the_watchdog_and_loses_nothing(spawn, tmp_path,
@@ -137,20 +149,23 @@ def test_recorder_stall_is_named_by_the_watchdog_and_loses_nothing(spawn, tmp_pa
     assert re.search(r'recorder: recording, \d+ messages \[no statistics for \d+ s', stall), \
         stall
     assert 'replay: waits for' in stall and 'learner: ' in stall, stall
-    assert_complete(out, 6000)
+    assert_no_repair(out, assert_complete(out, 6000))
 
 
 def test_a_sim_rejects_malformed_flow_and_keeps_running(spawn, listener):
     """Flow messages whose lists do not line up (an index past the end would crash the
     sim) or whose receipts are impossible (more steps durable than received) are counted
     and named, never acted on: the sim stays up and does not start its stream on them."""
-    from rpe_interfaces.msg import FlowControl, SimStats
+    from rpe_interfaces.msg import FlowControl, SimStats, Transitions
     from rpe_graph import graph
 
     sim = spawn(['ros2', 'run', 'rpe_sim_node', 'sim', '--ros-args', '-p', 'env:=Hopper-v5',
                  '-p', 'stats_period:=0.25'], name='sim')
     stats = '/' + graph.SIM_STATS
     listener.watch(SimStats, stats)
+    # A subscriber on transitions: a sim that (wrongly) took a flow as the replay's would
+    # then have everything it needs to step, so env_steps == 0 below can fail.
+    listener.watch(Transitions, '/' + graph.TRANSITIONS, graph.TRANSITIONS_QOS)
     pub = listener.node.create_publisher(FlowControl, '/' + graph.FLOW, graph.LATCHED_QOS)
     listener.spin_until(lambda: stats in listener.latest, 60, 'the sim')
     sim_id = listener.latest[stats].sim_id
@@ -170,6 +185,7 @@ def test_a_sim_rejects_malformed_flow_and_keeps_running(spawn, listener):
     listener.spin_for(1.0)
     assert sim.alive(), sim.log()[-3000:]
     assert listener.latest[stats].env_steps == 0          # no stream started on them
+    assert '/' + graph.TRANSITIONS not in listener.latest
     assert 'Traceback' not in sim.log()
 
 
@@ -196,6 +212,7 @@ def test_eight_sims_into_one_replay_lose_nothing(spawn, tmp_path):
     bag = bag_arrays(out)
     assert len(np.unique(replay, axis=0)) == 3000, 'a step stored twice'
     np.testing.assert_array_equal(replay, table(lambda f: bag[f]))
+    assert_no_repair(out, summary)
 
 
 def test_crashed_replay_and_learner_are_restarted_and_the_run_finishes(spawn, tmp_path):
@@ -226,6 +243,29 @@ def test_crashed_replay_and_learner_are_restarted_and_the_run_finishes(spawn, tm
     summary = assert_complete(out, 3000)
     assert summary['restarts'] == {'replay': 1, 'learner': 1}, summary
     assert 'restarted' in proc.log() and "'replay'" in proc.log()
+
+
+def test_a_hung_replay_is_killed_and_restarted_with_the_watchdogs_diagnosis(spawn, tmp_path):
+    """A child alive but hung (SIGSTOP, never SIGCONT): once its statistics have been
+    silent for --hang-timeout, `train` names it with the watchdog's diagnosis, kills it
+    and restarts it like a crashed one; the run finishes with every step stored once."""
+    out, ns = tmp_path / 'run', unique_ns('hung')
+    proc = spawn(train_cmd(out, ns, 1500, 500, '--snapshot-period', '2', '--hang-timeout',
+                           '6'), name='train')
+    replay = child_pid(ns, 'replay')
+    snapshot = out / 'checkpoints' / 'replay.npz'
+    deadline = time.monotonic() + 240
+    while not snapshot.exists() or int(saved_buffer(out)['storage/inserts']) < 600:
+        assert time.monotonic() < deadline and proc.alive(), proc.log()[-3000:]
+        time.sleep(0.5)
+    os.kill(replay, signal.SIGSTOP)
+    assert proc.popen.wait(400) == 0, proc.log()[-3000:]
+    [hung] = [line for line in proc.log().splitlines() if 'is alive but hung' in line]
+    assert f"child 'replay' (pid {replay}) is alive but hung: no statistics for" in hung, hung
+    assert '(--hang-timeout 6)' in hung and 'replay: waits for' in hung, hung
+    assert 'stopped or hung?' in hung, hung          # the watchdog's staleness note
+    summary = assert_complete(out, 1500)
+    assert summary['restarts'] == {'replay': 1}, summary
 
 
 def test_resume_after_kill_9_of_train(spawn, tmp_path):
@@ -276,6 +316,7 @@ def test_two_runs_on_one_domain_train_as_if_alone(spawn, tmp_path):
                  (out / 'eval.csv').read_text().splitlines()[1:]]
         assert steps == sorted(set(steps)) and steps[-1] == 1500, steps
         assert len(steps) <= 4, steps    # (step 0 where evaluated), 500, 1000, 1500
+        assert_no_repair(out, summary)
     assert namespaces == {'/rpe/first', '/rpe/second'}
 
 
@@ -421,6 +462,7 @@ def test_rejected_messages_are_trusted_for_nothing(spawn, tmp_path, ros_context)
     node.destroy_node()
     summary = assert_complete(out, 2500)
     assert summary['steps'] == 2500
+    assert_no_repair(out, summary)
     stored = saved_buffer(out)
     assert np.abs(stored['storage/reward']).max() < 1e6
 

@@ -185,6 +185,8 @@ REPLAY = (
     Param('preload_bag', '', 'rosbag2 directory to load before serving (\'\' = none)'),
     Param('buffer_file', '', '.npz snapshot: restored at start, saved every snapshot_period '
           'and at exit (\'\' = none)'),
+    Param('rebuild_bag', '', 'the run\'s bag (its parts BAG-1, ... too): with no intact '
+          'buffer_file snapshot, the buffer is rebuilt from it (\'\' = none)'),
 )
 
 # ---------------------------------------------------------------------------- learner

@@ -65,7 +65,7 @@ class Monitor(Node):
         self.sim_stats[name] = msg
         self.heard[name] = time.monotonic()
 
-    SIM_COUNTS = ('lost', 'rejected_policies')
+    SIM_COUNTS = ('lost', 'rejected_policies', 'resent')
 
     def process_started(self, name: str) -> None:
         """A new process of child ``name``: its sim counters so far are kept aside."""

@@ -72,7 +72,8 @@ def stack_nodes(config, args, out: Path, run_id: str, bag: Path | None,
         'updates_per_step': float(c.updates_per_step),
         'error_buffer': float(max(a.error_buffer, c.updates_per_step)),
         'snapshot_period': float(a.snapshot_period),
-        'buffer_file': str(out / CHECKPOINTS / REPLAY_FILE)})]
+        'buffer_file': str(out / CHECKPOINTS / REPLAY_FILE),
+        'rebuild_bag': str(bag) if bag is not None else None})]
     if bag is not None:
         nodes.append(NodeSpec('recorder', 'rpe_replay_node', 'recorder',
                               recorder_parameters(bag, run_id)))

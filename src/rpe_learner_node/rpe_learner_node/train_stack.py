@@ -14,8 +14,11 @@ It supervises the run:
 - a child that crashes is restarted with backoff (1, 2, 4, ... s), like launch's
   ``respawn``: the replay restores its last snapshot and the sims resend what it lacks,
   the learner continues from its checkpoint, sims continue from the replay's receipts,
-  the recorder starts a new bag part; after ``--max-restarts`` crashes of one child the
-  run stops with exit 1 and says why;
+  the recorder starts a new bag part; after ``--max-restarts`` crashes of one child
+  within ``--restart-window`` seconds the run stops with exit 1 and says why;
+- a child that is alive but hung (its statistics, the heartbeat, silent for
+  ``--hang-timeout`` seconds after it was first heard) is killed, with the watchdog's
+  diagnosis, and restarted as a crashed one;
 - a **watchdog**: when env steps, inserts and updates all stop moving for
   ``--stall-timeout`` seconds, it prints (ERROR) which node waits for what, and after
   ``--stall-exit`` seconds it stops the run with exit 3 and that message.
@@ -54,19 +57,32 @@ from .stack_nodes import NodeSpec, run_identity, stack_nodes
 from .stack_nodes import default_namespace  # noqa: F401  (its home was here)
 
 
-def saved_inserts(out: Path) -> int | None:
+def saved_inserts(out: Path, bag=None) -> int | None:
     """Transitions stored in a run's newest intact replay snapshot (None if there is
     none). A refused one is named in an ERROR (the replay node sets it aside and uses
-    the previous one, as this count does); ValueError when every one is refused."""
+    the previous one, as this count does). With none intact, the steps the run's ``bag``
+    holds (the replay rebuilds its buffer from it); ValueError when it holds none."""
     from rpe_core.integrity import CorruptFile, read_npz_newest
+    from rpe_core.replay.rebuild import recorded_steps
 
     def refused(exc):
         print(f'train: ERROR: snapshot refused: {exc}', file=sys.stderr)
     try:
         found = read_npz_newest(out / CHECKPOINTS / REPLAY_FILE, refused)
     except CorruptFile as exc:
-        raise ValueError(f'no intact replay snapshot to resume from ({exc})') from None
-    return None if found is None else int(found[0]['storage/inserts'])
+        found, why = None, f'no intact replay snapshot ({exc})'
+    else:
+        why = f'no replay snapshot {out / CHECKPOINTS / REPLAY_FILE}'
+    if found is not None:
+        return int(found[0]['storage/inserts'])
+    recorded = recorded_steps(bag) if bag else None
+    if recorded:
+        print(f'train: {why}; the replay rebuilds its buffer from the bag {bag} '
+              f'({recorded} steps recorded)', file=sys.stderr)
+        return recorded
+    if why.startswith('no intact'):
+        raise ValueError(f'{why} and no bag to rebuild it from; cannot resume')
+    return None
 
 
 _STOP_REQUESTED = threading.Event()
@@ -143,7 +159,13 @@ def build_stack_parser():
     g.add_argument('--bag', help='bag directory (default OUT/bag); must not exist yet')
     g.add_argument('--namespace', help='ROS namespace of the run (default /rpe/<run name>)')
     g.add_argument('--max-restarts', type=int, default=3,
-                   help='crashes of one child before the run gives up (3)')
+                   help='crashes of one child within --restart-window before the run gives '
+                        'up (3)')
+    g.add_argument('--restart-window', type=float, default=600.0,
+                   help='s over which --max-restarts counts a child\'s crashes (600)')
+    g.add_argument('--hang-timeout', type=float, default=120.0,
+                   help='s without statistics from a live child (once heard) before it is '
+                        'killed and restarted as hung; 0 = never (120)')
     g.add_argument('--stall-timeout', type=float, default=60.0,
                    help='s without progress before the watchdog reports who waits (60)')
     g.add_argument('--stall-exit', type=float, default=600.0,
@@ -169,7 +191,9 @@ class Stack:
         self.children: dict[str, subprocess.Popen] = {}
         self.commands: dict[str, callable] = {}
         self.restarts: dict[str, int] = {}
+        self.crashed_at: dict[str, list[float]] = {}   # per child, within --restart-window
         self.restart_at: dict[str, float] = {}
+        self.started_at: dict[str, float] = {}
         self.bag_parts: list[Path] = []
         self.on_start = None      # called with a child's name before it (re)starts
 
@@ -183,6 +207,7 @@ class Stack:
                                 preexec_fn=die_with_parent,
                                 env={**os.environ, 'PYTHONUNBUFFERED': '1'})
         self.children[name] = proc
+        self.started_at[name] = time.monotonic()
 
     def _command(self, name: str, resume_steps: int | None) -> list[str]:
         """The child's argv from the stack's description (``stack_nodes``), as it is now:
@@ -200,11 +225,35 @@ class Stack:
         for name in self.commands:
             self.start(name)
 
+    def kill_hung(self, heard: dict, diagnosis) -> None:
+        """Kill (SIGKILL) each live child whose heartbeat, ``heard[name]`` (the monotonic
+        time of its last statistics), was heard from this process and then not for
+        ``--hang-timeout`` s: ``supervise`` restarts it as a crashed one. ``diagnosis(
+        names)``: the watchdog's line for it, printed first."""
+        timeout = self.args.hang_timeout
+        if timeout <= 0:
+            return
+        now = time.monotonic()
+        for name, proc in self.children.items():
+            last = heard.get(name)
+            if name in self.restart_at or proc.poll() is not None or last is None or \
+                    last < self.started_at.get(name, now) or now - last < timeout:
+                continue
+            print(f'train: ERROR: child {name!r} (pid {proc.pid}) is alive but hung: no '
+                  f'statistics for {now - last:.0f} s (--hang-timeout {timeout:g}); '
+                  f'{diagnosis([name])}; killing it to restart it', file=sys.stderr)
+            try:
+                os.killpg(proc.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            proc.wait()
+
     def supervise(self, on_graph=None) -> str | None:
         """Restart crashed children (with backoff); returns a reason to give up, if any.
         ``on_graph()``: the node names in the run's namespace; a child is restarted only
         once its previous process has left it (or after ``one_name.LEAVE_S``), so the new
-        one does not take it for another process with its name."""
+        one does not take it for another process with its name. The restart budget,
+        ``--max-restarts``, counts the crashes within the last ``--restart-window`` s."""
         now = time.monotonic()
         for name, proc in self.children.items():
             if name in self.restart_at:
@@ -214,8 +263,10 @@ class Stack:
                 if now >= self.restart_at[name]:
                     del self.restart_at[name]
                     self.start(name)
-                    print(f'train: restarted {name!r} (restart {self.restarts[name]} of '
-                          f'{self.args.max_restarts})', file=sys.stderr)
+                    print(f'train: restarted {name!r} (restart {len(self.crashed_at[name])} '
+                          f'of {self.args.max_restarts} within '
+                          f'{self.args.restart_window:g} s)',
+                          file=sys.stderr)
                 continue
             code = proc.poll()
             if code is None:
@@ -226,12 +277,15 @@ class Stack:
             if code == graph.EXIT_DIVERGED:
                 return (f'{name!r} diverged (a non-finite loss or weight; nothing non-finite '
                         f'was published or checkpointed); see {log}')
-            count = self.restarts.get(name, 0) + 1
-            if count > self.args.max_restarts:
-                return (f'{name!r} crashed {count} times (exit code {code}); giving up after '
-                        f'{self.args.max_restarts} restarts; see {log}')
-            self.restarts[name] = count
-            delay = min(2.0 ** (count - 1), 30.0)
+            window = self.args.restart_window
+            recent = [t for t in self.crashed_at.get(name, []) if now - t < window] + [now]
+            self.crashed_at[name] = recent
+            if len(recent) > self.args.max_restarts:
+                return (f'{name!r} crashed {len(recent)} times within {window:g} s (exit code '
+                        f'{code}); giving up after {self.args.max_restarts} restarts; see '
+                        f'{log}')
+            self.restarts[name] = self.restarts.get(name, 0) + 1
+            delay = min(2.0 ** (len(recent) - 1), 30.0)
             self.restart_at[name] = now + delay
             print(f'train: ERROR: child {name!r} exited with code {code}; restarting in '
                   f'{delay:.0f} s (see {log})', file=sys.stderr)
@@ -327,7 +381,7 @@ def run_stack(args, config, out: Path, resume: bool) -> int:
     if resume:
         with open(out / RunDir.CONFIG) as fh:
             previous = (yaml.safe_load(fh) or {}).get('meta') or {}
-        resume_steps = saved_inserts(out)
+        resume_steps = saved_inserts(out, previous.get('bag'))
         if resume_steps is None:
             raise ValueError(f'{out}: no checkpoints/{REPLAY_FILE} to resume from')
     namespace, run_id, bag = run_identity(args, out, previous, resume)
@@ -394,6 +448,7 @@ def run_stack(args, config, out: Path, resume: bool) -> int:
             if steps >= next_log and monitor.learner is not None:
                 log_train_row(run, monitor, steps, t0, resume_steps or 0)
                 next_log = (steps // LOG_EVERY + 1) * LOG_EVERY
+            stack.kill_hung(monitor.heard, monitor.diagnosis)
             reason = stack.supervise(lambda: graph.nodes_in_namespace(monitor, namespace)) \
                 or names.check(monitor)
             if reason:
@@ -444,6 +499,8 @@ def run_stack(args, config, out: Path, resume: bool) -> int:
                    'error': reason,
                    'lost_transitions': int(r.lost_transitions) if r else None,
                    'duplicate_transitions': int(r.duplicate_transitions) if r else None,
+                   'out_of_order_messages': int(r.out_of_order_messages) if r else None,
+                   'sim_resent': _added(before.get('sim_resent'), monitor.sim_counts('resent')),
                    'sim_lost': _added(before.get('sim_lost'), monitor.sim_counts('lost')),
                    'sim_rejected_policies': _added(before.get('sim_rejected_policies'),
                                                    monitor.sim_counts('rejected_policies')),

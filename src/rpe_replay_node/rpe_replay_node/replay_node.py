@@ -107,6 +107,7 @@ class ReplayNode(Node):
         self.create_timer(p['flow_period'], lambda: self.publish_flow(force=True))
 
         self.buffer_file = p['buffer_file']
+        self.rebuild_bag = p['rebuild_bag']
         if self.buffer_file:
             self.load_buffer()
         if p['snapshot_period'] > 0 and self.buffer_file:
@@ -148,19 +149,23 @@ class ReplayNode(Node):
     # ------------------------------------------------------------------ persistence
     def load_buffer(self) -> None:
         """Restore the newest intact snapshot (buffer_file, else the previous one kept
-        beside it). A refused one is named in an ERROR and set aside (NAME.corrupt); with
-        none intact the node does not start (exit 2): never empty over a corrupt file."""
+        beside it). A refused one is named in an ERROR and set aside (NAME.corrupt). With
+        none intact (or none yet) the buffer is rebuilt from ``rebuild_bag`` when it holds
+        steps; else, over a corrupt file, the node does not start (exit 2): never empty."""
         def refused(exc, moved):
             self.get_logger().error(f'snapshot refused: {exc}; kept as {moved}')
         try:
             used = self.server.restore_newest(self.buffer_file, refused)
         except CorruptFile as exc:
+            if self.rebuild_from_bag(f'no intact snapshot ({exc})'):
+                return
             raise ValueError(f'parameter buffer_file: no intact snapshot ({exc}); refusing '
                              'to start empty over it') from None
         except (OSError, ValueError, KeyError) as exc:   # intact, but not for this buffer
             raise ValueError(f'parameter buffer_file: {self.buffer_file!r} not loaded: '
                              f'{exc}') from None
         if used is None:
+            self.rebuild_from_bag(f'no snapshot {self.buffer_file}')
             return
         # The counts of the previous processes: they add up across lifetimes.
         extra = self.server.restored_counters
@@ -174,6 +179,37 @@ class ReplayNode(Node):
             f'restored {self.buffer.size} transitions ({self.server.received} received, '
             f'{self.server.counters.batches_served} batches, '
             f'{len(self.server.ledgers)} sims) from {used}')
+
+    def rebuild_from_bag(self, why: str) -> bool:
+        """Refill the buffer from the run's bag (``rpe_core.replay.rebuild``): its recorded
+        transitions go through the same checks and ledgers as live ones, each step once.
+        True when it held steps (then snapshotted at once, so the next restart need not
+        rebuild again)."""
+        from rpe_core.replay import rebuild
+
+        if not self.rebuild_bag or not rebuild.bag_parts(self.rebuild_bag):
+            return False
+        t0, problems = time.monotonic(), []
+        topic = self.resolve_topic_name(graph.TRANSITIONS)
+        messages = 0
+        for raw in rebuild.recorded_transitions(self.rebuild_bag, topic, problems):
+            self.on_transitions_raw(raw)
+            messages += 1
+        stored = self.server.finish_rebuild()
+        if not stored:
+            return False
+        for problem in problems:
+            self.get_logger().warning(f'rebuild: {problem}')
+        prioritised = self.buffer.strategy.prioritised
+        self.get_logger().warning(
+            f'{why}: rebuilt the buffer from the bag {self.rebuild_bag}: {stored} transitions '
+            f'of {len(self.server.ledgers)} sims from {messages} messages '
+            f'({self.server.counters.duplicate_transitions} recorded twice, skipped) in '
+            f'{time.monotonic() - t0:.1f} s; priorities: '
+            + ('the strategy\'s insert rule (the running maximum), rescored as the learner '
+               'samples them' if prioritised else 'none (uniform)'))
+        self.save_buffer()
+        return True
 
     def save_buffer(self) -> None:
         if not self.buffer_file or self.buffer is None:

@@ -349,5 +349,26 @@ class ReplayServer:
             self.staged_count = len(batch)
         self.scored_upto = self.buffer.inserts
 
+    def finish_rebuild(self) -> int:
+        """After a rebuild from the bag (``rpe_core.replay.rebuild``: recorded messages
+        through ``insert``): store every staged step, whatever the limiter allows (they
+        were all received and recorded before), and set the batches served to what the
+        ratio allows at that size (credit 0: the learner neither floods nor waits); the
+        rows are durable (in the bag). The strategy's insert rule gave them priorities.
+        Returns the steps stored."""
+        while self.staged:
+            batch, log_prob = self.staged.popleft()
+            self._add(batch, log_prob)
+        self.staged_count = 0
+        if self.buffer is None:
+            return 0
+        inserts = self.buffer.inserts
+        if self.limiter.enabled:
+            self.counters.batches_served = max(self.counters.batches_served, int(
+                self.limiter.samples_per_insert * (inserts - self.limiter.min_size_to_sample)))
+        self.ledgers.mark_durable()
+        self.scored_upto = inserts
+        return inserts
+
     def counters_dict(self) -> dict:
         return dataclasses.asdict(self.counters)
