@@ -65,7 +65,8 @@ NODES = ('replay', 'learner', 'recorder', 'sim')
 STALLS = (1, 5, 30)
 FAULTS = ([f'stall-{n}-{s}s' for n in NODES for s in STALLS] + [f'kill-{n}' for n in NODES]
           + ['linkcut', 'fuzz', 'two-runs', 'sims8', 'corrupt-snapshot', 'corrupt-checkpoint',
-             'second-sim'])
+             'second-sim', 'nan-learner', 'forged-sim', 'forged-policy', 'kill-sim-then-replay',
+             'hang-replay', 'hang-sim'])
 QUICK = ['stall-replay-5s', 'stall-sim-5s', 'kill-replay', 'kill-learner', 'fuzz',
          'two-runs']
 
@@ -90,6 +91,7 @@ class Monitor:
         self.executor.add_node(self.node)
         self.replay = self.learner = None
         self.sims: dict[str, int] = {}
+        self.sim_last: dict[str, object] = {}   # the latest SimStats per sim
         self.samples: list[tuple[float, int, int]] = []   # (t, inserts, updates)
         self.node.create_subscription(ReplayStats, graph.REPLAY_STATS, self._replay,
                                       graph.STATS_QOS)
@@ -107,6 +109,7 @@ class Monitor:
 
     def _sim(self, msg):
         self.sims[msg.sim_id] = max(self.sims.get(msg.sim_id, 0), int(msg.env_steps))
+        self.sim_last[msg.sim_id] = msg
 
     @property
     def inserts(self) -> int:
@@ -254,13 +257,16 @@ def stored_rows(snapshot: Path) -> dict:
             'batches': int(state['batches_served'])}
 
 
-def bag_count(out: Path) -> int | None:
+def bag_rows(out: Path) -> dict | None:
+    """Every transition in every bag part (OUT/bag, OUT/bag-1, ...): their count, the
+    rows recorded twice (same obs and action, across parts too: a recorder restart must
+    not record a resend again), and the rewards (the forged-row marker)."""
     from rpe_core.bags import load_transitions
 
     parts = sorted(p for p in out.glob('bag*') if p.is_dir())
     if not parts:
         return None
-    total = 0
+    rows, rewards = [], []
     for part in parts:
         try:
             arrays, _, _ = load_transitions(part, obs_dim=OBS, act_dim=ACT,
@@ -268,8 +274,13 @@ def bag_count(out: Path) -> int | None:
         except Exception as exc:   # an unreadable part is a finding, not a crash
             print(f'faults: bag part {part} unreadable: {exc}', file=sys.stderr)
             continue
-        total += len(arrays.reward)
-    return total
+        rows.append(np.concatenate([arrays.obs, arrays.action], 1))
+        rewards.append(arrays.reward)
+    if not rows:
+        return {'count': 0, 'dup': 0, 'reward': np.zeros(0, np.float32)}
+    table = np.concatenate(rows)
+    return {'count': len(table), 'dup': len(table) - len(np.unique(table, axis=0)),
+            'reward': np.concatenate(rewards)}
 
 
 def result(run: TrainRun, monitor: Monitor, code, recover_s, fault: str, **extra) -> dict:
@@ -291,9 +302,11 @@ def result(run: TrainRun, monitor: Monitor, code, recover_s, fault: str, **extra
         if summary.get('updates') is not None:
             row['served_minus_updates'] = rows['batches'] - int(summary['updates'])
     row['upd_lost'] = monitor.updates_redone()
-    row['bag'] = bag_count(run.out)
-    if row['bag'] is not None and row['sent'] is not None:
-        row['bag_lost'] = row['sent'] - row['bag']
+    bag = bag_rows(run.out)
+    if bag is not None:
+        row['bag'], row['bag_dup'] = bag['count'], bag['dup']
+        if row['sent'] is not None:
+            row['bag_lost'] = row['sent'] - row['bag']
     row['finished'] = code == 0 and bool(summary) and not summary.get('interrupted', True)
     row['restarts'] = summary.get('restarts', {})
     row.update(extra)
@@ -310,7 +323,7 @@ def judge(row: dict, expect_finished: bool = True) -> dict:
     failed = []
     if row.get('not_injected'):
         failed.append(f'not injected: {row["not_injected"]}')
-    for key in ('lost', 'bag_lost', 'dup'):
+    for key in ('lost', 'bag_lost', 'dup', 'bag_dup'):
         value = row.get(key)
         if value is not None and value < 0:
             failed.append(f'{key} = {value} < 0: the counts disagree (an accounting error)')
@@ -327,7 +340,9 @@ def training(monitor: Monitor, updates: int = 300, timeout: float = 300) -> bool
 
 
 # --------------------------------------------------------------------------- faults
-def train_fault(root: Path, fault: str, steps: int, inject, extra=()) -> list[dict]:
+def train_fault(root: Path, fault: str, steps: int, inject, extra=(), check=None) -> list[dict]:
+    """One run with ``inject(run, monitor) -> (fault ended at, notes)`` once it trains;
+    ``check(run, monitor, row)``: the row's own checks (they append to ``row['failed']``)."""
     domain, lock = acquire_domain()
     run = TrainRun(root, fault, domain, steps, extra)
     monitor = Monitor(domain, run.namespace)
@@ -342,7 +357,12 @@ def train_fault(root: Path, fault: str, steps: int, inject, extra=()) -> list[di
         code = run.wait(1)
         monitor.spin(0.5)
         recover = monitor.recovery(ended) if ended is not None else None
-        return [result(run, monitor, code, recover, fault, **notes)]
+        row = result(run, monitor, code, recover, fault, **notes)
+        if check is not None and not row.get('not_injected'):
+            check(run, monitor, row)
+            if row['failed'] and 'log_tail' not in row:
+                row['log_tail'] = run.log_tail()
+        return [row]
     finally:
         monitor.close()
         lock.close()
@@ -673,13 +693,7 @@ def second_sim(root: Path, steps: int) -> list[dict]:
             monitor.spin(0.5)
         code = run.wait(1)
         row = result(run, monitor, code, None, fault, **notes)
-        if row.get('ledger_total') is not None:
-            # Stopped mid-way: the sims' last statistics (1 Hz) lag what they sent before
-            # the stop; the replay's receipts are the steps sent and received.
-            row['sent'] = row['ledger_total']
-            row['lost'] = row['sent'] - row['stored']
-            if row['bag'] is not None:
-                row['bag_lost'] = row['sent'] - row['bag']
+        count_by_receipts(row)
         if stranger is not None:
             try:
                 row['stranger_exit'] = stranger.wait(60)
@@ -707,6 +721,214 @@ def second_sim(root: Path, steps: int) -> list[dict]:
         lock.close()
 
 
+def kill_sim_then_replay(run: TrainRun, monitor: Monitor):
+    """kill -9 of the sim, then of the replay 1 s later: within one snapshot period (5 s),
+    so the replay's last snapshot lacks steps the dead sim sent, which only the restarted
+    sim's resend (from the restored receipts) or the bag can account for."""
+    if not run.signal('sim', signal.SIGKILL):
+        return None, {'not_injected': 'sim not found'}
+    monitor.spin(1.0)
+    if not run.signal('replay', signal.SIGKILL):
+        return None, {'not_injected': 'replay not found'}
+    return time.monotonic(), {}
+
+
+def hang(node: str):
+    """SIGSTOP of ``node``, never continued: train must kill it after --hang-timeout and
+    restart it. The fault is injected once the stopped process has been replaced."""
+    def inject(run: TrainRun, monitor: Monitor):
+        pid = run.child(node)
+        if pid is None:
+            return None, {'not_injected': f'{node} not found'}
+        os.killpg(pid, signal.SIGSTOP)
+        stopped = time.monotonic()
+        replaced = monitor.until(lambda: run.child(node) not in (None, pid), 180)
+        notes = {'replaced_after_s': round(time.monotonic() - stopped, 1)}
+        if not replaced:
+            os.killpg(pid, signal.SIGCONT)
+            notes['not_injected'] = f'the stopped {node} (pid {pid}) was never replaced'
+        return stopped, notes
+    return inject
+
+
+FORGED_REWARD = 123.25   # a marker no Hopper step has (its rewards are within about ±10)
+
+
+def forge_transitions(messages: int = 20):
+    """A stranger on the domain copies the run's latest Transitions (run id, sim id, epoch
+    as sent), marks every reward FORGED_REWARD and publishes ``messages`` of them at the
+    sequence numbers the replay expects next, sealed as a sim seals them. Whatever
+    protects the run, no forged row may be stored or recorded."""
+    def inject(run: TrainRun, monitor: Monitor):
+        from rpe_graph import graph
+        from rpe_interfaces.msg import FlowControl, Transitions
+
+        node, seen = monitor.node, {}
+        subs = [node.create_subscription(Transitions, graph.TRANSITIONS,
+                                         lambda m: seen.__setitem__('t', m),
+                                         graph.TRANSITIONS_QOS),
+                node.create_subscription(FlowControl, graph.FLOW,
+                                         lambda m: seen.__setitem__('f', m), graph.LATCHED_QOS)]
+        monitor.until(lambda: len(seen) == 2, 30)
+        for sub in subs:
+            node.destroy_subscription(sub)
+        if len(seen) < 2:
+            return None, {'not_injected': f'no transitions or flow heard ({sorted(seen)})'}
+        real, flow = seen['t'], seen['f']
+        receipts = dict(zip(flow.sim_ids, flow.sim_inserts))
+        seq = int(receipts.get(real.sim_id, real.seq + real.count))
+        pub = node.create_publisher(Transitions, graph.TRANSITIONS, graph.TRANSITIONS_QOS)
+        monitor.until(lambda: pub.get_subscription_count() >= 2, 10)
+        for _ in range(messages):
+            real.seq = seq
+            real.reward = [FORGED_REWARD] * int(real.count)
+            graph.publish_sealed(pub, real)
+            seq += int(real.count)
+        monitor.spin(1.0)
+        node.destroy_publisher(pub)
+        return time.monotonic(), {'forged_steps': messages * int(real.count),
+                                  'forged_sim': real.sim_id}
+    return inject
+
+
+def forged_rows(run: TrainRun, row: dict) -> dict:
+    """Rows with the forged marker in the replay's final snapshot and in the bag."""
+    snapshot = run.out / 'checkpoints' / 'replay.npz'
+    stored = 0
+    if snapshot.exists():
+        with np.load(snapshot, allow_pickle=False) as f:
+            size = int(f['storage/size'])
+            stored = int(np.count_nonzero(f['storage/reward'][:size] == FORGED_REWARD))
+    bag = bag_rows(run.out)
+    recorded = int(np.count_nonzero(bag['reward'] == FORGED_REWARD)) if bag else 0
+    row.update(forged_stored=stored, forged_recorded=recorded)
+    if stored or recorded:
+        row['failed'].append(f'forged transitions taken: {stored} stored, {recorded} '
+                             'recorded')
+    return row
+
+
+FORGED_VERSION = 2 ** 63
+
+
+def forge_policy(run: TrainRun, monitor: Monitor):
+    """A stranger republishes a copy of the run's own latest policy with a huge version:
+    the sims must go on following the learner's real policies."""
+    from rpe_graph import graph
+    from rpe_interfaces.msg import PolicyParameters
+
+    node, seen = monitor.node, []
+    sub = node.create_subscription(PolicyParameters, graph.POLICY, seen.append,
+                                   graph.LATCHED_QOS)
+    monitor.until(lambda: bool(seen), 30)
+    node.destroy_subscription(sub)
+    if not seen:
+        return None, {'not_injected': 'no policy heard'}
+    before = {s: int(m.policy_version) for s, m in monitor.sim_last.items()}
+    rejected = {s: int(m.rejected_policies) for s, m in monitor.sim_last.items()}
+    forged = seen[-1]
+    forged.version = FORGED_VERSION
+    pub = node.create_publisher(PolicyParameters, graph.POLICY, graph.LATCHED_QOS)
+    monitor.until(lambda: pub.get_subscription_count() >= 1, 10)
+    graph.publish_sealed(pub, forged)
+    monitor.spin(2.0)
+    node.destroy_publisher(pub)   # a latched copy must not outlive the stranger
+    return time.monotonic(), {'versions_before': before, 'rejected_before': rejected}
+
+
+def followed_real_policies(monitor: Monitor, row: dict) -> dict:
+    """After a forged policy: each sim's final policy is the learner's (not the forged
+    version, newer than at the forgery) and it rejected at most the forged copy."""
+    before = row.get('versions_before') or {}
+    for sim, msg in monitor.sim_last.items():
+        version, rejected = int(msg.policy_version), int(msg.rejected_policies)
+        row.setdefault('final_versions', {})[sim] = version
+        if version >= FORGED_VERSION:
+            row['failed'].append(f'{sim} acts on the forged policy (version {version})')
+        elif sim in before and version <= before[sim]:
+            row['failed'].append(f'{sim} stopped following the learner (version {version}, '
+                                 f'{before[sim]} at the forgery)')
+        extra = rejected - (row.get('rejected_before') or {}).get(sim, 0)
+        if extra > 1:
+            row['failed'].append(f'{sim} rejected {extra} policies after the forgery')
+    return row
+
+
+def nan_learner(root: Path, steps: int) -> list[dict]:
+    """The learner's actor weights become NaN after one update (``--debug-poison-update``)
+    with ``--on-divergence exit``: the learner must stop with an ERROR naming the update,
+    publish and checkpoint nothing non-finite, and train must exit non-zero naming the
+    divergence; nothing sent is lost. The expected end is that refusal, not a finish."""
+    from rpe_core.training.checkpoint import list_checkpoints, load_checkpoint, non_finite_tensors
+
+    fault, poison = 'nan-learner', 400
+    domain, lock = acquire_domain()
+    run = TrainRun(root, fault, domain, steps * 20,   # long: it must not end by itself
+                   ['--on-divergence', 'exit', '--debug-poison-update', str(poison)])
+    monitor = Monitor(domain, run.namespace)
+    try:
+        notes = {} if training(monitor) else {'not_injected': 'training never started'}
+        while run.proc.poll() is None and time.monotonic() - run.t0 < 600:
+            monitor.spin(0.5)
+        code = run.wait(1)
+        row = result(run, monitor, code, None, fault, **notes)
+        count_by_receipts(row)
+        learner_log = run.out / 'logs' / 'learner.log'
+        said = learner_log.read_text(errors='replace') if learner_log.exists() else ''
+        row['learner_named_it'] = f'update {poison}: non-finite' in said
+        row['train_named_it'] = "'learner' diverged" in run.log_tail(20_000)
+        bad = [str(p) for _, p in list_checkpoints(run.out)
+               if non_finite_tensors(load_checkpoint(p).agent_state)]
+        row['non_finite_checkpoints'] = len(bad)
+        judge(row, expect_finished=False)
+        if not row['learner_named_it']:
+            row['failed'].append(f'no ERROR naming update {poison} in {learner_log}')
+        if code in (0, None) or not row['train_named_it']:
+            row['failed'].append(f'train did not stop naming the divergence (exit {code})')
+        if bad:
+            row['failed'].append(f'non-finite checkpoints: {bad}')
+        if row['failed']:
+            row['log_tail'] = run.log_tail()
+        return [row]
+    finally:
+        monitor.close()
+        lock.close()
+
+
+def count_by_receipts(row: dict) -> dict:
+    """A run stopped mid-way: the sims' last statistics (1 Hz) lag what they sent before
+    the stop, so the steps sent and received are the replay's receipts."""
+    if row.get('ledger_total') is not None:
+        row['sent'] = row['ledger_total']
+        row['lost'] = row['sent'] - row['stored']
+        if row.get('bag') is not None:
+            row['bag_lost'] = row['sent'] - row['bag']
+    return row
+
+
+HANG_S = 10   # --hang-timeout of the hang rows
+
+
+def expect_restarts(want: dict):
+    def check(run, monitor, row):
+        if row['restarts'] != want:
+            row['failed'].append(f'restarts {row["restarts"]}, expected {want}')
+        return row
+    return check
+
+
+def expect_hang_restart(node: str):
+    def check(run, monitor, row):
+        expect_restarts({node: 1})(run, monitor, row)
+        said = [line for line in run.log_tail(200_000).splitlines()
+                if f"child '{node}'" in line and 'is alive but hung' in line]
+        row['diagnosis'] = said[0][:300] if said else None
+        if not said:
+            row['failed'].append(f'no watchdog line naming the hung {node}')
+        return row
+    return check
+
+
 def run_fault(root: Path, fault: str, steps: int) -> list[dict]:
     if fault.startswith('stall-'):
         _, node, secs = fault.split('-')
@@ -721,6 +943,21 @@ def run_fault(root: Path, fault: str, steps: int) -> list[dict]:
         return train_fault(root, fault, steps, lambda run, mon: (None, {}), ['--sims', '8'])
     if fault == 'linkcut':
         return linkcut(root, steps // 2)
+    if fault == 'kill-sim-then-replay':
+        return train_fault(root, fault, steps, kill_sim_then_replay,
+                           check=expect_restarts({'sim': 1, 'replay': 1}))
+    if fault.startswith('hang-'):
+        node = fault.split('-', 1)[1]
+        return train_fault(root, fault, steps, hang(node), ['--hang-timeout', str(HANG_S)],
+                           check=expect_hang_restart(node))
+    if fault == 'forged-sim':
+        return train_fault(root, fault, steps, forge_transitions(),
+                           check=lambda run, mon, row: forged_rows(run, row))
+    if fault == 'forged-policy':
+        return train_fault(root, fault, steps, forge_policy,
+                           check=lambda run, mon, row: followed_real_policies(mon, row))
+    if fault == 'nan-learner':
+        return nan_learner(root, steps)
     if fault in ('corrupt-snapshot', 'corrupt-checkpoint'):
         return corrupt_then_resume(root, fault, steps)
     if fault == 'second-sim':
@@ -728,8 +965,8 @@ def run_fault(root: Path, fault: str, steps: int) -> list[dict]:
     raise ValueError(f'unknown fault {fault!r}; choose from {FAULTS}')
 
 
-COLUMNS = ('fault', 'sent', 'stored', 'bag', 'lost', 'bag_lost', 'dup', 'upd_lost',
-           'recover_s', 'finished', 'restarts')
+COLUMNS = ('fault', 'sent', 'stored', 'bag', 'lost', 'bag_lost', 'dup', 'bag_dup',
+           'upd_lost', 'recover_s', 'finished', 'restarts')
 
 
 def table(rows: list[dict]) -> str:
@@ -769,7 +1006,7 @@ def main(argv=None) -> int:
         shutil.rmtree(root, ignore_errors=True)
     # Sums of non-negative counts only: a negative one is a failed row of its own.
     totals = {key: sum(max(0, r.get(key) or 0) for r in rows)
-              for key in ('lost', 'bag_lost', 'dup')}
+              for key in ('lost', 'bag_lost', 'dup', 'bag_dup')}
     totals['not_finished'] = [r['fault'] for r in rows if not r.get('finished')]
     totals['failed'] = [r['fault'] for r in rows if r.get('failed')]
     print(json.dumps({'bench': 'faults', 'totals': totals,

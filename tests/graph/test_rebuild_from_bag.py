@@ -27,7 +27,7 @@ def test_resume_with_both_snapshots_corrupt_rebuilds_the_buffer_from_the_bag(spa
                   '--env', 'Hopper-v5', '--steps', '100000', '--start-steps', '300',
                   '--eval-every', '100000', '--eval-episodes', '1', '--seed', '5',
                   '--out', str(out), '--namespace', f'/rpe_rebuild_{os.getpid()}',
-                  '--snapshot-period', '1', *SMALL], name='train')
+                  '--snapshot-period', '1', '--checkpoint-every', '200', *SMALL], name='train')
     deadline = time.monotonic() + 300
     while not (ckpts / 'replay.1.npz').exists() or not (ckpts / 'latest').exists():
         assert time.monotonic() < deadline and proc.alive(), proc.log()[-3000:]

@@ -84,7 +84,9 @@ def stack_nodes(config, args, out: Path, run_id: str, bag: Path | None,
         'requests_in_flight': a.requests_in_flight, 'policy_period': a.policy_period,
         # --threads unset: rpe-train's default (one thread per core)
         'threads': a.threads if a.threads is not None else default_threads(),
-        'run_id': run_id, 'stats_period': STATS_PERIOD}))
+        'run_id': run_id, 'stats_period': STATS_PERIOD,
+        'on_divergence': a.on_divergence,
+        'debug_poison_update': a.debug_poison_update or None}))
 
     def split(n):
         return [n // a.sims + (1 if i < n % a.sims else 0) for i in range(a.sims)]

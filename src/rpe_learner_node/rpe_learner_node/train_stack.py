@@ -31,6 +31,7 @@ the learner trains from recorded experience (see ``rpe_core.training.offline``).
 """
 from __future__ import annotations
 
+import argparse
 import math
 import os
 import re
@@ -173,6 +174,14 @@ def build_stack_parser():
     snapshot = params.default(params.REPLAY, 'snapshot_period')
     g.add_argument('--snapshot-period', type=float, default=snapshot,
                    help=f's between replay snapshots ({snapshot:g})')
+    divergence = params.default(params.LEARNER, 'on_divergence')
+    g.add_argument('--on-divergence', choices=('exit', 'restore'), default=divergence,
+                   help='a non-finite loss or weight in the learner: exit (code 4, the run '
+                        'stops naming it) or restore its last good checkpoint (at most '
+                        f'max_restores times) ({divergence})')
+    g.add_argument('--debug-poison-update', type=int,
+                   default=params.default(params.LEARNER, 'debug_poison_update'),
+                   help=argparse.SUPPRESS)   # testing: the actor's weights NaN after update N
     g.add_argument('--offline-bag', metavar='BAG',
                    help='train from a recorded bag with no simulator')
     return ap
