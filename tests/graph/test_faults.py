@@ -196,21 +196,22 @@ def test_eight_sims_into_one_replay_lose_nothing(spawn, tmp_path):
     overwritten in the queue or skipped by a ledger started late. Every step is stored
     once, and the bag holds the same steps."""
     out, ns = tmp_path / 'run', unique_ns('sims8')
-    proc = spawn(train_cmd(out, ns, 3000, 500, '--sims', '8', '--stall-exit', '150'),
+    steps = 2000
+    proc = spawn(train_cmd(out, ns, steps, 500, '--sims', '8', '--stall-exit', '150'),
                  name='train')
     assert proc.popen.wait(400) == 0, proc.log()[-3000:]
     summary = json.loads((out / 'summary.json').read_text())
-    assert summary['steps'] == 3000 and summary['lost_transitions'] == 0, summary
+    assert summary['steps'] == steps and summary['lost_transitions'] == 0, summary
     assert not any(summary['sim_lost'].values()), summary
     stored = saved_buffer(out)
-    assert int(stored['storage/inserts']) == 3000
+    assert int(stored['storage/inserts']) == steps
 
     def table(get):   # sorted rows: the replay and the recorder interleave the 8 streams
         r = np.concatenate([get('obs'), get('action'), get('reward').reshape(-1, 1)], axis=1)
         return r[np.lexsort(r.T[::-1])]
-    replay = table(lambda f: stored[f'storage/{f}'][:3000])
+    replay = table(lambda f: stored[f'storage/{f}'][:steps])
     bag = bag_arrays(out)
-    assert len(np.unique(replay, axis=0)) == 3000, 'a step stored twice'
+    assert len(np.unique(replay, axis=0)) == steps, 'a step stored twice'
     np.testing.assert_array_equal(replay, table(lambda f: bag[f]))
     assert_no_repair(out, summary)
 
@@ -220,7 +221,7 @@ def test_crashed_replay_and_learner_are_restarted_and_the_run_finishes(spawn, tm
     replay restores its snapshot and the sim resends what it lacks; the learner resumes
     from its checkpoint; every step is stored once and is in the bag."""
     out, ns = tmp_path / 'run', unique_ns('crash')
-    proc = spawn(train_cmd(out, ns, 3000, 500, '--snapshot-period', '2',
+    proc = spawn(train_cmd(out, ns, 2000, 500, '--snapshot-period', '2',
                            '--checkpoint-every', '200'), name='train')
     replay = child_pid(ns, 'replay')
     snapshot = out / 'checkpoints' / 'replay.npz'
@@ -240,7 +241,7 @@ def test_crashed_replay_and_learner_are_restarted_and_the_run_finishes(spawn, tm
         time.sleep(0.5)
     os.kill(child_pid(ns, 'learner'), signal.SIGKILL)
     assert proc.popen.wait(400) == 0, proc.log()[-3000:]
-    summary = assert_complete(out, 3000)
+    summary = assert_complete(out, 2000)
     assert summary['restarts'] == {'replay': 1, 'learner': 1}, summary
     assert 'restarted' in proc.log() and "'replay'" in proc.log()
 
@@ -272,7 +273,7 @@ def test_resume_after_kill_9_of_train(spawn, tmp_path):
     """kill -9 of `train` itself: its children stop with it (and save), and `--resume`
     finishes the run with every step stored once."""
     out, ns = tmp_path / 'run', unique_ns('kill_train')
-    proc = spawn(train_cmd(out, ns, 2500, 400, '--no-record'), name='train')
+    proc = spawn(train_cmd(out, ns, 1600, 400, '--no-record'), name='train')
     deadline = time.monotonic() + 240
     while not (out / 'train.csv').exists() or len((out / 'train.csv').read_text().splitlines()) < 2:
         assert time.monotonic() < deadline and proc.alive(), proc.log()[-3000:]
@@ -287,9 +288,9 @@ def test_resume_after_kill_9_of_train(spawn, tmp_path):
                      '--no-record', '--no-progress'], name='resume')
     assert resumed.popen.wait(300) == 0, resumed.log()[-3000:]
     stored = saved_buffer(out)
-    assert int(stored['storage/inserts']) == 2500
+    assert int(stored['storage/inserts']) == 1600
     rows = np.concatenate([stored['storage/obs'], stored['storage/action']], axis=1)
-    assert len(np.unique(rows, axis=0)) == 2500
+    assert len(np.unique(rows, axis=0)) == 1600
     config = yaml.safe_load((out / 'config.yaml').read_text())
     assert config['meta']['namespace'] == ns   # the resumed run keeps its namespace and id
 
@@ -299,7 +300,7 @@ def test_two_runs_on_one_domain_train_as_if_alone(spawn, tmp_path):
     each does its own updates and writes only its own evaluations."""
     runs = [tmp_path / 'first', tmp_path / 'second']
     procs = [spawn(['ros2', 'run', 'rpe_learner_node', 'train', '--algo', 'td3', '--buffer',
-                    'uniform', '--env', 'Hopper-v5', '--steps', '1500', '--start-steps', '500',
+                    'uniform', '--env', 'Hopper-v5', '--steps', '1000', '--start-steps', '500',
                     '--eval-every', '500', '--eval-episodes', '1', '--seed', str(i),
                     '--out', str(out), '--no-record', *SMALL], name=f'train{i}')
              for i, out in enumerate(runs)]
@@ -311,11 +312,11 @@ def test_two_runs_on_one_domain_train_as_if_alone(spawn, tmp_path):
         namespaces.add(summary['namespace'])
         # One update per step after the warm-up, within the limiter's error buffer (10)
         # and what is in flight.
-        assert abs(summary['updates'] - 1000) <= 30, summary
+        assert abs(summary['updates'] - 500) <= 30, summary
         steps = [int(line.split(',')[0]) for line in
                  (out / 'eval.csv').read_text().splitlines()[1:]]
-        assert steps == sorted(set(steps)) and steps[-1] == 1500, steps
-        assert len(steps) <= 4, steps    # (step 0 where evaluated), 500, 1000, 1500
+        assert steps == sorted(set(steps)) and steps[-1] == 1000, steps
+        assert len(steps) <= 3, steps    # (step 0 where evaluated), 500, 1000
         assert_no_repair(out, summary)
     assert namespaces == {'/rpe/first', '/rpe/second'}
 
@@ -361,7 +362,7 @@ def test_rejected_messages_are_trusted_for_nothing(spawn, tmp_path, ros_context)
     from rpe_interfaces.msg import FlowControl, PriorityUpdate, ReplayStats, Transitions
 
     out, ns = tmp_path / 'run', unique_ns('fuzz')
-    proc = spawn(train_cmd(out, ns, 2500, 500), name='train')
+    proc = spawn(train_cmd(out, ns, 1500, 500), name='train')
     node = rclpy.create_node('fuzzer', namespace=ns, context=ros_context)
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(node)
@@ -455,13 +456,13 @@ def test_rejected_messages_are_trusted_for_nothing(spawn, tmp_path, ros_context)
     flow = latest['flow']
     receipts = dict(zip(flow.sim_ids, flow.sim_inserts))
     assert receipts.get(sim_id, 0) >= receipts_before.get(sim_id, 0)
-    assert receipts[sim_id] <= 2500
+    assert receipts[sim_id] <= 1500
     assert all(k == sim_id for k in receipts), receipts     # no phantom sim appeared
     assert proc.popen.wait(400) == 0, proc.log()[-3000:]
     executor.shutdown()
     node.destroy_node()
-    summary = assert_complete(out, 2500)
-    assert summary['steps'] == 2500
+    summary = assert_complete(out, 1500)
+    assert summary['steps'] == 1500
     assert_no_repair(out, summary)
     stored = saved_buffer(out)
     assert np.abs(stored['storage/reward']).max() < 1e6

@@ -77,7 +77,8 @@ def check_overrides(node) -> None:
         raise ValueError(problem)
 
 
-def run_node(label: str, node_class, run=None, on_exit=None, args=None) -> int:
+def run_node(label: str, node_class, run=None, on_exit=None, args=None,
+             graceful: bool = False) -> int:
     """The lifecycle every rpe-ros node shares; returns the process exit code.
 
     Builds ``node_class()`` (a ValueError there is a bad parameter: one clear line that
@@ -85,6 +86,10 @@ def run_node(label: str, node_class, run=None, on_exit=None, args=None) -> int:
     the node does not declare), then ``run(node, executor)`` or spins, until
     SIGINT/SIGTERM (rclpy's handlers shut the context down; a publish that a signal interrupts is not an error), and always
     calls ``on_exit(node)`` (checkpoints, buffer files) before destroying the node.
+
+    ``graceful``: SIGINT/SIGTERM call ``node.request_stop()`` instead, with the context
+    still up, so ``run`` can finish what it must over the graph before it returns (a sim
+    delivers the steps it has in flight); a second signal stops at once.
     """
     import sys
 
@@ -93,8 +98,25 @@ def run_node(label: str, node_class, run=None, on_exit=None, args=None) -> int:
     from rclpy.exceptions import ParameterException
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
+    holder = {}
     try:
-        rclpy.init(args=args)
+        if graceful:
+            import signal
+
+            from rclpy.signals import SignalHandlerOptions
+
+            rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+
+            def request_stop(signum, frame):
+                built = holder.get('node')
+                if built is None or holder.get('stopping'):
+                    raise KeyboardInterrupt
+                holder['stopping'] = True
+                built.request_stop()
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                signal.signal(sig, request_stop)
+        else:
+            rclpy.init(args=args)
     except RCLError as exc:   # e.g. a -p value rcl cannot parse: one line
         print(f'{label}: {exc}', file=sys.stderr)
         return 2
@@ -109,7 +131,7 @@ def run_node(label: str, node_class, run=None, on_exit=None, args=None) -> int:
             except ValueError:
                 built.destroy_node()   # built with a default in place of the value given
                 raise
-            node = built
+            node = holder['node'] = built
         except (ValueError, ParameterException) as exc:   # a bad parameter: one line
             print(f'{label}: {exc}', file=sys.stderr)
             return 2

@@ -66,6 +66,7 @@ class TransitionsLink:
 class SimNode(Node):
     def __init__(self, **kwargs):
         super().__init__('sim', **kwargs)
+        self.stop_requested = False   # request_stop: SIGINT/SIGTERM
         p = params.declare(self, params.SIM)
         one_name.refuse_taken_name(self)   # one name, one sim
         self.p = p
@@ -179,7 +180,7 @@ class SimNode(Node):
     def evaluate(self, executor) -> None:
         """The paper's protocol on the separate eval env; publishes EvaluationResult."""
         deadline = time.monotonic() + self.p['policy_wait_timeout']
-        while not self.policy.ready() and time.monotonic() < deadline and rclpy.ok():
+        while not self.policy.ready() and time.monotonic() < deadline and self.running():
             executor.spin_once(timeout_sec=0.05)
         if not self.policy.ready():
             self.get_logger().warning(f'no policy received: evaluation at step {self.steps} '
@@ -239,10 +240,33 @@ class SimNode(Node):
         self.stats_pub.publish(msg)
 
     # ------------------------------------------------------------------ main loop
+    def request_stop(self) -> None:
+        """SIGINT/SIGTERM (graph.run_node, graceful): stop stepping, deliver what is in
+        flight, then exit."""
+        self.stop_requested = True
+
+    def running(self) -> bool:
+        return rclpy.ok() and not self.stop_requested
+
+    def deliver_in_flight(self, executor, timeout: float = 10.0) -> None:
+        """Before exiting, wait (at most ``timeout`` s) until every consumer has received
+        every step sent: a step published just before the process ends can reach one
+        consumer and not the other (its writer is gone before a retransmission), and the
+        replay and the bag would then hold different steps."""
+        outbox, end = self.outbox, time.monotonic() + timeout
+        while rclpy.ok() and outbox.floor('receipt') < outbox.next_seq and \
+                time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
+            self.collector.resend(time.monotonic())
+        left = outbox.next_seq - outbox.floor('receipt')
+        if left > 0:
+            self.get_logger().error(f'stopping with {left} steps not received by every '
+                                    f'consumer after {timeout:g} s')
+
     def run(self, executor) -> None:
         max_steps, eval_every = int(self.p['steps']), int(self.p['eval_every'])
         collector = self.collector
-        while rclpy.ok():
+        while self.running():
             if max_steps and self.steps >= max_steps:
                 break
             executor.spin_once(timeout_sec=0)
@@ -274,13 +298,14 @@ class SimNode(Node):
         self.publish_stats()
         # Stay on the graph (latched evaluations stay available, and a consumer that
         # restarts still gets what it lacks) until shut down.
-        while rclpy.ok():
+        while self.running():
             executor.spin_once(timeout_sec=0.1)
             collector.resend(time.monotonic())
+        self.deliver_in_flight(executor)
 
 
 def main(args=None) -> int:
-    return graph.run_node('sim', SimNode, run=SimNode.run, args=args)
+    return graph.run_node('sim', SimNode, run=SimNode.run, args=args, graceful=True)
 
 
 if __name__ == '__main__':
