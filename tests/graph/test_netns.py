@@ -159,6 +159,10 @@ def test_sims_in_network_namespaces_survive_a_link_cut(topology, spawn, tmp_path
 
     assert replay_code == 0, replay.log()[-2000:]
     assert resent['lost'] == 0, resent
+    # The cut lasted past DDS's lease: what was on the wire is gone, so the sim itself
+    # resent from the replay's receipt (a stalled receipt under heartbeats, or a
+    # rediscovered consumer).
+    assert resent['resent'] > 0, resent
     # Each sim's messages really went through its veth (one or more packets per message).
     assert all(n >= STEPS[i] for i, n in enumerate(veth_packets)), veth_packets
 
