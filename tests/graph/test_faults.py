@@ -53,6 +53,15 @@ def saved_buffer(out):
         return {k: f[k] for k in f.files}
 
 
+def wait_for_snapshot(out, proc, inserts: int, timeout: float = 240) -> None:
+    """Until the run's replay snapshot holds ``inserts`` steps (the run still alive)."""
+    snapshot = out / 'checkpoints' / 'replay.npz'
+    deadline = time.monotonic() + timeout
+    while not snapshot.exists() or int(saved_buffer(out)['storage/inserts']) < inserts:
+        assert time.monotonic() < deadline and proc.alive(), proc.log()[-3000:]
+        time.sleep(0.5)
+
+
 def bag_parts(out):
     parts = [p for p in sorted(out.glob('bag*')) if p.is_dir()]
     return sorted(parts, key=lambda p: int(p.name.split('-')[1]) if '-' in p.name else 0)
@@ -224,11 +233,7 @@ def test_crashed_replay_and_learner_are_restarted_and_the_run_finishes(spawn, tm
     proc = spawn(train_cmd(out, ns, 2000, 500, '--snapshot-period', '2',
                            '--checkpoint-every', '200'), name='train')
     replay = child_pid(ns, 'replay')
-    snapshot = out / 'checkpoints' / 'replay.npz'
-    deadline = time.monotonic() + 240
-    while not snapshot.exists() or int(saved_buffer(out)['storage/inserts']) < 800:
-        assert time.monotonic() < deadline and proc.alive(), proc.log()[-3000:]
-        time.sleep(0.5)
+    wait_for_snapshot(out, proc, 800)
     os.kill(replay, signal.SIGKILL)
     # The restarted replay is another process.
     deadline = time.monotonic() + 120
@@ -254,11 +259,7 @@ def test_a_hung_replay_is_killed_and_restarted_with_the_watchdogs_diagnosis(spaw
     proc = spawn(train_cmd(out, ns, 1500, 500, '--snapshot-period', '2', '--hang-timeout',
                            '6'), name='train')
     replay = child_pid(ns, 'replay')
-    snapshot = out / 'checkpoints' / 'replay.npz'
-    deadline = time.monotonic() + 240
-    while not snapshot.exists() or int(saved_buffer(out)['storage/inserts']) < 600:
-        assert time.monotonic() < deadline and proc.alive(), proc.log()[-3000:]
-        time.sleep(0.5)
+    wait_for_snapshot(out, proc, 600)
     os.kill(replay, signal.SIGSTOP)
     assert proc.popen.wait(400) == 0, proc.log()[-3000:]
     [hung] = [line for line in proc.log().splitlines() if 'is alive but hung' in line]

@@ -49,7 +49,8 @@ def test_resume_with_both_snapshots_corrupt_rebuilds_the_buffer_from_the_bag(spa
     replay_log = (out / 'logs' / 'replay.log').read_text()
     for name in ('replay.npz', 'replay.1.npz'):
         assert f'snapshot refused: {ckpts / name}: unreadable' in replay_log, replay_log[-3000:]
-    rebuilt = [line for line in replay_log.splitlines() if 'rebuilt the buffer from the bag' in line]
+    rebuilt = [line for line in replay_log.splitlines()
+               if 'rebuilt the buffer from the bag' in line]
     assert len(rebuilt) == 1, replay_log[-3000:]
     assert f'{first} transitions of 1 sims' in rebuilt[0], rebuilt[0]
     assert 'priorities: the strategy\'s insert rule' in rebuilt[0], rebuilt[0]
