@@ -713,6 +713,8 @@ def second_sim(root: Path, steps: int) -> list[dict]:
                 row['failed'].append(f'train did not stop naming the duplicate (exit {code})')
         if row['failed']:
             row['log_tail'] = run.log_tail()
+        else:   # (result() judged it as a run expected to finish)
+            row.pop('log_tail', None)
         return [row]
     finally:
         if stranger is not None and stranger.poll() is None:
@@ -889,6 +891,8 @@ def nan_learner(root: Path, steps: int) -> list[dict]:
             row['failed'].append(f'non-finite checkpoints: {bad}')
         if row['failed']:
             row['log_tail'] = run.log_tail()
+        else:   # (result() judged it as a run expected to finish)
+            row.pop('log_tail', None)
         return [row]
     finally:
         monitor.close()
