@@ -154,10 +154,27 @@ def test_outbox_resends_after_a_stalled_receipt_but_not_for_one_stale_heartbeat(
     box.on_receipts('replay', 1, 0, 0, now=0.0)
     send(box, 4)
     box.on_receipts('replay', 1, 2, 0, now=1.0)
-    assert box.check_stalled(now=7.0) is None      # one heartbeat since the progress
-    box.on_receipts('replay', 1, 2, 0, now=7.0)
-    box.on_receipts('replay', 1, 2, 0, now=7.5)
-    assert box.check_stalled(now=7.6) == ('replay', 2)
+    box.on_receipts('replay', 1, 2, 0, now=4.0)
+    assert box.check_stalled(now=6.2) is None      # two heartbeats since the progress
+    box.on_receipts('replay', 1, 2, 0, now=6.5)
+    assert box.check_stalled(now=6.6) == ('replay', 2)
+    assert box.cursor == 2
+
+
+def test_outbox_does_not_resend_to_a_consumer_back_from_a_silence_until_it_stalls_again():
+    """A consumer silent for longer than resend_after (stopped, cut off) sends its first
+    heartbeats before it has taken what waited in its queue: its stall counts from its
+    first word after the silence, not from its last progress."""
+    box = Outbox(('replay',), max_in_flight=100, resend_after=5.0)
+    box.on_receipts('replay', 1, 0, 0, now=0.0)
+    send(box, 4)
+    box.on_receipts('replay', 1, 2, 0, now=1.0)
+    for t in (30.0, 30.5, 31.0, 31.5):             # back after 29 s of silence
+        box.on_receipts('replay', 1, 2, 0, now=t)
+    assert box.check_stalled(now=31.6) is None     # 31.6 - 1.0 > 5, yet no resend
+    for t in (33.0, 35.0):                         # the same receipt for 5 s more: a gap
+        box.on_receipts('replay', 1, 2, 0, now=t)
+    assert box.check_stalled(now=35.1) == ('replay', 2)
     assert box.cursor == 2
 
 

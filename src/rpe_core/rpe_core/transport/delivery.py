@@ -194,7 +194,11 @@ class Outbox:
         restarted = view is not None and view.epoch != epoch
         if view is None:
             view = self.consumers[source] = ConsumerView(epoch=epoch, progress_at=now)
-        if receipt != view.receipt:
+        if receipt != view.receipt or now - view.heard_at > self.resend_after:
+            # Progress, or the first word after a silence (a consumer stopped or cut off,
+            # now taking its queue): its stall counts from here. Else a stopped
+            # consumer's first heartbeats after SIGCONT, sent before it has taken what
+            # waited in its queue, would look like a gap and start a needless resend.
             view.progress_at, view.beats = now, 0
         view.beats += 1
         view.epoch, view.receipt, view.durable, view.heard_at = epoch, receipt, durable, now
