@@ -937,6 +937,9 @@ def run_fault(root: Path, fault: str, steps: int) -> list[dict]:
     if fault.startswith('stall-'):
         _, node, secs = fault.split('-')
         return train_fault(root, fault, steps, stall(node, float(secs[:-1])))
+    if fault == 'kill-sim-then-replay':
+        return train_fault(root, fault, steps, kill_sim_then_replay,
+                           check=expect_restarts({'sim': 1, 'replay': 1}))
     if fault.startswith('kill-'):
         return train_fault(root, fault, steps, kill(fault.split('-')[1]))
     if fault == 'fuzz':
@@ -947,9 +950,6 @@ def run_fault(root: Path, fault: str, steps: int) -> list[dict]:
         return train_fault(root, fault, steps, lambda run, mon: (None, {}), ['--sims', '8'])
     if fault == 'linkcut':
         return linkcut(root, steps // 2)
-    if fault == 'kill-sim-then-replay':
-        return train_fault(root, fault, steps, kill_sim_then_replay,
-                           check=expect_restarts({'sim': 1, 'replay': 1}))
     if fault.startswith('hang-'):
         node = fault.split('-', 1)[1]
         return train_fault(root, fault, steps, hang(node), ['--hang-timeout', str(HANG_S)],
