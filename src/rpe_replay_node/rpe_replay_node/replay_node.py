@@ -22,6 +22,7 @@ Parameters: ``rpe_graph.params.REPLAY`` (named as rpe-train's flags: ``buffer``,
 from __future__ import annotations
 
 import collections
+import dataclasses
 import os
 import sys
 import time
@@ -167,6 +168,7 @@ class ReplayNode(Node):
         if used is None:
             self.rebuild_from_bag(f'no snapshot {self.buffer_file}')
             return
+        self.top_up_from_bag()
         # The counts of the previous processes: they add up across lifetimes.
         extra = self.server.restored_counters
         for name in ('rejected_transitions', 'rejected_requests', 'rejected_updates',
@@ -210,6 +212,35 @@ class ReplayNode(Node):
                'samples them' if prioritised else 'none (uniform)'))
         self.save_buffer()
         return True
+
+    def top_up_from_bag(self) -> None:
+        """After a snapshot is restored: take from the bag the steps it holds beyond the
+        snapshot's receipts. A sim killed after the snapshot can no longer resend its
+        last steps, and its successor continues from these receipts: without them they
+        would be in the bag only, counted nowhere."""
+        from rpe_core.replay import rebuild
+
+        if not self.rebuild_bag or not rebuild.bag_parts(self.rebuild_bag):
+            return
+        start = {sim: g.next_seq for sim, g in self.server.ledgers.items()}
+        counters, received = dataclasses.replace(self.server.counters), self.server.received
+        topic = self.resolve_topic_name(graph.TRANSITIONS)
+        for raw in rebuild.recorded_transitions(self.rebuild_bag, topic):
+            try:
+                _run, sim, seq, _count, _epoch, _lost = wire.peek_transitions_delivery(raw)
+            except ValueError:
+                continue
+            if seq >= start.get(sim, 0):   # receipts end on a message boundary
+                self.on_transitions_raw(raw)
+        taken = self.server.received - received
+        # Rows the snapshot already had are skipped by the ledgers, not received twice.
+        self.server.counters.duplicate_transitions = counters.duplicate_transitions
+        if taken:
+            self.get_logger().warning(
+                f'took {taken} transitions from the bag {self.rebuild_bag} beyond the snapshot '
+                '(sent after it by a sim that can no longer resend them)')
+            self.server.ledgers.mark_durable()
+            self.save_buffer()
 
     def save_buffer(self) -> None:
         if not self.buffer_file or self.buffer is None:
