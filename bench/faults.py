@@ -316,6 +316,15 @@ def result(run: TrainRun, monitor: Monitor, code, recover_s, fault: str, **extra
     return row
 
 
+def log_tail_if_failed(run: TrainRun, row: dict) -> dict:
+    """The run's log tail on a failed row only (a row judged again after ``result``)."""
+    if row['failed']:
+        row['log_tail'] = run.log_tail()
+    else:
+        row.pop('log_tail', None)
+    return row
+
+
 def judge(row: dict, expect_finished: bool = True) -> dict:
     """``row['failed']``: why the row fails ([] = it passes). A fault that was not
     injected fails; so does a loss or duplicate count, and a negative one is an error of
@@ -711,11 +720,7 @@ def second_sim(root: Path, steps: int) -> list[dict]:
                                      f'{row["stranger_exit"]})')
             if code in (0, None) or not named:
                 row['failed'].append(f'train did not stop naming the duplicate (exit {code})')
-        if row['failed']:
-            row['log_tail'] = run.log_tail()
-        else:   # (result() judged it as a run expected to finish)
-            row.pop('log_tail', None)
-        return [row]
+        return [log_tail_if_failed(run, row)]
     finally:
         if stranger is not None and stranger.poll() is None:
             os.killpg(stranger.pid, signal.SIGKILL)
@@ -889,11 +894,7 @@ def nan_learner(root: Path, steps: int) -> list[dict]:
             row['failed'].append(f'train did not stop naming the divergence (exit {code})')
         if bad:
             row['failed'].append(f'non-finite checkpoints: {bad}')
-        if row['failed']:
-            row['log_tail'] = run.log_tail()
-        else:   # (result() judged it as a run expected to finish)
-            row.pop('log_tail', None)
-        return [row]
+        return [log_tail_if_failed(run, row)]
     finally:
         monitor.close()
         lock.close()
