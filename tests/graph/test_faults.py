@@ -53,6 +53,15 @@ def saved_buffer(out):
         return {k: f[k] for k in f.files}
 
 
+def wait_for_snapshot(out, proc, inserts: int, timeout: float = 240) -> None:
+    """Until the run's replay snapshot holds ``inserts`` steps (the run still alive)."""
+    snapshot = out / 'checkpoints' / 'replay.npz'
+    deadline = time.monotonic() + timeout
+    while not snapshot.exists() or int(saved_buffer(out)['storage/inserts']) < inserts:
+        assert time.monotonic() < deadline and proc.alive(), proc.log()[-3000:]
+        time.sleep(0.5)
+
+
 def bag_parts(out):
     parts = [p for p in sorted(out.glob('bag*')) if p.is_dir()]
     return sorted(parts, key=lambda p: int(p.name.split('-')[1]) if '-' in p.name else 0)
@@ -82,6 +91,24 @@ def assert_complete(out, steps):
     return summary
 
 
+def assert_no_repair(out, summary, restarts=None):
+    """Nothing had to be repaired: no child restarted but ``restarts`` ({name: count}),
+    no message after a gap, and no step resent or received twice but for the handshake:
+    a sim's first message can go missing at a consumer that has not matched the sim's
+    writer yet (DDS discovery is not symmetric), and it is resent once, from step 0, so
+    the consumer that had it counts it twice."""
+    assert summary['restarts'] == (restarts or {}), summary
+    assert summary['out_of_order_messages'] == 0, summary
+    assert all(n <= 1 for n in summary['sim_resent'].values()), summary   # K = 1
+    assert summary['duplicate_transitions'] <= len(summary['sim_resent']), summary
+    resends = [line for log in (out / 'logs').glob('sim*.log')
+               for line in log.read_text().splitlines() if 'resending from step' in line]
+    assert all('resending from step 0 (sent up to 1)' in line for line in resends), resends
+    stored = saved_buffer(out)
+    assert int(stored['counters/duplicate_transitions']) == summary['duplicate_transitions']
+    assert int(stored['counters/out_of_order_messages']) == 0
+
+
 def test_replay_stall_during_warmup_loses_nothing(spawn, tmp_path):
     """Fault 1: SIGSTOP of the replay for 3 s during the random warm-up (when the sim
     could otherwise run thousands of steps ahead): the sim stops within its credit
@@ -99,7 +126,7 @@ def test_replay_stall_during_warmup_loses_nothing(spawn, tmp_path):
     time.sleep(3.0)
     os.kill(replay, signal.SIGCONT)
     assert proc.popen.wait(300) == 0, proc.log()[-3000:]
-    assert_complete(out, 3000)
+    assert_no_repair(out, assert_complete(out, 3000))
 
 
 def test_recorder_stall_is_named_by_the_watchdog_and_loses_nothing(spawn, tmp_path,
@@ -137,20 +164,23 @@ def test_recorder_stall_is_named_by_the_watchdog_and_loses_nothing(spawn, tmp_pa
     assert re.search(r'recorder: recording, \d+ messages \[no statistics for \d+ s', stall), \
         stall
     assert 'replay: waits for' in stall and 'learner: ' in stall, stall
-    assert_complete(out, 6000)
+    assert_no_repair(out, assert_complete(out, 6000))
 
 
 def test_a_sim_rejects_malformed_flow_and_keeps_running(spawn, listener):
     """Flow messages whose lists do not line up (an index past the end would crash the
     sim) or whose receipts are impossible (more steps durable than received) are counted
     and named, never acted on: the sim stays up and does not start its stream on them."""
-    from rpe_interfaces.msg import FlowControl, SimStats
+    from rpe_interfaces.msg import FlowControl, SimStats, Transitions
     from rpe_graph import graph
 
     sim = spawn(['ros2', 'run', 'rpe_sim_node', 'sim', '--ros-args', '-p', 'env:=Hopper-v5',
                  '-p', 'stats_period:=0.25'], name='sim')
     stats = '/' + graph.SIM_STATS
     listener.watch(SimStats, stats)
+    # A subscriber on transitions: a sim that (wrongly) took a flow as the replay's would
+    # then have everything it needs to step, so env_steps == 0 below can fail.
+    listener.watch(Transitions, '/' + graph.TRANSITIONS, graph.TRANSITIONS_QOS)
     pub = listener.node.create_publisher(FlowControl, '/' + graph.FLOW, graph.LATCHED_QOS)
     listener.spin_until(lambda: stats in listener.latest, 60, 'the sim')
     sim_id = listener.latest[stats].sim_id
@@ -170,6 +200,7 @@ def test_a_sim_rejects_malformed_flow_and_keeps_running(spawn, listener):
     listener.spin_for(1.0)
     assert sim.alive(), sim.log()[-3000:]
     assert listener.latest[stats].env_steps == 0          # no stream started on them
+    assert '/' + graph.TRANSITIONS not in listener.latest
     assert 'Traceback' not in sim.log()
 
 
@@ -180,22 +211,24 @@ def test_eight_sims_into_one_replay_lose_nothing(spawn, tmp_path):
     overwritten in the queue or skipped by a ledger started late. Every step is stored
     once, and the bag holds the same steps."""
     out, ns = tmp_path / 'run', unique_ns('sims8')
-    proc = spawn(train_cmd(out, ns, 3000, 500, '--sims', '8', '--stall-exit', '150'),
+    steps = 2000
+    proc = spawn(train_cmd(out, ns, steps, 500, '--sims', '8', '--stall-exit', '150'),
                  name='train')
     assert proc.popen.wait(400) == 0, proc.log()[-3000:]
     summary = json.loads((out / 'summary.json').read_text())
-    assert summary['steps'] == 3000 and summary['lost_transitions'] == 0, summary
+    assert summary['steps'] == steps and summary['lost_transitions'] == 0, summary
     assert not any(summary['sim_lost'].values()), summary
     stored = saved_buffer(out)
-    assert int(stored['storage/inserts']) == 3000
+    assert int(stored['storage/inserts']) == steps
 
     def table(get):   # sorted rows: the replay and the recorder interleave the 8 streams
         r = np.concatenate([get('obs'), get('action'), get('reward').reshape(-1, 1)], axis=1)
         return r[np.lexsort(r.T[::-1])]
-    replay = table(lambda f: stored[f'storage/{f}'][:3000])
+    replay = table(lambda f: stored[f'storage/{f}'][:steps])
     bag = bag_arrays(out)
-    assert len(np.unique(replay, axis=0)) == 3000, 'a step stored twice'
+    assert len(np.unique(replay, axis=0)) == steps, 'a step stored twice'
     np.testing.assert_array_equal(replay, table(lambda f: bag[f]))
+    assert_no_repair(out, summary)
 
 
 def test_crashed_replay_and_learner_are_restarted_and_the_run_finishes(spawn, tmp_path):
@@ -203,14 +236,10 @@ def test_crashed_replay_and_learner_are_restarted_and_the_run_finishes(spawn, tm
     replay restores its snapshot and the sim resends what it lacks; the learner resumes
     from its checkpoint; every step is stored once and is in the bag."""
     out, ns = tmp_path / 'run', unique_ns('crash')
-    proc = spawn(train_cmd(out, ns, 3000, 500, '--snapshot-period', '2',
+    proc = spawn(train_cmd(out, ns, 2000, 500, '--snapshot-period', '2',
                            '--checkpoint-every', '200'), name='train')
     replay = child_pid(ns, 'replay')
-    snapshot = out / 'checkpoints' / 'replay.npz'
-    deadline = time.monotonic() + 240
-    while not snapshot.exists() or int(saved_buffer(out)['storage/inserts']) < 800:
-        assert time.monotonic() < deadline and proc.alive(), proc.log()[-3000:]
-        time.sleep(0.5)
+    wait_for_snapshot(out, proc, 800)
     os.kill(replay, signal.SIGKILL)
     # The restarted replay is another process.
     deadline = time.monotonic() + 120
@@ -223,16 +252,35 @@ def test_crashed_replay_and_learner_are_restarted_and_the_run_finishes(spawn, tm
         time.sleep(0.5)
     os.kill(child_pid(ns, 'learner'), signal.SIGKILL)
     assert proc.popen.wait(400) == 0, proc.log()[-3000:]
-    summary = assert_complete(out, 3000)
+    summary = assert_complete(out, 2000)
     assert summary['restarts'] == {'replay': 1, 'learner': 1}, summary
     assert 'restarted' in proc.log() and "'replay'" in proc.log()
+
+
+def test_a_hung_replay_is_killed_and_restarted_with_the_watchdogs_diagnosis(spawn, tmp_path):
+    """A child alive but hung (SIGSTOP, never SIGCONT): once its statistics have been
+    silent for --hang-timeout, `train` names it with the watchdog's diagnosis, kills it
+    and restarts it like a crashed one; the run finishes with every step stored once."""
+    out, ns = tmp_path / 'run', unique_ns('hung')
+    proc = spawn(train_cmd(out, ns, 1500, 500, '--snapshot-period', '2', '--hang-timeout',
+                           '6'), name='train')
+    replay = child_pid(ns, 'replay')
+    wait_for_snapshot(out, proc, 600)
+    os.kill(replay, signal.SIGSTOP)
+    assert proc.popen.wait(400) == 0, proc.log()[-3000:]
+    [hung] = [line for line in proc.log().splitlines() if 'is alive but hung' in line]
+    assert f"child 'replay' (pid {replay}) is alive but hung: no statistics for" in hung, hung
+    assert '(--hang-timeout 6)' in hung and 'replay: waits for' in hung, hung
+    assert 'stopped or hung?' in hung, hung          # the watchdog's staleness note
+    summary = assert_complete(out, 1500)
+    assert summary['restarts'] == {'replay': 1}, summary
 
 
 def test_resume_after_kill_9_of_train(spawn, tmp_path):
     """kill -9 of `train` itself: its children stop with it (and save), and `--resume`
     finishes the run with every step stored once."""
     out, ns = tmp_path / 'run', unique_ns('kill_train')
-    proc = spawn(train_cmd(out, ns, 2500, 400, '--no-record'), name='train')
+    proc = spawn(train_cmd(out, ns, 1600, 400, '--no-record'), name='train')
     deadline = time.monotonic() + 240
     while not (out / 'train.csv').exists() or len((out / 'train.csv').read_text().splitlines()) < 2:
         assert time.monotonic() < deadline and proc.alive(), proc.log()[-3000:]
@@ -247,9 +295,9 @@ def test_resume_after_kill_9_of_train(spawn, tmp_path):
                      '--no-record', '--no-progress'], name='resume')
     assert resumed.popen.wait(300) == 0, resumed.log()[-3000:]
     stored = saved_buffer(out)
-    assert int(stored['storage/inserts']) == 2500
+    assert int(stored['storage/inserts']) == 1600
     rows = np.concatenate([stored['storage/obs'], stored['storage/action']], axis=1)
-    assert len(np.unique(rows, axis=0)) == 2500
+    assert len(np.unique(rows, axis=0)) == 1600
     config = yaml.safe_load((out / 'config.yaml').read_text())
     assert config['meta']['namespace'] == ns   # the resumed run keeps its namespace and id
 
@@ -259,7 +307,7 @@ def test_two_runs_on_one_domain_train_as_if_alone(spawn, tmp_path):
     each does its own updates and writes only its own evaluations."""
     runs = [tmp_path / 'first', tmp_path / 'second']
     procs = [spawn(['ros2', 'run', 'rpe_learner_node', 'train', '--algo', 'td3', '--buffer',
-                    'uniform', '--env', 'Hopper-v5', '--steps', '1500', '--start-steps', '500',
+                    'uniform', '--env', 'Hopper-v5', '--steps', '1000', '--start-steps', '500',
                     '--eval-every', '500', '--eval-episodes', '1', '--seed', str(i),
                     '--out', str(out), '--no-record', *SMALL], name=f'train{i}')
              for i, out in enumerate(runs)]
@@ -271,11 +319,12 @@ def test_two_runs_on_one_domain_train_as_if_alone(spawn, tmp_path):
         namespaces.add(summary['namespace'])
         # One update per step after the warm-up, within the limiter's error buffer (10)
         # and what is in flight.
-        assert abs(summary['updates'] - 1000) <= 30, summary
+        assert abs(summary['updates'] - 500) <= 30, summary
         steps = [int(line.split(',')[0]) for line in
                  (out / 'eval.csv').read_text().splitlines()[1:]]
-        assert steps == sorted(set(steps)) and steps[-1] == 1500, steps
-        assert len(steps) <= 4, steps    # (step 0 where evaluated), 500, 1000, 1500
+        assert steps == sorted(set(steps)) and steps[-1] == 1000, steps
+        assert len(steps) <= 3, steps    # (step 0 where evaluated), 500, 1000
+        assert_no_repair(out, summary)
     assert namespaces == {'/rpe/first', '/rpe/second'}
 
 
@@ -320,7 +369,7 @@ def test_rejected_messages_are_trusted_for_nothing(spawn, tmp_path, ros_context)
     from rpe_interfaces.msg import FlowControl, PriorityUpdate, ReplayStats, Transitions
 
     out, ns = tmp_path / 'run', unique_ns('fuzz')
-    proc = spawn(train_cmd(out, ns, 2500, 500), name='train')
+    proc = spawn(train_cmd(out, ns, 1500, 500), name='train')
     node = rclpy.create_node('fuzzer', namespace=ns, context=ros_context)
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(node)
@@ -414,13 +463,14 @@ def test_rejected_messages_are_trusted_for_nothing(spawn, tmp_path, ros_context)
     flow = latest['flow']
     receipts = dict(zip(flow.sim_ids, flow.sim_inserts))
     assert receipts.get(sim_id, 0) >= receipts_before.get(sim_id, 0)
-    assert receipts[sim_id] <= 2500
+    assert receipts[sim_id] <= 1500
     assert all(k == sim_id for k in receipts), receipts     # no phantom sim appeared
     assert proc.popen.wait(400) == 0, proc.log()[-3000:]
     executor.shutdown()
     node.destroy_node()
-    summary = assert_complete(out, 2500)
-    assert summary['steps'] == 2500
+    summary = assert_complete(out, 1500)
+    assert summary['steps'] == 1500
+    assert_no_repair(out, summary)
     stored = saved_buffer(out)
     assert np.abs(stored['storage/reward']).max() < 1e6
 

@@ -76,7 +76,8 @@ def stack_nodes(config, args, out: Path, run_id: str, bag: Path | None,
         'updates_per_step': float(c.updates_per_step),
         'error_buffer': float(max(a.error_buffer, c.updates_per_step)),
         'snapshot_period': float(a.snapshot_period),
-        'buffer_file': str(out / CHECKPOINTS / REPLAY_FILE), **key})]
+        'buffer_file': str(out / CHECKPOINTS / REPLAY_FILE),
+        'rebuild_bag': str(bag) if bag is not None else None, **key})]
     if bag is not None:
         nodes.append(NodeSpec('recorder', 'rpe_replay_node', 'recorder',
                               {**recorder_parameters(bag, run_id,
@@ -89,7 +90,9 @@ def stack_nodes(config, args, out: Path, run_id: str, bag: Path | None,
         'requests_in_flight': a.requests_in_flight, 'policy_period': a.policy_period,
         # --threads unset: rpe-train's default (one thread per core)
         'threads': a.threads if a.threads is not None else default_threads(),
-        'run_id': run_id, 'stats_period': STATS_PERIOD, **key, **live}))
+        'run_id': run_id, 'stats_period': STATS_PERIOD,
+        'on_divergence': a.on_divergence,
+        'debug_poison_update': a.debug_poison_update or None, **key, **live}))
 
     def split(n):
         return [n // a.sims + (1 if i < n % a.sims else 0) for i in range(a.sims)]
