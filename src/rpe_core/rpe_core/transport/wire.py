@@ -42,6 +42,16 @@ def _a_u8(values):
     return _array('B', np.uint8, values)
 
 
+def _put_rows(msg, data) -> None:
+    """The transition rows of a Transitions message or a SampleBatch response."""
+    msg.obs = _a_f32(data.obs)
+    msg.action = _a_f32(data.action)
+    msg.reward = _a_f32(data.reward)
+    msg.next_obs = _a_f32(data.next_obs)
+    msg.terminated = _a_u8(np.asarray(data.terminated) != 0)
+    msg.truncated = _a_u8(np.asarray(data.truncated) != 0)
+
+
 def _f32(field) -> np.ndarray:
     # rclpy gives array.array('f') for float32[]: a zero-copy view.
     return np.frombuffer(field, dtype=np.float32) if len(field) else np.zeros(0, np.float32)
@@ -83,12 +93,7 @@ def fill_transitions(msg, batch: TransitionBatch, *, env_id: str, sim_id: str,
     msg.policy_version = int(policy_version)
     msg.episode_id = _array('Q', np.uint64, np.asarray(episode_id).reshape(k))
     msg.step_index = _array('I', np.uint32, np.asarray(step_index).reshape(k))
-    msg.obs = _a_f32(batch.obs)
-    msg.action = _a_f32(batch.action)
-    msg.reward = _a_f32(batch.reward)
-    msg.next_obs = _a_f32(batch.next_obs)
-    msg.terminated = _a_u8(batch.terminated)
-    msg.truncated = _a_u8(batch.truncated)
+    _put_rows(msg, batch)
     return msg
 
 
@@ -154,12 +159,7 @@ def fill_sample_response(response, batch: SampledBatch):
     response.indices = _array('q', np.int64, batch.indices)
     response.weights = _a_f32(batch.weights)
     response.roles = _a_u8(batch.roles)
-    response.obs = _a_f32(data.obs)
-    response.action = _a_f32(data.action)
-    response.reward = _a_f32(data.reward)
-    response.next_obs = _a_f32(data.next_obs)
-    response.terminated = _a_u8(data.terminated != 0)
-    response.truncated = _a_u8(data.truncated != 0)
+    _put_rows(response, data)
     response.log_prob = _a_f32(np.zeros(0) if data.log_prob is None else data.log_prob)
     return response
 
