@@ -50,10 +50,11 @@ def _expected(n_msgs, k, seed=0, obs_dim=11, act_dim=3):
 
 def _rosbags_messages(path):
     from rosbags.rosbag2 import Reader
-    store = bags.typestore()
     out = []
     with Reader(path) as reader:
         for conn, ts, raw in reader.messages():
+            # each type as the bag's own schema defines it (a bag may predate a field)
+            store = bags.bag_typestore(conn.msgtype, conn.msgdef.data)
             out.append((conn.topic, ts, store.deserialize_cdr(raw, conn.msgtype)))
     return out
 

@@ -33,7 +33,10 @@ def test_play_into_raw_subscriber_exact_bytes_and_timing(ros_context):
     import rclpy
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
     from rpe_interfaces.msg import Transitions
-    recorded = [d for t, _ty, _ts, d, _q in bags.iter_messages(SAMPLE, {'/transitions'})]
+    # the recorded CDR, as this version's Transitions (the sample predates its last fields)
+    schema = bags.bag_topics(SAMPLE)['/transitions']['msgdef']
+    recorded = [bags.current_cdr(bags.TRANSITIONS, schema, d)
+                for t, _ty, _ts, d, _q in bags.iter_messages(SAMPLE, {'/transitions'})]
     times = [ts for _t, _ty, ts, _d, _q in bags.iter_messages(SAMPLE, {'/transitions'})]
     node = rclpy.create_node('play_sink', context=ros_context)
     got, when = [], []
@@ -59,7 +62,7 @@ def test_play_into_raw_subscriber_exact_bytes_and_timing(ros_context):
         node.destroy_node()
     assert proc.returncode == 0, out
     assert len(got) == len(recorded)
-    assert got == recorded                     # the recorded CDR, byte for byte
+    assert got == recorded                     # byte for byte
     span = (times[-1] - times[0]) / 1e9 / rate
     assert 0.6 * span < when[-1] - when[0] < 1.6 * span + 0.3
 

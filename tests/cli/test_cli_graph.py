@@ -174,7 +174,8 @@ def test_interface_show(ros2):
 
     r = ros2('interface', 'show', 'rpe_interfaces/srv/SampleBatch', '--no-comments', check=True)
     lines = r.stdout.splitlines()
-    assert lines[:3] == ['uint32 batch_size', 'uint32 actor_batch_size', '---']
+    assert lines[:7] == ['uint32 batch_size', 'uint32 actor_batch_size', 'string auth_sender',
+                         'uint64 auth_epoch', 'uint64 auth_seq', 'uint8[] mac', '---']
     assert 'int8 BAD_SIZE = 2' in lines and 'int64[] indices' in lines
 
     r = ros2('interface', 'show', 'std_msgs/msg/String', check=True)

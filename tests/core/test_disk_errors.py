@@ -103,7 +103,8 @@ CHILD = textwrap.dedent('''
 
 def test_stop_waits_for_final_saves_and_reports_a_failed_one(tmp_path):
     from rpe_learner_node.train_stack import Stack
-    stack = Stack(SimpleNamespace(max_restarts=3), None, tmp_path, '/ns', 'run', None)
+    stack = Stack(SimpleNamespace(max_restarts=3, restart_window=600.0, hang_timeout=0.0),
+                  None, tmp_path, "/ns", "run", None)
     for name, how in (('sim', 'ok'), ('replay', 'fail'), ('recorder', 'ok')):
         log = open(stack.logs / f'{name}.log', 'wb')
         stack.children[name] = subprocess.Popen([sys.executable, '-c', CHILD, how],
@@ -145,7 +146,8 @@ def test_rpe_train_under_a_file_size_limit_stops_naming_the_checkpoint(tmp_path)
 
 def test_a_child_that_stops_on_a_disk_error_is_not_restarted(tmp_path):
     from rpe_learner_node.train_stack import Stack
-    stack = Stack(SimpleNamespace(max_restarts=3), None, tmp_path, '/ns', 'run', None)
+    stack = Stack(SimpleNamespace(max_restarts=3, restart_window=600.0, hang_timeout=0.0),
+                  None, tmp_path, "/ns", "run", None)
     line = ('recorder: ERROR: disk error (ENOSPC: No space left on device) writing '
             '/x/bag/bag_0.mcap; durable: 10 messages of /x/bag in fsynced chunks')
     with open(stack.logs / 'recorder.log', 'wb') as log:

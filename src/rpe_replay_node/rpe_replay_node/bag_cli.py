@@ -90,8 +90,10 @@ def play(bag, rate: float = 1.0, topics=None, loop: bool = False,
             t_bag0 = None
             t_wall0 = time.monotonic()
             for topic, _type, ts, data, _qos in bags.iter_messages(bag, set(pubs), report):
+                # a bag recorded under an older definition plays as this version's type
+                data = bags.current_cdr(info[topic]['type'], info[topic]['msgdef'], data)
                 if t_bag0 is None:
-                    t_bag0 = ts
+                    t_bag0, t_wall0 = ts, time.monotonic()
                 if rate > 0:
                     wait = t_wall0 + (ts - t_bag0) / 1e9 / rate - time.monotonic()
                     if wait > 0:

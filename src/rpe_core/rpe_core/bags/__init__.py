@@ -17,7 +17,8 @@ from .maintenance import (bag_info, format_info, iter_deliveries, recover,
                           transition_duplicates)
 from .reader import McapScan, bag_files, iter_scans, read_metadata, read_summary, scan_mcap
 from .typestore import (BAG_VERSION, MCAP_MAGIC, PRIORITY_UPDATE, REPLAY_STATS,
-                        RMW_DURATION_INFINITE, ROS_DISTRO, TRANSITIONS, dump_qos, find_msg_dir,
+                        RMW_DURATION_INFINITE, ROS_DISTRO, TRANSITIONS, bag_typestore, current_cdr,
+                        dump_qos, find_msg_dir,
                         message_definition, qos_from_dict, qos_list, qos_profiles, type_hash,
                         typestore)
 from .writer import BagWriter, Topic
@@ -31,5 +32,5 @@ __all__ = [
     'load_transitions',
     'message_definition', 'qos_from_dict', 'qos_list', 'qos_profiles', 'read_metadata',
     'read_summary', 'recover', 'restore_priorities', 'scan_mcap', 'split_episodes',
-    'transition_duplicates', 'type_hash', 'typestore',
+    'transition_duplicates', 'type_hash', 'typestore', 'bag_typestore', 'current_cdr',
 ]

@@ -12,7 +12,7 @@ from ..replay.api import TransitionBatch
 from .decode import decode_strings, decode_transitions, gather_elems
 from .errors import BagError
 from .reader import iter_scans
-from .typestore import PRIORITY_UPDATE, REPLAY_STATS, TRANSITIONS, schema_matches, typestore
+from .typestore import PRIORITY_UPDATE, REPLAY_STATS, TRANSITIONS, bag_typestore, schema_readable
 
 
 def _empty_batch(obs_dim: int = 0, act_dim: int = 0) -> TransitionBatch:
@@ -98,7 +98,7 @@ def load_transitions(bag_path, obs_dim: int | None = None, act_dim: int | None =
             if enc != 'cdr':
                 report.add(f'messages with encoding {enc!r} (not cdr)', n)
                 continue
-            if not schema_matches(TRANSITIONS, scan.schemas[sid][2]):
+            if not schema_readable(TRANSITIONS, scan.schemas[sid][2]):
                 report.add('messages whose Transitions definition differs from this '
                            'version', n)
                 continue
@@ -106,11 +106,16 @@ def load_transitions(bag_path, obs_dim: int | None = None, act_dim: int | None =
         if with_priorities:
             for name, target in ((PRIORITY_UPDATE, 'p'), (REPLAY_STATS, 's')):
                 for cid, topic, sid, enc in by_type.get(name, []):
-                    if enc != 'cdr' or not schema_matches(name, scan.schemas[sid][2]):
+                    if enc != 'cdr':
+                        continue
+                    try:
+                        store = bag_typestore(name, scan.schemas[sid][2])
+                    except Exception:  # noqa: BLE001 - an unparsable schema
+                        report.problems.append(f'{name} messages with an unreadable schema skipped')
                         continue
                     for i in np.nonzero(scan.channel == cid)[0]:
                         try:
-                            msg = typestore().deserialize_cdr(scan.data(i), name)
+                            msg = store.deserialize_cdr(scan.data(i), name)
                         except Exception:  # noqa: BLE001
                             report.problems.append(f'undecodable {name} message skipped')
                             continue

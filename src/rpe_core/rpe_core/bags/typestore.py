@@ -90,6 +90,49 @@ def schema_matches(msgtype: str, data: str) -> bool:
     return norm_def(ours) == norm_def(data)
 
 
+# The vectorised Transitions decoder (decode.py) reads the fields up to ``truncated``; a
+# bag recorded before later fields were added (run_id, seq, ..., the MAC) reads the same.
+DECODED_UP_TO = {TRANSITIONS: 'truncated'}
+
+
+def _fields(msgtype: str, text: str) -> list:
+    from rosbags.typesys import get_types_from_msg
+    return [(name, repr(desc)) for name, desc in get_types_from_msg(text, msgtype)[msgtype][1]]
+
+
+def schema_readable(msgtype: str, data: str) -> bool:
+    """Whether the loader reads a bag's ``msgtype`` messages: this version's definition, or
+    one that agrees with it on every field the decoder reads (``DECODED_UP_TO``)."""
+    if schema_matches(msgtype, data):
+        return True
+    last = DECODED_UP_TO.get(msgtype)
+    if last is None:
+        return False
+    try:
+        ours, theirs = _fields(msgtype, message_definition(msgtype)), _fields(msgtype, data)
+    except Exception:  # noqa: BLE001 - an unparsable schema is not readable
+        return False
+    k = [name for name, _ in ours].index(last) + 1
+    return theirs[:k] == ours[:k]
+
+
+_BAG_STORES: dict = {}
+
+
+def bag_typestore(msgtype: str, data: str):
+    """A typestore that reads ``msgtype`` as the bag's own schema ``data`` defines it (an
+    older definition of one of our messages), this version's store when they agree."""
+    if schema_matches(msgtype, data):
+        return typestore()
+    key = (msgtype, data)
+    if key not in _BAG_STORES:
+        from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+        store = get_typestore(Stores.ROS2_JAZZY)
+        store.register(get_types_from_msg(data, msgtype))
+        _BAG_STORES[key] = store
+    return _BAG_STORES[key]
+
+
 # ----------------------------------------------------------------------------- QoS
 # offered_qos_profiles as rosbag2 Jazzy writes them (metadata version 9), from the rosbag2
 # source (jazzy branch):
@@ -211,3 +254,35 @@ def dump_qos(qos) -> str:
     yaml_dump(qos_profiles(qos), out)
     return out.getvalue().strip()
 
+
+
+def _default(store, desc):
+    """The zero value of a rosbags field description (a field the bag's schema lacks)."""
+    import numpy as np
+    from rosbags.typesys.base import Nodetype
+    kind, sub = desc
+    if kind == Nodetype.BASE:
+        return '' if sub[0] in ('string', 'wstring') else (False if sub[0] == 'bool' else 0)
+    if kind == Nodetype.NAME:
+        cls = store.types[sub]
+        return cls(*(_default(store, d) for _n, d in store.fielddefs[sub][1]))
+    inner, _size = sub
+    if inner[0] == Nodetype.BASE and inner[1][0] not in ('string', 'wstring'):
+        name = inner[1][0]
+        return np.zeros(0, np.uint8 if name in ('byte', 'char') else np.dtype(name))
+    return []
+
+
+def current_cdr(msgtype: str, data: str, raw: bytes) -> bytes:
+    """``raw``, recorded under the bag's schema ``data``, as this version's definition
+    serialises it: fields the bag lacks take their zero value (an unsigned message, as an
+    older sim sent it), and a ``checksum`` is 0 (none), since the CRC covered the old bytes;
+    the bytes unchanged when the schemas agree."""
+    if schema_matches(msgtype, data):
+        return raw
+    old = bag_typestore(msgtype, data).deserialize_cdr(raw, msgtype)
+    store = typestore()
+    values = [0 if name == 'checksum' else
+              getattr(old, name) if hasattr(old, name) else _default(store, desc)
+              for name, desc in store.fielddefs[msgtype][1]]
+    return bytes(store.serialize_cdr(store.types[msgtype](*values), msgtype))
