@@ -134,13 +134,14 @@ def run_identity(args, out: Path, previous: dict, resume: bool):
     namespace = check_namespace(args.namespace or previous.get('namespace')
                                 or default_namespace(out))
     run_id = previous.get('run_id') or uuid.uuid4().hex[:16]
-    out.mkdir(parents=True, exist_ok=True)
-    auth.make_key_file(out)   # the run's key: made once, kept by --resume
     bag = None
     if not args.no_record:
         bag = Path(args.bag) if args.bag else out / 'bag'
         if bag.exists() and not resume:
             raise ValueError(f'bag {bag} exists already; choose another --bag or --out')
+    # only once the run is accepted: a refused one leaves nothing behind
+    out.mkdir(parents=True, exist_ok=True)
+    auth.make_key_file(out)   # the run's key: made once, kept by --resume
     return namespace, run_id, bag
 
 
