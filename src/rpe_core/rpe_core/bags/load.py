@@ -111,7 +111,8 @@ def load_transitions(bag_path, obs_dim: int | None = None, act_dim: int | None =
                     try:
                         store = bag_typestore(name, scan.schemas[sid][2])
                     except Exception:  # noqa: BLE001 - an unparsable schema
-                        report.problems.append(f'{name} messages with an unreadable schema skipped')
+                        report.problems.append(f'{name} messages with an unreadable schema '
+                                               'skipped')
                         continue
                     for i in np.nonzero(scan.channel == cid)[0]:
                         try:
