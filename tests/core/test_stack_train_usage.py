@@ -56,3 +56,15 @@ def test_bad_sims_exits_2_as_a_process(tmp_path):
     assert proc.returncode == 2, proc.stderr
     assert proc.stderr.strip().splitlines() == ['train: --sims must be >= 1']
     assert not out.exists()
+
+
+def test_a_childs_failure_is_named_by_its_last_error_or_its_traceback(tmp_path):
+    log = tmp_path / 'learner.log'
+    log.write_text('[INFO] started\n[ERROR] [learner]: update 7: non-finite loss\n[INFO] x\n')
+    assert train_stack.last_error(log) == '[ERROR] [learner]: update 7: non-finite loss'
+    log.write_text('[INFO] started\nTraceback (most recent call last):\n'
+                   '  File "x.py", line 1, in <module>\n    f()\n'
+                   'KeyError: \'policy_version\'\n')
+    assert train_stack.last_error(log) == "uncaught KeyError: 'policy_version'"
+    log.write_text('[INFO] started\n')
+    assert 'no ERROR line' in train_stack.last_error(log)

@@ -336,7 +336,10 @@ def test_ctrl_c_stops_the_stack_cleanly_and_resume_continues(spawn, tmp_path, li
     resumed = spawn(['ros2', 'run', 'rpe_learner_node', 'train', '--resume', str(out),
                      '--steps', str(stored + 600), '--no-record', '--no-progress'],
                     name='resume')
-    assert resumed.popen.wait(300) == 0, resumed.log()[-3000:]
+    code = resumed.popen.wait(300)
+    assert code == 0, resumed.log()[-3000:] + ''.join(
+        f'\n--- {log.name} ---\n' + log.read_text(errors='replace')[-3000:]
+        for log in sorted((out / 'logs').glob('*.log')))
     evals = read_csv(out / 'eval.csv')
     steps = [int(r['step']) for r in evals]
     assert steps == sorted(set(steps)), steps                 # no duplicates

@@ -375,7 +375,16 @@ def last_error(log: Path) -> str:
     except OSError:
         return ''
     found = [ln.strip() for ln in lines if 'ERROR' in ln]
-    return found[-1] if found else 'no ERROR line in its log (is the log on the full disk?)'
+    if found:
+        return found[-1]
+    # An uncaught exception: its traceback ends with the exception's line.
+    starts = [i for i, ln in enumerate(lines) if ln.startswith('Traceback (most recent call')]
+    if starts:
+        tail = [ln.strip() for ln in lines[starts[-1] + 1:]
+                if ln.strip() and not ln.startswith((' ', '\t'))]
+        if tail:
+            return f'uncaught {tail[0]}'
+    return 'no ERROR line in its log (is the log on the full disk?)'
 
 
 # Node names on one host are usually seen within 0.5 s, but one missed announcement costs a
