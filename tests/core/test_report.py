@@ -422,3 +422,25 @@ def test_a_holm_family_of_the_plans_secondary_comparisons(tmp_path):
     res = reports.report([tmp_path / 'grid'], None,
                         family=[reports.parse_comparison('HalfCheetah-v4/td3/rpe:uniform@300000')])
     assert res['family'][0]['n'] == 0 and res['family'][0]['rejected'] is None
+
+
+def test_a_repeated_evaluation_step_keeps_its_last_row_with_one_warning(tmp_path, capsys):
+    """An eval.csv of an older resumed run holds a step twice: the report keeps the last
+    row of that step, says so once, and plots and scores the run."""
+    for seed in (0, 1):
+        _fake_run(tmp_path / 'runs' / f's{seed}', 'Hopper-v5', 'td3', 'rpe', seed,
+                  [10.0 * seed + i for i in range(12)])
+    path = tmp_path / 'runs' / 's0' / 'eval.csv'
+    lines = path.read_text().splitlines()             # header, then steps 1000, 2000, ...
+    assert lines[12].startswith('12000,11.0,')
+    lines.append('12000,99.0,1.0,10,11.5,,,,')       # made again after a resume
+    path.write_text('\n'.join(lines) + '\n')
+    assert report_cli.main([str(tmp_path / 'runs'), '--out', str(tmp_path / 'out')]) == 0
+    err = capsys.readouterr().err
+    warnings = [line for line in err.splitlines() if 'repeat a step' in line]
+    assert len(warnings) == 1 and str(path) in warnings[0], err
+    by_seed = {r['seed']: r for r in (reports.load_run(tmp_path / 'runs' / f's{s}')
+                                      for s in (0, 1))}
+    assert by_seed[0]['steps'].tolist() == [1000.0 * (i + 1) for i in range(12)]
+    assert by_seed[0]['returns'][-1] == 99.0
+    assert (tmp_path / 'out' / 'curves_Hopper-v5.png').is_file()

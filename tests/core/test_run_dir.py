@@ -55,3 +55,19 @@ def test_rows_without_episodes_leave_no_npz(tmp_path):
         rd.log_eval(0, 1.0, 0.0, 1)
     assert not (tmp_path / 'evaluations.npz').exists()
     assert read_evaluations(tmp_path)['results'].shape == (0, 0)
+
+
+def test_a_resumed_run_does_not_append_a_step_eval_csv_holds(tmp_path, capsys):
+    """An evaluation logged at the checkpoint's step, then made again after the resume
+    from that checkpoint: eval.csv and evaluations.npz keep one row of that step."""
+    with RunDir(tmp_path, tensorboard=False) as rd:
+        for step in (0, 100):
+            _log(rd, step, [step, step + 1.0], [1, 2])
+    with RunDir(tmp_path, resume_step=100, tensorboard=False) as rd:
+        assert _log(rd, 100, [7.0, 8.0], [3, 4]) is None
+        assert 'step 100 is evaluated already' in capsys.readouterr().err
+        _log(rd, 200, [5.0, 6.0], [3, 4])
+    assert [int(r['step']) for r in read_csv(tmp_path / 'eval.csv')] == [0, 100, 200]
+    z = read_evaluations(tmp_path)
+    assert z['timesteps'].tolist() == [0, 100, 200]
+    assert z['results'][1].tolist() == [100.0, 101.0]

@@ -4,6 +4,7 @@ evaluations)."""
 from __future__ import annotations
 
 import math
+import sys
 from collections import OrderedDict
 from pathlib import Path
 
@@ -37,9 +38,25 @@ def find_runs(paths) -> list[Path]:
     return runs
 
 
+def last_row_per_step(rows: list[dict], path) -> list[dict]:
+    """One row per evaluation step, the last one written: a run resumed before the
+    writer refused repeated steps can hold an evaluation made both before and after its
+    resume. Says so in one line on stderr."""
+    by_step = {}
+    for r in rows:
+        by_step.pop(r['step'], None)        # re-inserted: the dict keeps the last row's place
+        by_step[r['step']] = r
+    repeated = len(rows) - len(by_step)
+    if repeated:
+        print(f'rpe-report: warning: {path}: {repeated} evaluation row(s) repeat a step '
+              f'(a resumed run); the last row of each step is kept', file=sys.stderr)
+    return list(by_step.values())
+
+
 def load_run(path: Path) -> dict:
     cfg = read_config(path)
-    rows = [r for r in read_csv(path / RunDir.EVAL) if math.isfinite(r.get('return_mean', math.nan))]
+    rows = last_row_per_step(read_csv(path / RunDir.EVAL), path / RunDir.EVAL)
+    rows = [r for r in rows if math.isfinite(r.get('return_mean', math.nan))]
     rows.sort(key=lambda r: r['step'])
     steps = np.array([r['step'] for r in rows], dtype=np.float64)
     returns = np.array([r['return_mean'] for r in rows], dtype=np.float64)

@@ -35,6 +35,7 @@ import csv
 import json
 import math
 import os
+import sys
 import time
 from pathlib import Path
 
@@ -218,6 +219,10 @@ class RunDir:
             if not keep.all():
                 self._evals = {k: v[keep] for k, v in self._evals.items()}
                 self._write_evaluations()
+        # the steps eval.csv holds: a resumed run may evaluate again at a step logged
+        # after its checkpoint (at the checkpoint's own step), and one step, one row
+        self._eval_steps = {int(r['step']) for r in self.eval_log.rows()
+                            if isinstance(r.get('step'), float) and math.isfinite(r['step'])}
         self._tb = None
         if tensorboard is None or tensorboard:
             purge = resume_step + 1 if resume_step is not None else None
@@ -253,7 +258,14 @@ class RunDir:
                  wall_time: float | None = None, episode_returns=None, episode_lengths=None,
                  **extra) -> dict:
         """One eval.csv row; with ``episode_returns`` (and ``episode_lengths``) also one
-        evaluations.npz row holding every episode."""
+        evaluations.npz row holding every episode. A step eval.csv already holds (an
+        evaluation made again after a resume) is not appended: returns None, with one
+        line on stderr."""
+        if int(step) in self._eval_steps:
+            print(f'{self.path / self.EVAL}: step {int(step)} is evaluated already; '
+                  f'the evaluation made again there (after a resume) is not appended',
+                  file=sys.stderr)
+            return None
         row = {'step': int(step), 'return_mean': float(return_mean),
                'return_std': float(return_std), 'episodes': int(episodes),
                'wall_time': self.wall_time() if wall_time is None else float(wall_time)}
@@ -261,6 +273,7 @@ class RunDir:
         if episode_returns is not None:
             self._append_evaluation(int(step), episode_returns, episode_lengths)
         self.eval_log.append(row)
+        self._eval_steps.add(row['step'])
         if self._tb is not None:
             tb = {'return_mean': row['return_mean'], 'return_std': row['return_std']}
             sb3 = {'return_mean': 'eval/mean_reward'}
