@@ -178,6 +178,30 @@ def test_outbox_does_not_resend_to_a_consumer_back_from_a_silence_until_it_stall
     assert box.cursor == 2
 
 
+def test_outbox_does_not_judge_stalled_a_consumer_to_which_nothing_was_outstanding():
+    """Another consumer's receipts hold the window (a stopped recorder): the replay has
+    everything sent, and its heartbeats repeat the same receipt for long. Once the
+    window opens and new steps go out, its stall counts from then, not from its last
+    receipt move."""
+    box = Outbox(('replay', 'recorder'), max_in_flight=4, resend_after=5.0)
+    for source in ('replay', 'recorder'):
+        box.on_receipts(source, 1, 0, 0, now=0.0)
+    send(box, 4)
+    box.on_receipts('replay', 1, 4, 4, now=1.0)      # the replay has all; the recorder
+    assert not box.window_open()                     # stopped at 0 holds the window
+    for i in range(40):                              # 20 s of the same caught-up receipt
+        box.on_receipts('replay', 1, 4, 4, now=1.5 + 0.5 * i)
+    box.on_receipts('recorder', 1, 4, 4, now=21.5)   # back: the window opens
+    send(box, 4)
+    for t in (21.6, 22.0, 22.5, 23.0):               # the replay's queue still holds them
+        box.on_receipts('replay', 1, 4, 4, now=t)
+    assert box.check_stalled(now=23.1) is None
+    assert box.resent == 0 and box.cursor == 8
+    for t in (24.0, 25.0, 26.0, 27.0):               # the same receipt 5 s after: a gap
+        box.on_receipts('replay', 1, 4, 4, now=t)
+    assert box.check_stalled(now=27.1) == ('replay', 4)
+
+
 # ------------------------------------------------------------------ server
 def server(**kw):
     opts = dict(min_size_to_sample=4, error_buffer=4, obs_dim=3, act_dim=2)

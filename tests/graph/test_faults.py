@@ -165,10 +165,8 @@ def test_recorder_stall_is_named_by_the_watchdog_and_loses_nothing(spawn, tmp_pa
     assert re.search(r'recorder: recording, \d+ messages \[no statistics for \d+ s', stall), \
         stall
     assert 'replay: waits for' in stall and 'learner: ' in stall, stall
-    # A sim held by the stopped recorder's credit may resend to the replay once the
-    # recorder is back (its stall heuristic sees no receipts while nothing was sent):
-    # a repair, not a loss; what arrives twice is counted.
-    assert_no_repair(out, assert_complete(out, 6000), resends=True)
+    # The replay had everything sent while the recorder held the window: no resend.
+    assert_no_repair(out, assert_complete(out, 6000))
 
 
 def test_a_sim_rejects_malformed_flow_and_keeps_running(spawn, listener):

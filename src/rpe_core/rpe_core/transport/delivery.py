@@ -133,7 +133,9 @@ class Outbox:
       below them declares them lost, loudly).
     - **Resend**: from a consumer's receipt when its epoch changes (it restarted and
       restored an older state) or when it keeps publishing heartbeats but its receipt
-      has not moved for ``resend_after`` seconds although steps are in flight (a gap).
+      has not moved for ``resend_after`` seconds although steps are in flight (a gap);
+      the time counts from its last receipt move or from when it last had everything
+      sent, so a consumer to which nothing was outstanding is never judged stalled.
     """
 
     def __init__(self, required=('replay',), max_in_flight: int = 500,
@@ -194,11 +196,13 @@ class Outbox:
         restarted = view is not None and view.epoch != epoch
         if view is None:
             view = self.consumers[source] = ConsumerView(epoch=epoch, progress_at=now)
-        if receipt != view.receipt or now - view.heard_at > self.resend_after:
-            # Progress, or the first word after a silence (a consumer stopped or cut off,
-            # now taking its queue): its stall counts from here. Else a stopped
-            # consumer's first heartbeats after SIGCONT, sent before it has taken what
-            # waited in its queue, would look like a gap and start a needless resend.
+        if receipt != view.receipt or now - view.heard_at > self.resend_after \
+                or receipt >= self.cursor:
+            # Progress, the first word after a silence (a consumer stopped or cut off,
+            # now taking its queue), or nothing outstanding to it: its stall counts from
+            # here. Else a stopped consumer's first heartbeats after SIGCONT, sent before
+            # it has taken what waited in its queue, would look like a gap; and so would
+            # the caught-up receipts of a consumer while another one held the window.
             view.progress_at, view.beats = now, 0
         view.beats += 1
         view.epoch, view.receipt, view.durable, view.heard_at = epoch, receipt, durable, now
