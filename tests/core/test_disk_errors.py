@@ -142,6 +142,32 @@ def test_rpe_train_under_a_file_size_limit_stops_naming_the_checkpoint(tmp_path)
     assert f'(EFBIG: File too large) writing {out}/checkpoints/step_1000; durable: no ' \
         'checkpoint yet' in errors[0], errors
     assert list((out / 'checkpoints').iterdir()) == []
+    # summary.json (small: it fits under the limit) names the error, as train's does
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['error'] == errors[0].removeprefix('rpe-train: ERROR: '), summary
+    assert summary['interrupted'] is True and summary['steps'] >= 1000, summary
+
+
+def test_rpe_train_says_so_when_its_failure_summary_does_not_fit_either(tmp_path,
+                                                                         monkeypatch, capsys):
+    from rpe_core.cli import train as cli
+    from rpe_core.training import seed_run
+
+    def full(self, summary):
+        raise OSError(errno.ENOSPC, 'No space left on device', str(self.path / 'summary.json'))
+
+    def no_checkpoint(self, *a, **k):
+        raise DiskError(self.out / 'checkpoints' / 'step_1', ENOSPC, 'no checkpoint yet')
+    monkeypatch.setattr(RunDir, 'write_summary', full)
+    monkeypatch.setattr(seed_run.SeedRun, 'save_checkpoint', no_checkpoint)
+    code = cli.main(['--env', 'Pendulum-v1', '--steps', '20', '--start-steps', '10',
+                     '--eval-episodes', '1', '--out', str(tmp_path / 'run'), '--no-progress'])
+    err = capsys.readouterr().err
+    assert code == EXIT_DISK_ERROR, err
+    assert 'summary.json not written either: disk error (ENOSPC' in err, err
+    assert 'rpe-train: ERROR: disk error (ENOSPC: No space left on device) writing ' \
+        f'{tmp_path}/run/checkpoints/step_1' in err, err
+    assert not (tmp_path / 'run' / 'summary.json').exists()
 
 
 def test_a_child_that_stops_on_a_disk_error_is_not_restarted(tmp_path):

@@ -8,7 +8,9 @@ the default); ``--set KEY=VALUE`` reaches any key, including the ``replay.*`` op
 
 A user's mistake (a bad flag or config value, an unknown key, no --out, ``--device cuda``
 without CUDA) is one line on stderr and exit 2 (``UsageError``), as argparse's own errors;
-a crash is exit 1. ``--steps`` <= ``start_steps`` warns in one line: such a run only takes
+a crash is exit 1. A full or failing disk is one ERROR line naming the file and exit 5,
+with summary.json naming it in ``error`` (as ``train``'s) where the disk still allows it.
+``--steps`` <= ``start_steps`` warns in one line: such a run only takes
 random actions (a bag of them can be what one wants) and makes no update.
 """
 from __future__ import annotations

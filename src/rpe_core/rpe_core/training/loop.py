@@ -48,6 +48,7 @@ import sys
 import time
 
 from ..config import TrainConfig
+from ..disk import DiskError, is_disk_error
 from .learner import SeedLearner, SingleAgent
 from .seed_run import LOG_EVERY, RESUMABLE_OVERRIDES, SeedRun
 
@@ -174,5 +175,11 @@ def train(config: TrainConfig, out_dir, resume: bool = False, progress: bool = T
                       log_every=log_every, keep_checkpoints=keep_checkpoints)
     try:
         return trainer.train(interrupt_at=interrupt_at)
+    except OSError as exc:       # a full disk: the summary names it, as train's does
+        if not is_disk_error(exc):
+            raise
+        error = DiskError.of(exc)
+        trainer.write_failure_summary(error.line())
+        raise error from None
     finally:
         trainer.close()

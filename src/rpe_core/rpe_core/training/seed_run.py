@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import random
+import sys
 import warnings
 from pathlib import Path
 
@@ -20,6 +21,7 @@ import torch
 from .. import __version__
 from .checkpoint import load_checkpoint, save_checkpoint, set_torch_rng_state
 from ..config import TrainConfig
+from ..disk import DiskError, is_disk_error
 from ..envs import (EVAL_SEED_OFFSET, env_options, env_spec, eval_mode,
                     evaluate_with_lengths,
                     get_env_rng_state, make_train_and_eval_envs, set_env_rng_state)
@@ -307,6 +309,20 @@ class SeedRun:
         if not interrupted:
             self.run.write_summary(summary)
         return summary
+
+    def write_failure_summary(self, error: str) -> bool:
+        """summary.json for a run stopped by ``error`` (one line, as ``train``'s
+        ``error``), where the disk still allows it; False, said on stderr, when it does
+        not."""
+        try:
+            self.run.write_summary({**self.summary(interrupted=True), 'error': error})
+        except OSError as exc:
+            if not is_disk_error(exc):
+                raise
+            print(f'rpe-train: summary.json not written either: {DiskError.of(exc).line()}',
+                  file=sys.stderr)
+            return False
+        return True
 
     def summary(self, interrupted: bool = False) -> dict:
         rows = self.run.eval_rows()
