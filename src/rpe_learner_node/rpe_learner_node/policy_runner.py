@@ -10,6 +10,15 @@ is a TorchScript actor written by ``rpe-eval RUN --export actor.pt`` (observatio
 action in the robot's units out; it needs only torch), or, with ``--follow-policy``, the
 newest policy a running learner publishes on its ``policy`` topic.
 
+Following a keyed run (``train`` makes ``OUT/run.key``), the runner takes only policies
+signed by the run's learner, each newer than the last: give it the run directory
+(``--run OUT``: its key, run id and namespace) or ``--key-file`` (default
+``$RPE_RUN_KEY_FILE``) with ``--run-id``. Any other policy (unsigned, signed with another
+key or by another node, of another run, or sent again) is counted as unauthenticated,
+with a throttled WARNING, and never drives the robot; the summary line counts them
+(``unauthenticated_policies``). Without a key the runner follows any policy on the topic,
+and says so once at start.
+
 Each episode starts with the robot's reset and ends at termination or
 ``max_episode_steps``; one JSON line per episode (``return``, ``length``) and, after
 ``--episodes`` episodes, a summary line (``return_mean``). ``--episodes 0`` drives until
@@ -23,6 +32,7 @@ import argparse
 import json
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -44,20 +54,33 @@ class TorchScriptPolicy:
 
 class LivePolicy:
     """The newest policy on a learner's ``policy`` topic (rpe_core's numpy actor, in the
-    robot's units); None until the first one arrived."""
+    robot's units); None until the first one arrived. With a keyed ``auth`` only the
+    run's learner's signed policies count (see the module docstring)."""
 
-    def __init__(self, robot, namespace: str, low, high):
+    def __init__(self, robot, namespace: str, low, high, auth):
         from rpe_core.envs import action_to_env
         from rpe_core.agents.policy import NumpyPolicy
         from rpe_core.transport import wire
         from rpe_graph import graph
+        from rpe_graph.helpers import foreign_run
         from rpe_interfaces.msg import PolicyParameters
 
-        self.policy, self.low, self.high = None, low, high
+        self.policy, self.low, self.high, self.auth = None, low, high, auth
         self._to_env = action_to_env
+        log = robot.node.get_logger()
         topic = f'{namespace.rstrip("/")}/{graph.POLICY}' if namespace else graph.POLICY
 
+        def unauthenticated(reason: str, detail: str) -> None:
+            if reason != 'unauthenticated':     # a corrupt message: not counted by auth
+                auth.refused(f'{reason}: {detail}')
+            log.warning(f'policy ignored ({auth.unauthenticated} so far): {reason}: '
+                        f'{detail}', throttle_duration_sec=5.0)
+
         def on_policy(msg):
+            why = foreign_run(msg.run_id, auth.run_id)
+            if why is not None:                 # the sealed subscription passes these on
+                unauthenticated('another run', why)
+                return
             try:
                 params = wire.read_policy(msg)
                 if self.policy is None or params.version > self.policy.version:
@@ -65,7 +88,8 @@ class LivePolicy:
             except ValueError as exc:
                 print(f'policy_runner: policy ignored: {exc}', file=sys.stderr, flush=True)
         graph.create_sealed_subscription(robot.node, PolicyParameters, topic, on_policy,
-                                         graph.LATCHED_QOS, lambda reason, detail: None)
+                                         graph.LATCHED_QOS, unauthenticated, auth=auth,
+                                         sender_name='learner')
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         return self._to_env(self.policy.act(obs), self.low, self.high)
@@ -82,7 +106,14 @@ def build_parser() -> argparse.ArgumentParser:
     src.add_argument('--follow-policy', action='store_true',
                      help="follow the live policy topic of a running learner")
     ap.add_argument('--namespace', default='', help='the run\'s ROS namespace, with '
-                    '--follow-policy (train prints it; default: none)')
+                    '--follow-policy (train prints it; default: --run\'s, else none)')
+    ap.add_argument('--run', metavar='OUT', help='with --follow-policy: the run directory '
+                    'of the run followed; its key, run id and namespace')
+    ap.add_argument('--key-file', default='', metavar='PATH', help='with --follow-policy: '
+                    'the run\'s key (default: --run\'s run.key, else $RPE_RUN_KEY_FILE; '
+                    'none: policies are not authenticated)')
+    ap.add_argument('--run-id', default='', help='with --key-file: the run id (train '
+                    'prints it; default: --run\'s)')
     ap.add_argument('--episodes', type=int, default=10, help='episodes, then a summary; '
                     '0 = until Ctrl-C (10)')
     ap.add_argument('--safe-action', type=float, nargs='+', metavar='X',
@@ -123,6 +154,30 @@ def run_episode(robot, policy, limit, safe, stale_exit: float) -> tuple[float, i
     return total, n
 
 
+def follow_authenticator(args):
+    """(Authenticator, namespace) for --follow-policy from --run / --key-file /
+    --run-id; ValueError (one line) for a bad or incomplete choice."""
+    from rpe_core.transport.auth import KEY_FILE, Authenticator, key_file_from
+    from rpe_core.training.run_dir import read_config
+
+    run_id, namespace, key_file = args.run_id, args.namespace, args.key_file
+    if args.run:
+        try:
+            meta = read_config(args.run).get('meta') or {}
+        except OSError as exc:
+            raise ValueError(f'--run {args.run}: {exc.strerror or exc}') from None
+        if not meta.get('run_id'):
+            raise ValueError(f'--run {args.run}: its config.yaml names no run id (not a '
+                             'train run)')
+        run_id = run_id or str(meta['run_id'])
+        namespace = namespace or str(meta.get('namespace') or '')
+        key_file = key_file or str(Path(args.run) / KEY_FILE)
+    key_file = key_file_from(key_file)
+    if key_file and not run_id:
+        raise ValueError('a key needs the run id: --run OUT or --run-id (train prints it)')
+    return Authenticator.from_key_file(key_file, run_id, 'policy_runner'), namespace
+
+
 def main(argv=None) -> int:
     import rclpy
     args = build_parser().parse_args(rclpy.utilities.remove_ros_args(
@@ -154,7 +209,17 @@ def main(argv=None) -> int:
                       f'values, {args.robot} gives {config.obs_dim}', file=sys.stderr)
                 return 2
         else:
-            policy = LivePolicy(robot, args.namespace, config.action_low, config.action_high)
+            try:
+                auth, namespace = follow_authenticator(args)
+            except ValueError as exc:
+                print(f'policy_runner: {exc}', file=sys.stderr)
+                return 2
+            if not auth.keyed:
+                print('policy_runner: no run key (--run, --key-file or $RPE_RUN_KEY_FILE): '
+                      'following any policy on the topic, unauthenticated', file=sys.stderr,
+                      flush=True)
+            policy = LivePolicy(robot, namespace, config.action_low, config.action_high,
+                                auth)
             if not robot.spin_until(lambda: policy.policy is not None, config.connect_timeout):
                 print(f'policy_runner: no policy on the policy topic within '
                       f'{config.connect_timeout:g} s', file=sys.stderr)
@@ -167,8 +232,12 @@ def main(argv=None) -> int:
             print(json.dumps({'episode': episode, 'return': ret, 'length': length}),
                   flush=True)
             episode += 1
-        print(json.dumps({'episodes': len(returns), 'return_mean': float(np.mean(returns)),
-                          'return_std': float(np.std(returns))}), flush=True)
+        summary = {'episodes': len(returns), 'return_mean': float(np.mean(returns)),
+                   'return_std': float(np.std(returns))}
+        if isinstance(policy, LivePolicy):
+            summary['policy_version'] = policy.policy.version
+            summary['unauthenticated_policies'] = policy.auth.unauthenticated
+        print(json.dumps(summary), flush=True)
         return 0
     except TopicError as exc:
         print(f'policy_runner: {exc}', file=sys.stderr)
