@@ -339,6 +339,39 @@ def test_with_allow_param_changes_a_live_change_is_taken(tmp_path, spawn, listen
     assert future.result().results[0].successful, future.result()
 
 
+def test_forged_replay_statistics_do_not_make_the_learner_drop_requests(keyed_run,
+                                                                        stranger):
+    """replay/stats is unsigned: a new epoch on it is only a hint, which the learner
+    checks against the replay's signed flow before it drops its requests in flight."""
+    from rpe_graph import graph
+    from rpe_interfaces.msg import ReplayStats, TrainingStats
+
+    stranger.watch(TrainingStats, graph.LEARNER_STATS, graph.STATS_QOS)
+    stranger.watch(ReplayStats, graph.REPLAY_STATS, graph.STATS_QOS)
+    stranger.spin_until(lambda: graph.REPLAY_STATS in stranger.latest and
+                        stranger.latest.get(graph.LEARNER_STATS) is not None and
+                        stranger.latest[graph.LEARNER_STATS].updates > 0, 240,
+                        'the learner updating')
+    real = stranger.latest[graph.REPLAY_STATS]
+    before = stranger.latest[graph.LEARNER_STATS].updates
+    learner_log = keyed_run.out / 'logs' / 'learner.log'
+    said = learner_log.read_text().count('the replay restarted')
+    pub = stranger.node.create_publisher(ReplayStats, graph.REPLAY_STATS, graph.STATS_QOS)
+    stranger.spin_until(lambda: pub.get_subscription_count() >= 3, 30, 'the learner')
+    for i in range(12):                  # each a "new process", over 6 s: several checks
+        forged = ReplayStats()
+        for field in ReplayStats.get_fields_and_field_types():
+            setattr(forged, field, getattr(real, field))
+        forged.epoch = real.epoch + 1 + i
+        pub.publish(forged)
+        stranger.spin_for(0.5)
+    stranger.spin_until(lambda: stranger.latest[graph.LEARNER_STATS].updates > before + 20,
+                        60, 'more updates')
+    assert learner_log.read_text().count('the replay restarted') == said, \
+        learner_log.read_text()[-3000:]
+    pub.destroy()
+
+
 def test_zz_nothing_forged_was_stored_and_the_counts_reach_the_summary(keyed_run):
     """Last: stop the run, read back the replay's buffer and the summary."""
     import json

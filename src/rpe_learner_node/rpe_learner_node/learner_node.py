@@ -52,6 +52,8 @@ from rpe_interfaces.srv import SampleBatch
 from rpe_graph import env_spec, graph, params
 from rpe_graph.helpers import Waiting, diagnostic_array, diagnostic_status
 
+from .replay_epoch import ReplayEpoch
+
 # The config-backed parameters: parameter name -> key in TrainConfig.to_dict().
 CONFIG_KEYS = {'algo': ('algo',), 'buffer': ('buffer',), 'env': ('env',), 'seed': ('seed',),
                'checkpoint_every': ('checkpoint_every',), 'device': ('agent', 'device')}
@@ -149,9 +151,10 @@ class LearnerNode(Node):
                                               graph.STATS_QOS)
         self.create_timer(p['stats_period'], self.publish_stats)
         # A restarted replay never answers what its previous process was asked: its
-        # statistics (a few a second, cheap) say when the process changed.
-        self.replay_epoch = None
-        self.create_subscription(ReplayStats, graph.REPLAY_STATS, self.on_replay_stats,
+        # statistics (a few a second, cheap) say when the process may have changed, its
+        # signed flow confirms it (a keyed run).
+        self.replay_epoch = ReplayEpoch(self, self.auth, self.on_replay_restart)
+        self.create_subscription(ReplayStats, graph.REPLAY_STATS, self.replay_epoch.on_stats,
                                  graph.STATS_QOS)
         self.publish_policy()
         self.get_logger().info(
@@ -230,14 +233,13 @@ class LearnerNode(Node):
                          run_id=self.run_id)
         graph.publish_sealed(self.policy_pub, msg, self.auth)
 
-    def on_replay_stats(self, msg: ReplayStats) -> None:
-        if self.replay_epoch is not None and msg.epoch != self.replay_epoch and self.inflight:
+    def on_replay_restart(self) -> None:
+        if self.inflight:
             self.get_logger().warning(f'the replay restarted: {len(self.inflight)} requests '
                                       'to its previous process dropped')
-            while self.inflight:
-                self.client.remove_pending_request(self.inflight.popleft()[0])
-                self.failed['replay_restarted'] += 1
-        self.replay_epoch = msg.epoch
+        while self.inflight:
+            self.client.remove_pending_request(self.inflight.popleft()[0])
+            self.failed['replay_restarted'] += 1
 
     def request(self) -> None:
         req = SampleBatch.Request()
