@@ -167,6 +167,10 @@ def run_node(label: str, node_class, run=None, on_exit=None, args=None,
         if rclpy.ok():
             raise
     finally:
+        # The final save runs to its end: a SIGINT still pending from the stop (rclpy's
+        # handler shuts the context down first, Python's KeyboardInterrupt can land later)
+        # or a second signal must not cut it; the launcher's kill deadline bounds it.
+        hold_signals()
         if node is not None:
             try:
                 if on_exit is not None:
@@ -177,9 +181,23 @@ def run_node(label: str, node_class, run=None, on_exit=None, args=None,
                 if code != EXIT_DISK_ERROR:   # the same disk error is said once
                     code = disk_failed(exc)
             finally:
-                node.destroy_node()
+                try:
+                    node.destroy_node()
+                except (RCLError, RuntimeError):
+                    if rclpy.ok():   # racing the signal's shutdown of the context is not
+                        raise
         rclpy.try_shutdown()
     return code
+
+
+def hold_signals() -> None:
+    """Ignore SIGINT and SIGTERM from here on (the process is stopping)."""
+    import signal
+    import threading
+
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, signal.SIG_IGN)
 
 
 def publish_sealed(publisher, msg, auth=None) -> None:
