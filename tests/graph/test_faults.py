@@ -91,7 +91,7 @@ def assert_complete(out, steps):
     return summary
 
 
-def assert_no_repair(out, summary, restarts=None, resends=False):
+def assert_no_repair(out, summary, restarts=None):
     """Nothing had to be repaired: no child restarted but ``restarts`` ({name: count}),
     no message after a gap, and no step resent or received twice but for the handshake:
     a sim's first message can go missing at a consumer that has not matched the sim's
@@ -99,12 +99,11 @@ def assert_no_repair(out, summary, restarts=None, resends=False):
     the consumer that had it counts it twice."""
     assert summary['restarts'] == (restarts or {}), summary
     assert summary['out_of_order_messages'] == 0, summary
-    if not resends:
-        assert all(n <= 1 for n in summary['sim_resent'].values()), summary   # K = 1
-        assert summary['duplicate_transitions'] <= len(summary['sim_resent']), summary
-        lines = [line for log in (out / 'logs').glob('sim*.log')
-                 for line in log.read_text().splitlines() if 'resending from step' in line]
-        assert all('resending from step 0 (sent up to 1)' in line for line in lines), lines
+    assert all(n <= 1 for n in summary['sim_resent'].values()), summary   # K = 1
+    assert summary['duplicate_transitions'] <= len(summary['sim_resent']), summary
+    resends = [line for log in (out / 'logs').glob('sim*.log')
+               for line in log.read_text().splitlines() if 'resending from step' in line]
+    assert all('resending from step 0 (sent up to 1)' in line for line in resends), resends
     stored = saved_buffer(out)
     assert int(stored['counters/duplicate_transitions']) == summary['duplicate_transitions']
     assert int(stored['counters/out_of_order_messages']) == 0
