@@ -53,8 +53,10 @@ def test_a_keyed_learner_drops_its_requests_only_on_the_replays_signed_word(monk
     unsigned = FlowControl(run_id=RUN, source='replay', epoch=11)
     watch.on_flow(unsigned)
     assert restarts == [] and len(node.warnings) == 2 and node.subscriptions
+    assert 'replay/flow ignored' in node.warnings[0]
     watch.on_flow(flow(10, replay))                 # the replay's own: still epoch 10
     assert restarts == [] and watch.epoch == 10 and node.subscriptions == []
+    assert 'named replay epoch 11, its signed flow says 10' in node.warnings[-1]
     watch.on_stats(stats(12))                       # the replay restarted, for real
     watch.on_flow(flow(12, Authenticator(KEY, RUN, '/ns/replay', epoch=2)))
     assert restarts == [1] and watch.epoch == 12

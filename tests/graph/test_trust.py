@@ -367,8 +367,10 @@ def test_forged_replay_statistics_do_not_make_the_learner_drop_requests(keyed_ru
         stranger.spin_for(0.5)
     stranger.spin_until(lambda: stranger.latest[graph.LEARNER_STATS].updates > before + 20,
                         60, 'more updates')
-    assert learner_log.read_text().count('the replay restarted') == said, \
-        learner_log.read_text()[-3000:]
+    log = learner_log.read_text()
+    assert log.count('the replay restarted') == said, log[-3000:]
+    # the hint was checked on the replay's signed flow, live
+    assert f'its signed flow says {real.epoch}: no restart' in log, log[-3000:]
     pub.destroy()
 
 

@@ -27,6 +27,7 @@ class ReplayEpoch:
         self.checking = None                 # the flow subscription while a hint is checked
         self.last_flow = None                # (auth_epoch, auth_seq) of the last flow taken
         self.checked_at = -CHECK_INTERVAL
+        self.hinted = None                   # the epoch the statistics named
 
     def on_stats(self, msg) -> None:
         if foreign_run(msg.run_id, self.auth.run_id) or int(msg.epoch) == self.epoch:
@@ -34,7 +35,7 @@ class ReplayEpoch:
         if not self.auth.keyed:
             self._confirm(int(msg.epoch))
         elif self.checking is None and time.monotonic() - self.checked_at >= CHECK_INTERVAL:
-            self.checked_at = time.monotonic()
+            self.checked_at, self.hinted = time.monotonic(), int(msg.epoch)
             self.checking = self.node.create_subscription(FlowControl, graph.FLOW,
                                                           self.on_flow, graph.LATCHED_QOS)
 
@@ -54,6 +55,11 @@ class ReplayEpoch:
             self.last_flow = stamp
         self.node.destroy_subscription(self.checking)
         self.checking = None
+        if int(msg.epoch) == self.epoch:
+            self.node.get_logger().warning(
+                f'replay/stats named replay epoch {self.hinted}, its signed flow says '
+                f'{self.epoch}: no restart, requests kept (forged statistics?)',
+                throttle_duration_sec=5.0)
         self._confirm(int(msg.epoch))
 
     def _confirm(self, epoch: int) -> None:
