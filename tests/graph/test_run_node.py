@@ -29,3 +29,28 @@ def test_a_second_signal_does_not_cut_the_final_save(spawn, tmp_path):
     proc.popen.send_signal(signal.SIGTERM)
     assert proc.popen.wait(20) == 0, proc.log()
     assert marker.read_text() == 'saved', proc.log()
+
+
+def test_a_signal_inside_rclpys_cpp_is_a_stop_not_a_crash():
+    """A SIGINT that lands inside a pybind11 call (take_response) surfaces as a SystemError
+    whose cause is the KeyboardInterrupt: run_node takes it for the stop it is."""
+    from rpe_graph.graph import caused_by_interrupt
+
+    def take_response():
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as interrupt:
+            raise SystemError('<built-in method take_response> returned a result with an '
+                              'exception set') from interrupt
+
+    with pytest.raises(SystemError) as info:
+        take_response()
+    assert caused_by_interrupt(info.value)
+    assert not caused_by_interrupt(SystemError('a real one'))
+    try:
+        try:
+            raise ValueError('first')
+        except ValueError:
+            raise RuntimeError('while handling')
+    except RuntimeError as exc:
+        assert not caused_by_interrupt(exc)

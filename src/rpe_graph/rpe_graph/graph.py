@@ -161,10 +161,12 @@ def run_node(label: str, node_class, run=None, on_exit=None, args=None,
         if not is_disk_error(exc):
             raise
         code = disk_failed(exc)
-    except (RCLError, RuntimeError):
-        # a signal that lands while rclpy converts a taken message comes out as pybind11's
-        # RuntimeError; once the signal has shut the context down it is not an error
-        if rclpy.ok():
+    except (RCLError, RuntimeError, SystemError) as exc:
+        # A signal that lands inside rclpy's C++ (converting a taken message, taking a
+        # service response) comes out as pybind11's RuntimeError, or as a SystemError
+        # caused by the KeyboardInterrupt; once the signal has shut the context down,
+        # neither is an error.
+        if rclpy.ok() and not caused_by_interrupt(exc):
             raise
     finally:
         # The final save runs to its end: a SIGINT still pending from the stop (rclpy's
@@ -188,6 +190,17 @@ def run_node(label: str, node_class, run=None, on_exit=None, args=None,
                         raise
         rclpy.try_shutdown()
     return code
+
+
+def caused_by_interrupt(exc: BaseException) -> bool:
+    """True when a KeyboardInterrupt is in ``exc``'s chain of causes."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return False
 
 
 def hold_signals() -> None:
