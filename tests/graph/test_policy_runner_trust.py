@@ -135,3 +135,13 @@ def test_the_key_and_run_id_come_from_the_run_directory_or_the_flags(tmp_path, m
     with pytest.raises(ValueError, match='names no run id'):
         (tmp_path / 'config.yaml').write_text('algo: td3\n')
         parse('--run', str(tmp_path))
+
+
+def test_a_key_with_an_actor_file_is_refused_in_one_line(tmp_path, capsys):
+    from rpe_learner_node.policy_runner import main
+
+    assert main(['--robot', str(ROBOT_DIR / 'robot.yaml'), '--actor', 'actor.pt',
+                 '--run', str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith('policy_runner: --run, --key-file and --run-id go with '
+                          '--follow-policy') and '\n' not in err

@@ -184,6 +184,10 @@ def main(argv=None) -> int:
         sys.argv[1:] if argv is None else list(argv)))
     from rpe_sim_node.topic_env import TopicError, TopicRobot, load_robot_config
 
+    if args.actor and (args.run or args.key_file or args.run_id):
+        print('policy_runner: --run, --key-file and --run-id go with --follow-policy (an '
+              '--actor file is not a live stream: nothing to check)', file=sys.stderr)
+        return 2
     try:
         config = load_robot_config(args.robot)
     except ValueError as exc:
