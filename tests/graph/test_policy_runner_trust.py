@@ -46,7 +46,7 @@ def robot_yaml(tmp_path: Path, prefix: str) -> Path:
     d['mode'], d['control_period'] = 'period', 0.04
     d['max_episode_steps'], d['connect_timeout'] = 20, 60
     path = tmp_path / 'robot' / 'robot.yaml'
-    path.parent.mkdir()
+    path.parent.mkdir(parents=True)
     path.write_text(yaml.safe_dump(d))
     (path.parent / 'pendulum_task.py').write_text((ROBOT_DIR / 'pendulum_task.py').read_text())
     return path
@@ -110,6 +110,16 @@ def test_a_forged_policy_never_drives_the_robot(spawn, listener, tmp_path):
     # every command is the genuine policy's (1.5 in the robot's units) or the safe action
     assert np.isclose(sent, 3.0 * GENUINE, atol=1e-5).sum() >= 20, sent
     assert np.all(np.isclose(sent, 3.0 * GENUINE, atol=1e-5) | (sent == 0.0)), sent
+
+    # The control: a runner given no key applies the forged policy still latched on the
+    # topic, so the probe above does detect a runner that trusts the domain.
+    open_runner = spawn(['ros2', 'run', 'rpe_learner_node', 'policy_runner', '--robot',
+                         str(robot_yaml(tmp_path / 'open', prefix)), '--follow-policy',
+                         '--namespace', ns, '--episodes', '3'], name='open_runner')
+    listener.spin_until(lambda: not open_runner.alive(), 120, 'the unkeyed runner to finish')
+    assert open_runner.popen.returncode == 0, open_runner.log()[-3000:]
+    sent = np.array([m.data[0] for m in listener.history[commands]])
+    assert np.isclose(sent, 3.0 * FORGED, atol=1e-5).any(), sent
 
 
 def test_the_key_and_run_id_come_from_the_run_directory_or_the_flags(tmp_path, monkeypatch):
