@@ -95,7 +95,9 @@ def run_node(label: str, node_class, run=None, on_exit=None, args=None,
 
     ``graceful``: SIGINT/SIGTERM call ``node.request_stop()`` instead, with the context
     still up, so ``run`` can finish what it must over the graph before it returns (a sim
-    delivers the steps it has in flight); a second signal stops at once.
+    delivers the steps it has in flight); a second signal stops at once. Once stopping,
+    signals are ignored: ``on_exit`` runs to its end (the launcher's kill deadline bounds
+    it).
     """
     import sys
 
