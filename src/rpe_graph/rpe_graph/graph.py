@@ -174,7 +174,7 @@ def run_node(label: str, node_class, run=None, on_exit=None, args=None,
         # The final save runs to its end: a SIGINT still pending from the stop (rclpy's
         # handler shuts the context down first, Python's KeyboardInterrupt can land later)
         # or a second signal must not cut it; the launcher's kill deadline bounds it.
-        hold_signals()
+        held = hold_signals()
         if node is not None:
             try:
                 if on_exit is not None:
@@ -191,6 +191,7 @@ def run_node(label: str, node_class, run=None, on_exit=None, args=None,
                     if rclpy.ok():   # racing the signal's shutdown of the context is not
                         raise
         rclpy.try_shutdown()
+        release_signals(held)
     return code
 
 
@@ -205,14 +206,23 @@ def caused_by_interrupt(exc: BaseException) -> bool:
     return False
 
 
-def hold_signals() -> None:
-    """Ignore SIGINT and SIGTERM from here on (the process is stopping)."""
+def hold_signals() -> dict:
+    """Ignore SIGINT and SIGTERM while the process stops; returns the handlers they had
+    (for ``release_signals``: a caller that goes on after ``run_node`` gets them back)."""
     import signal
     import threading
 
-    if threading.current_thread() is threading.main_thread():
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, signal.SIG_IGN)
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+    return {sig: signal.signal(sig, signal.SIG_IGN) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+
+def release_signals(held: dict) -> None:
+    import signal
+
+    for sig, handler in held.items():
+        if handler is not None:     # None: not installed from Python; leave it ignored
+            signal.signal(sig, handler)
 
 
 def publish_sealed(publisher, msg, auth=None) -> None:
