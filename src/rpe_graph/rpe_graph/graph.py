@@ -188,7 +188,8 @@ def run_node(label: str, node_class, run=None, on_exit=None, args=None,
                 try:
                     node.destroy_node()
                 except (RCLError, RuntimeError):
-                    if rclpy.ok():   # racing the signal's shutdown of the context is not
+                    # losing the race with the signal's shutdown of the context is no error
+                    if rclpy.ok():
                         raise
         rclpy.try_shutdown()
         release_signals(held)
