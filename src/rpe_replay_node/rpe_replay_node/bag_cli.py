@@ -74,6 +74,10 @@ def play(bag, rate: float = 1.0, topics=None, loop: bool = False,
             qos.durability = (DurabilityPolicy.TRANSIENT_LOCAL if q.get('durability') == 'transient_local'
                               else DurabilityPolicy.VOLATILE)
             pubs[topic] = node.create_publisher(cls, (remap or {}).get(topic, topic), qos)
+        # topics recorded under an older definition play as this version's type (once per
+        # topic: the per-message path stays a plain republish)
+        older = {topic for topic in pubs
+                 if not bags.schema_matches(info[topic]['type'], info[topic]['msgdef'])}
         if not pubs:
             log('[play] nothing to play')
             return 0
@@ -90,8 +94,8 @@ def play(bag, rate: float = 1.0, topics=None, loop: bool = False,
             t_bag0 = None
             t_wall0 = time.monotonic()
             for topic, _type, ts, data, _qos in bags.iter_messages(bag, set(pubs), report):
-                # a bag recorded under an older definition plays as this version's type
-                data = bags.current_cdr(info[topic]['type'], info[topic]['msgdef'], data)
+                if topic in older:
+                    data = bags.current_cdr(info[topic]['type'], info[topic]['msgdef'], data)
                 if t_bag0 is None:
                     t_bag0, t_wall0 = ts, time.monotonic()
                 if rate > 0:

@@ -19,8 +19,8 @@ from .reader import McapScan, bag_files, iter_scans, read_metadata, read_summary
 from .typestore import (BAG_VERSION, MCAP_MAGIC, PRIORITY_UPDATE, REPLAY_STATS,
                         RMW_DURATION_INFINITE, ROS_DISTRO, TRANSITIONS, bag_typestore, current_cdr,
                         dump_qos, find_msg_dir,
-                        message_definition, qos_from_dict, qos_list, qos_profiles, type_hash,
-                        typestore)
+                        message_definition, qos_from_dict, qos_list, qos_profiles,
+                        schema_matches, type_hash, typestore)
 from .writer import BagWriter, Topic
 
 __all__ = [
@@ -33,4 +33,5 @@ __all__ = [
     'message_definition', 'qos_from_dict', 'qos_list', 'qos_profiles', 'read_metadata',
     'read_summary', 'recover', 'restore_priorities', 'scan_mcap', 'split_episodes',
     'transition_duplicates', 'type_hash', 'typestore', 'bag_typestore', 'current_cdr',
+    'schema_matches',
 ]
