@@ -3,7 +3,8 @@
 Each run is rerun with the code under test; its eval.csv and train.csv must hold the same
 columns and rows with every value equal (floats compared exactly, NaN equal to NaN),
 the timing columns aside. A change that alters any result -- an RNG draw moved, an
-operation reordered in the loss -- fails here.
+operation reordered in the loss -- fails here. Each run is its own process under
+``runs.PORTABLE_NUMERICS``, so that the same kernels run on every x86-64 CPU (README.md).
 """
 from __future__ import annotations
 
@@ -37,6 +38,8 @@ def _same(a: str, b: str) -> bool:
     return x == y or (math.isnan(x) and math.isnan(y))
 
 
+@pytest.mark.skipif(not refs.PORTABLE_MACHINE,
+                    reason='the stored reference runs hold x86-64 results')
 @pytest.mark.parametrize('name', sorted(refs.RUNS))
 def test_reference_run_is_bit_identical(name, tmp_path):
     out = tmp_path / name

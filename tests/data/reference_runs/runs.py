@@ -4,13 +4,33 @@
 NAME/ directory here from the code checked out; tests/core/test_reference_runs.py reruns
 each command and requires the same eval.csv and train.csv, value for value, apart from
 the timing columns in ``TIMING_COLUMNS``.
+
+Each run is its own process under ``PORTABLE_NUMERICS``: the libraries pick their kernels
+by CPU (MKL takes AVX-512 paths on Intel and AVX2 paths on AMD; ATen and NumPy dispatch
+by ISA), and the last bits of a result follow the kernel, so without these an Intel and
+an AMD machine disagree from the first evaluation on.
 """
 from __future__ import annotations
 
+import os
+import platform
 import shutil
+import subprocess
 import sys
 import tempfile
 from pathlib import Path
+
+PORTABLE_NUMERICS = {
+    'MKL_CBWR': 'COMPATIBLE',            # MKL's reproducible code path, the same on every x86 CPU
+    'ATEN_CPU_CAPABILITY': 'default',    # ATen's unvectorised kernels
+    'NPY_ENABLE_CPU_FEATURES': 'X86_V2',  # NumPy's baseline loops (no AVX2/AVX-512 dispatch)
+    'NUMBA_CPU_NAME': 'generic',         # the replay kernels compiled for no particular CPU
+    'ONEDNN_MAX_CPU_ISA': 'SSE41',
+    'OMP_NUM_THREADS': '1',
+    'MKL_NUM_THREADS': '1',
+}
+# The stored runs hold x86-64 results: other CPUs have other kernels altogether.
+PORTABLE_MACHINE = platform.machine() in ('x86_64', 'AMD64')
 
 COMMON = ['--env', 'Pendulum-v1', '--steps', '2000', '--start-steps', '600',
           '--hidden', '32', '32', '--batch-size', '32', '--buffer-size', '3000',
@@ -35,16 +55,20 @@ def run_dirs(out: Path) -> list[Path]:
     return seeds if seeds else [out]
 
 
-def run(name: str, out: Path) -> int:
-    from rpe_core.cli.train import main
-    return main([*RUNS[name], '--out', str(out)])
+def run(name: str, out: Path, program: tuple[str, ...] = (sys.executable, '-m',
+                                                         'rpe_core.cli.train')) -> int:
+    """Run ``name`` into ``out`` under PORTABLE_NUMERICS; ``program`` is the rpe-train to run
+    (another checkout's, to make the references from the code before a change)."""
+    env = {**os.environ, **PORTABLE_NUMERICS}
+    return subprocess.run([*program, *RUNS[name], '--out', str(out)], env=env,
+                          stdout=subprocess.DEVNULL).returncode
 
 
-def regenerate(here: Path) -> None:
+def regenerate(here: Path, program: tuple[str, ...] | None = None) -> None:
     for name in RUNS:
         with tempfile.TemporaryDirectory() as tmp:
             out = Path(tmp) / name
-            if run(name, out) != 0:
+            if run(name, out, *([program] if program else [])) != 0:
                 raise SystemExit(f'{name}: rpe-train failed')
             dest = here / name
             shutil.rmtree(dest, ignore_errors=True)
@@ -56,5 +80,6 @@ def regenerate(here: Path) -> None:
 
 
 if __name__ == '__main__':
-    regenerate(Path(__file__).resolve().parent)
+    # runs.py [RPE_TRAIN ...]: the rpe-train command to make them with (default: this checkout's)
+    regenerate(Path(__file__).resolve().parent, tuple(sys.argv[1:]) or None)
     sys.exit(0)
