@@ -148,6 +148,33 @@ def test_rpe_train_under_a_file_size_limit_stops_naming_the_checkpoint(tmp_path)
     assert summary['interrupted'] is True and summary['steps'] >= 1000, summary
 
 
+def test_rpe_train_seeds_under_a_file_size_limit_stops_and_every_seed_says_why(tmp_path):
+    """``rpe-train --seeds`` (seeds batched in one process) stops as a single seed does: one
+    ERROR naming the checkpoint that did not fit, exit 5, and each seed's summary.json names
+    the error."""
+    import pathlib
+    import shutil
+    if shutil.which('prlimit') is None:
+        pytest.skip('prlimit (util-linux) is not installed')
+    env = pathlib.Path(__file__).resolve().parents[2] / 'scripts' / 'with-env'
+    out = tmp_path / 'runs'
+    r = subprocess.run(['prlimit', '--fsize=300000', str(env), 'rpe-train', '--env',
+                        'Pendulum-v1', '--seeds', '0', '1', '--steps', '1500',
+                        '--start-steps', '500', '--checkpoint-every', '1000',
+                        '--eval-every', '1000', '--eval-episodes', '1', '--out', str(out),
+                        '--threads', '1', '--no-progress'],   # one process: both seeds in it
+                       capture_output=True, text=True, timeout=300)
+    errors = [ln for ln in r.stderr.splitlines() if 'ERROR' in ln]
+    assert r.returncode == EXIT_DISK_ERROR, r.stderr[-2000:]
+    assert len(errors) == 1 and 'Traceback' not in r.stderr, r.stderr[-2000:]
+    assert f'(EFBIG: File too large) writing {out}/seed_0/checkpoints/step_1000' in errors[0], \
+        errors
+    for seed in (0, 1):
+        summary = json.loads((out / f'seed_{seed}' / 'summary.json').read_text())
+        assert summary['error'] == errors[0].removeprefix('rpe-train: ERROR: '), summary
+        assert summary['interrupted'] is True and summary['steps'] >= 1000, summary
+
+
 def test_rpe_train_says_so_when_its_failure_summary_does_not_fit_either(tmp_path,
                                                                          monkeypatch, capsys):
     from rpe_core.cli import train as cli

@@ -178,8 +178,15 @@ def train(config: TrainConfig, out_dir, resume: bool = False, progress: bool = T
     except OSError as exc:       # a full disk: the summary names it, as train's does
         if not is_disk_error(exc):
             raise
-        error = DiskError.of(exc)
-        trainer.write_failure_summary(error.line())
-        raise error from None
+        raise failure_summaries([trainer], exc) from None
     finally:
         trainer.close()
+
+
+def failure_summaries(runs: list[SeedRun], exc: OSError) -> DiskError:
+    """The ``DiskError`` for ``exc``, once each run's summary.json names it (where the disk
+    still allows: ``SeedRun.write_failure_summary``)."""
+    error = DiskError.of(exc)
+    for r in runs:
+        r.write_failure_summary(error.line())
+    return error

@@ -31,10 +31,12 @@ from pathlib import Path
 
 from ..children import die_with_parent
 from ..config import ALGORITHMS, SEED_BATCHED_BUFFERS, TrainConfig
+from ..disk import EXIT_DISK_ERROR, DiskError, is_disk_error
+from ..envs import EnvError
 from .run_dir import KEEP_CHECKPOINTS, check_new_run
 from .seeds import seed_batchable, seed_dir
 from .learner import seed_learner
-from .loop import LOG_EVERY, train_runs
+from .loop import LOG_EVERY, failure_summaries, train_runs
 from .seed_run import SeedRun
 
 
@@ -149,17 +151,30 @@ def train_seeds(config: TrainConfig, seeds, out_dir, progress: bool = True,
                                learner=learner)
     try:
         return trainer.train(interrupt_at=interrupt_at)
+    except OSError as exc:       # a full disk: every seed's summary names it
+        if not is_disk_error(exc):
+            raise
+        raise failure_summaries(trainer.runs, exc) from None
     finally:
         trainer.close()
 
 
 def main_seeds(config: TrainConfig, seeds, out: Path, progress: bool, threads) -> int:
-    """The ``rpe-train --seeds`` entry point (called by trainer.main)."""
+    """The ``rpe-train --seeds`` entry point (called by ``cli.train.main``); exits as a
+    single seed's run does."""
     try:
         summaries = train_seeds(config, seeds, out, progress=progress, threads=threads)
     except (FileExistsError, ValueError) as exc:
         print(f'rpe-train: {exc}', file=sys.stderr)
         return 2
+    except EnvError as exc:
+        print(f'rpe-train: stopped: {exc}', file=sys.stderr)
+        return 1
+    except OSError as exc:
+        if not is_disk_error(exc):
+            raise
+        print(f'rpe-train: ERROR: {DiskError.of(exc).line()}', file=sys.stderr)
+        return EXIT_DISK_ERROR
     if any(s['interrupted'] for s in summaries):
         return 130
     for s in summaries:
