@@ -357,6 +357,46 @@ def test_sequence_matched_lockstep_takes_the_answer_to_its_own_action(spawn, tmp
     env.close()
 
 
+def test_an_unanswered_first_reset_is_asked_again_and_a_later_one_is_an_error(spawn,
+                                                                             tmp_path,
+                                                                             capfd):
+    """The robot answers its first reset only after 2.5 s, past the 1 s timeout (as a
+    service that dropped its first answer): the env asks again, says so, and goes on.
+    Once answered, a reset that goes unanswered is the one-line error at once."""
+    from rpe_core.envs import make_env
+    from rpe_sim_node.topic_env import TopicError
+
+    robot = spawn([sys.executable, str(REPO / 'tests' / 'graph' / '_sum_robot.py'),
+                   '--first-reset-late', '2.5'], name='sum_robot')
+    robot_yaml = tmp_path / 'sum.yaml'
+    robot_yaml.write_text(yaml.safe_dump({
+        'observation': [{'topic': '/sum/state', 'type': 'std_msgs/msg/Float64MultiArray',
+                         'size': 2}],
+        'action': {'topic': '/sum/cmd', 'low': [-1.0], 'high': [1.0]},
+        'reward': {'function': 'sum_task:reward'},
+        'reset': {'service': '/sum/reset', 'type': 'std_srvs/srv/Trigger'},
+        'mode': 'lockstep', 'match': 'sequence', 'timeout': 1.0}))
+    (tmp_path / 'sum_task.py').write_text(
+        'def reward(obs, action, next_obs):\n    return 0.0, False\n')
+    env = make_env(f'ros:{robot_yaml}', seed=0)
+    obs, _ = env.reset(seed=0)
+    assert obs.tolist() == [0.0, 0.0]
+    err = capfd.readouterr().err
+    assert 'reset service /sum/reset has not answered its first request within 1 s; ' \
+        'asking again' in err, err
+    env.step(np.array([0.5], dtype=np.float32))
+    os.killpg(robot.popen.pid, signal.SIGSTOP)
+    try:
+        started = time.monotonic()
+        with pytest.raises(TopicError, match='reset service /sum/reset did not answer within '
+                                             '1 s: did the robot stop'):
+            env.reset()
+        assert time.monotonic() - started < 3      # one timeout, not connect_timeout
+    finally:
+        os.killpg(robot.popen.pid, signal.SIGCONT)
+        env.close()
+
+
 def test_the_learner_sizes_itself_from_the_recorded_spec(tmp_path):
     """A run's config.yaml records meta.env_spec; the learner reads its sizes there and
     makes no env (a robot's env needs the robot, or a simulator this process lacks)."""

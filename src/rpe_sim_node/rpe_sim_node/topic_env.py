@@ -428,6 +428,7 @@ class TopicRobot:
                                                           self.context.handle)
         self.seq = 0
         self._connected = False
+        self._reset_answered = False       # the reset service has answered this client once
         self._last_step = None
         self._obs = None                   # the last observation (the reward's obs)
         self.overruns = 0                  # period mode: steps that started a period late
@@ -524,13 +525,7 @@ class TopicRobot:
             self._connect()
         marks = [s.count for s in self.obs_slots]
         if self.reset_client is not None:
-            request = self.reset_client.srv_type.Request()
-            future = self.reset_client.call_async(request)
-            if not self.spin_until(future.done, c.timeout):
-                self.reset_client.remove_pending_request(future)
-                raise TopicError(f'reset service {c.reset_service} did not answer within '
-                                 f'{c.timeout:g} s: did the robot stop?')
-            response = future.result()
+            response = self._call_reset()
             if c.reset_type == TRIGGER_SRV and not response.success:
                 raise TopicError(f'reset service {c.reset_service} failed: {response.message}')
         else:
@@ -539,6 +534,26 @@ class TopicRobot:
         self._last_step = time.monotonic()
         self._obs = self.observation()
         return self._obs
+
+    def _call_reset(self):
+        """One reset request and its answer. Until the service has answered this client
+        once, an unanswered request is sent again, within ``connect_timeout``: a DDS service
+        that takes a request before it has matched the client's reply reader drops its
+        answer (seen with Fast DDS right after discovery, on a loaded machine)."""
+        c = self.config
+        deadline = time.monotonic() + c.connect_timeout
+        while True:
+            future = self.reset_client.call_async(self.reset_client.srv_type.Request())
+            if self.spin_until(future.done, c.timeout):
+                self._reset_answered = True
+                return future.result()
+            self.reset_client.remove_pending_request(future)
+            if self._reset_answered or time.monotonic() + c.timeout > deadline:
+                raise TopicError(f'reset service {c.reset_service} did not answer within '
+                                 f'{c.timeout:g} s: did the robot stop?')
+            print(f'topic env: reset service {c.reset_service} has not answered its first '
+                  f'request within {c.timeout:g} s; asking again (a service can drop its '
+                  f'first answer right after discovery)', file=sys.stderr, flush=True)
 
     def _action_message(self, action: np.ndarray):
         msg = self._action_cls()
