@@ -323,13 +323,11 @@ def test_one_robot_is_not_trained_with_several_seeds_at_once(tmp_path):
     assert lines[0] == f'rpe-train: --seeds needs an env per seed; {ENV} is one robot'
 
 
-def test_sequence_matched_lockstep_takes_the_answer_to_its_own_action(spawn, tmp_path):
-    """match: sequence: the action carries the step number in layout.data_offset and only
-    the observation echoing it answers (the robot sends a stray, out-of-sequence state
-    first, every step); a Trigger reset service; reward and termination from callables."""
+def _sum_robot_env(tmp_path, reward_body: str, **robot):
+    """A sequence-matched lockstep TopicEnv on _sum_robot.py's topics, with a Trigger reset
+    and ``def reward(obs, action, next_obs): <reward_body>``; ``robot``: more YAML keys."""
     from rpe_core.envs import make_env
 
-    spawn([sys.executable, str(REPO / 'tests' / 'graph' / '_sum_robot.py')], name='sum_robot')
     robot_yaml = tmp_path / 'sum.yaml'
     robot_yaml.write_text(yaml.safe_dump({
         'observation': [{'topic': '/sum/state', 'type': 'std_msgs/msg/Float64MultiArray',
@@ -337,11 +335,19 @@ def test_sequence_matched_lockstep_takes_the_answer_to_its_own_action(spawn, tmp
         'action': {'topic': '/sum/cmd', 'low': [-1.0], 'high': [1.0]},
         'reward': {'function': 'sum_task:reward'},
         'reset': {'service': '/sum/reset', 'type': 'std_srvs/srv/Trigger'},
-        'mode': 'lockstep', 'match': 'sequence', 'max_episode_steps': 20}))
+        'mode': 'lockstep', 'match': 'sequence', **robot}))
     (tmp_path / 'sum_task.py').write_text(
-        'def reward(obs, action, next_obs):\n'
-        '    return float(next_obs[0]), bool(next_obs[1] >= 30)\n')
-    env = make_env(f'ros:{robot_yaml}', seed=0)
+        f'def reward(obs, action, next_obs):\n    {reward_body}\n')
+    return make_env(f'ros:{robot_yaml}', seed=0)
+
+
+def test_sequence_matched_lockstep_takes_the_answer_to_its_own_action(spawn, tmp_path):
+    """match: sequence: the action carries the step number in layout.data_offset and only
+    the observation echoing it answers (the robot sends a stray, out-of-sequence state
+    first, every step); a Trigger reset service; reward and termination from callables."""
+    spawn([sys.executable, str(REPO / 'tests' / 'graph' / '_sum_robot.py')], name='sum_robot')
+    env = _sum_robot_env(tmp_path, 'return float(next_obs[0]), bool(next_obs[1] >= 30)',
+                         max_episode_steps=20)
     obs, _ = env.reset(seed=0)
     assert obs.tolist() == [0.0, 0.0]
     actions = np.random.default_rng(0).uniform(-1, 1, 20)
@@ -363,22 +369,11 @@ def test_an_unanswered_first_reset_is_asked_again_and_a_later_one_is_an_error(sp
     """The robot answers its first reset only after 2.5 s, past the 1 s timeout (as a
     service that dropped its first answer): the env asks again, says so, and goes on.
     Once answered, a reset that goes unanswered is the one-line error at once."""
-    from rpe_core.envs import make_env
     from rpe_sim_node.topic_env import TopicError
 
     robot = spawn([sys.executable, str(REPO / 'tests' / 'graph' / '_sum_robot.py'),
                    '--first-reset-late', '2.5'], name='sum_robot')
-    robot_yaml = tmp_path / 'sum.yaml'
-    robot_yaml.write_text(yaml.safe_dump({
-        'observation': [{'topic': '/sum/state', 'type': 'std_msgs/msg/Float64MultiArray',
-                         'size': 2}],
-        'action': {'topic': '/sum/cmd', 'low': [-1.0], 'high': [1.0]},
-        'reward': {'function': 'sum_task:reward'},
-        'reset': {'service': '/sum/reset', 'type': 'std_srvs/srv/Trigger'},
-        'mode': 'lockstep', 'match': 'sequence', 'timeout': 1.0}))
-    (tmp_path / 'sum_task.py').write_text(
-        'def reward(obs, action, next_obs):\n    return 0.0, False\n')
-    env = make_env(f'ros:{robot_yaml}', seed=0)
+    env = _sum_robot_env(tmp_path, 'return 0.0, False', timeout=1.0)
     obs, _ = env.reset(seed=0)
     assert obs.tolist() == [0.0, 0.0]
     err = capfd.readouterr().err
