@@ -22,7 +22,7 @@ from pathlib import Path
 
 PORTABLE_NUMERICS = {
     'MKL_CBWR': 'COMPATIBLE',            # MKL's reproducible code path, the same on every x86 CPU
-    'ATEN_CPU_CAPABILITY': 'default',    # ATen's unvectorised kernels
+    'ATEN_CPU_CAPABILITY': 'default',    # ATen's baseline kernels (no AVX2/AVX-512 build)
     'NPY_ENABLE_CPU_FEATURES': 'X86_V2',  # NumPy's baseline loops (no AVX2/AVX-512 dispatch)
     'NUMBA_CPU_NAME': 'generic',         # the replay kernels compiled for no particular CPU
     'ONEDNN_MAX_CPU_ISA': 'SSE41',
