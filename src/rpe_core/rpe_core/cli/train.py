@@ -208,16 +208,18 @@ def main(argv=None) -> int:
               file=sys.stderr)
         return 2
     if seeds is not None:
-        from ..training.multiseed import main_seed_processes, main_seeds
+        from ..training.multiseed import main_seed_processes, train_seeds
         processes = min(len(seeds), available_cores())
         if args.threads is None and config.agent.device == 'cpu' and processes > 1:
             return main_seed_processes(sys.argv[1:] if argv is None else list(argv), config,
                                        seeds, out, processes)
-        return main_seeds(config, seeds, out, progress=not args.no_progress,
-                          threads=args.threads)
     try:
-        summary = train(config, out, resume=resume, progress=not args.no_progress,
-                        threads=args.threads)
+        if seeds is not None:        # batched in this process: one summary per seed
+            summaries = train_seeds(config, seeds, out, progress=not args.no_progress,
+                                    threads=args.threads)
+        else:
+            summaries = [train(config, out, resume=resume, progress=not args.no_progress,
+                               threads=args.threads)]
     except (FileExistsError, ValueError) as exc:
         print(f'rpe-train: {exc}', file=sys.stderr)
         return 2
@@ -229,15 +231,14 @@ def main(argv=None) -> int:
             raise
         print(f'rpe-train: ERROR: {DiskError.of(exc).line()}', file=sys.stderr)
         return EXIT_DISK_ERROR
-    if summary['interrupted']:
+    if any(s['interrupted'] for s in summaries):
         return 130
-    fr = summary['final_return_mean']
-    print(f"rpe-train: {config.algo}/{config.buffer} on {config.env} seed {config.seed}: "
-          f"{summary['steps']} steps, {summary['updates']} updates, {summary['evaluations']} "
-          f"evaluations, final return {fr:.2f}, last-10 mean "
-          f"{summary['last10_return_mean']:.2f}, {summary['wall_time']:.0f} s -> {out}")
+    for s in summaries:
+        print(f"rpe-train: {config.algo}/{config.buffer} on {config.env} seed {s['seed']}: "
+              f"{s['steps']} steps, {s['updates']} updates, {s['evaluations']} evaluations, "
+              f"final return {s['final_return_mean']:.2f}, last-10 mean "
+              f"{s['last10_return_mean']:.2f}, {s['wall_time']:.0f} s -> {s['out_dir']}")
     return 0
-
 
 if __name__ == '__main__':
     sys.exit(main())

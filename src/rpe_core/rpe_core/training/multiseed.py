@@ -31,8 +31,7 @@ from pathlib import Path
 
 from ..children import die_with_parent
 from ..config import ALGORITHMS, SEED_BATCHED_BUFFERS, TrainConfig
-from ..disk import EXIT_DISK_ERROR, DiskError, is_disk_error
-from ..envs import EnvError
+from ..disk import is_disk_error
 from .run_dir import KEEP_CHECKPOINTS, check_new_run
 from .seeds import seed_batchable, seed_dir
 from .learner import seed_learner
@@ -157,29 +156,3 @@ def train_seeds(config: TrainConfig, seeds, out_dir, progress: bool = True,
         raise failure_summaries(trainer.runs, exc) from None
     finally:
         trainer.close()
-
-
-def main_seeds(config: TrainConfig, seeds, out: Path, progress: bool, threads) -> int:
-    """The ``rpe-train --seeds`` entry point (called by ``cli.train.main``); exits as a
-    single seed's run does."""
-    try:
-        summaries = train_seeds(config, seeds, out, progress=progress, threads=threads)
-    except (FileExistsError, ValueError) as exc:
-        print(f'rpe-train: {exc}', file=sys.stderr)
-        return 2
-    except EnvError as exc:
-        print(f'rpe-train: stopped: {exc}', file=sys.stderr)
-        return 1
-    except OSError as exc:
-        if not is_disk_error(exc):
-            raise
-        print(f'rpe-train: ERROR: {DiskError.of(exc).line()}', file=sys.stderr)
-        return EXIT_DISK_ERROR
-    if any(s['interrupted'] for s in summaries):
-        return 130
-    for s in summaries:
-        print(f"rpe-train: {config.algo}/{config.buffer} on {config.env} seed {s['seed']}: "
-              f"{s['steps']} steps, {s['updates']} updates, {s['evaluations']} evaluations, "
-              f"final return {s['final_return_mean']:.2f}, last-10 mean "
-              f"{s['last10_return_mean']:.2f}, {s['wall_time']:.0f} s -> {s['out_dir']}")
-    return 0
