@@ -55,8 +55,10 @@ def run_dirs(out: Path) -> list[Path]:
     return seeds if seeds else [out]
 
 
-def run(name: str, out: Path, program: tuple[str, ...] = (sys.executable, '-m',
-                                                         'rpe_core.cli.train')) -> int:
+RPE_TRAIN = (sys.executable, '-m', 'rpe_core.cli.train')    # this checkout's rpe-train
+
+
+def run(name: str, out: Path, program: tuple[str, ...] = RPE_TRAIN) -> int:
     """Run ``name`` into ``out`` under PORTABLE_NUMERICS; ``program`` is the rpe-train to run
     (another checkout's, to make the references from the code before a change)."""
     env = {**os.environ, **PORTABLE_NUMERICS}
@@ -64,11 +66,11 @@ def run(name: str, out: Path, program: tuple[str, ...] = (sys.executable, '-m',
                           stdout=subprocess.DEVNULL).returncode
 
 
-def regenerate(here: Path, program: tuple[str, ...] | None = None) -> None:
+def regenerate(here: Path, program: tuple[str, ...] = RPE_TRAIN) -> None:
     for name in RUNS:
         with tempfile.TemporaryDirectory() as tmp:
             out = Path(tmp) / name
-            if run(name, out, *([program] if program else [])) != 0:
+            if run(name, out, program) != 0:
                 raise SystemExit(f'{name}: rpe-train failed')
             dest = here / name
             shutil.rmtree(dest, ignore_errors=True)
@@ -81,5 +83,5 @@ def regenerate(here: Path, program: tuple[str, ...] | None = None) -> None:
 
 if __name__ == '__main__':
     # runs.py [RPE_TRAIN ...]: the rpe-train command to make them with (default: this checkout's)
-    regenerate(Path(__file__).resolve().parent, tuple(sys.argv[1:]) or None)
+    regenerate(Path(__file__).resolve().parent, tuple(sys.argv[1:]) or RPE_TRAIN)
     sys.exit(0)
