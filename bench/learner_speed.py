@@ -9,9 +9,9 @@ also predicts reward and next state, i.e. more work than SB3's plain critic) and
 ``--sac``, SAC + RPE-PER vs SB3 SAC.
 
 Thread settings (``--threads``, several allowed): ``default`` = each library out of the
-box (rpe-train: one torch thread (``default_threads``), idle OpenMP threads sleeping
-(rpe_core sets ``OMP_WAIT_POLICY=PASSIVE``); SB3: torch's default, one thread per core,
-OpenMP's default spinning), or a number = that many torch threads for both.
+box (rpe-train: the adaptive thread count, ``training/threads.py``; SB3: torch's default,
+one thread per core; both with OpenMP's default waits), or a number = that many torch
+threads for both. ``--hog K`` runs K busy-looping processes beside every run.
 ``--sb3-passive`` adds SB3 rows with ``OMP_WAIT_POLICY=PASSIVE`` too (equal settings).
 ``--precision`` adds rows for rpe-train at other ``agent.precision`` values (SB3 stays
 fp32). Every run is its own process (so each library gets its own OpenMP settings), one
@@ -19,6 +19,10 @@ at a time; each (ours, SB3) set runs back to back, ``--repeat`` times interleave
 medians are reported. Besides steps/s (wall clock: on a shared machine, the share of the
 CPU the process got) each run reports steps per CPU-second (all its threads' user+system
 time), which the machine's other load affects much less.
+
+Each run is its own process, timed twice: inside, over the measured steps, and from
+outside as a whole (start-up, imports, warm-up and all: ``process_s`` and its CPU-seconds),
+as a user experiences it.
 
 Prints a table; the LAST line is one JSON object (the first row: default threads, the
 first precision):
@@ -33,6 +37,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import shutil
 import subprocess
 import sys
@@ -58,7 +63,6 @@ def ours(algo: str, buffer: str, env_id: str, warmup: int, settle: int, measure:
     """rpe-train's loop in this process; with ``seeds``, ``rpe-train --seeds`` (``learner``
     'batched', its default; 'separate': the S seeds' ordinary agents one after the other).
     ``steps_per_s`` counts seed-steps (S env steps per loop step)."""
-    import rpe_core  # noqa: F401  (before torch: rpe-train's OpenMP settings)
     import torch
     from rpe_core.config import AgentConfig, TrainConfig
     from rpe_core.training.loop import Trainer
@@ -83,6 +87,7 @@ def ours(algo: str, buffer: str, env_id: str, warmup: int, settle: int, measure:
             tr.train(interrupt_at=total)
             dt, t1_abs, cpu = time.perf_counter() - t0, time.time(), time.process_time() - c0
             updates = tr.agent.updates - u0
+            tr_use = tr.thread_policy.use.to_dict()
         finally:
             tr.close()
     finally:
@@ -90,7 +95,8 @@ def ours(algo: str, buffer: str, env_id: str, warmup: int, settle: int, measure:
     n = len(seeds) if seeds else 1
     return {'steps_per_s': n * measure / dt, 'updates_per_s': n * updates / dt, 'seconds': dt,
             'steps_per_cpu_s': n * measure / cpu, 'cpu_s': cpu,
-            't0': t0_abs, 't1': t1_abs, 'threads': torch.get_num_threads(), 'seeds': n}
+            't0': t0_abs, 't1': t1_abs, 'threads': torch.get_num_threads(), 'seeds': n,
+            'thread_use': tr_use}
 
 
 def sb3(algo: str, env_id: str, warmup: int, settle: int, measure: int, device: str,
@@ -150,8 +156,13 @@ def worker_env(passive: bool = False) -> dict:
 
 
 def run_workers(cmds, envs=None) -> list[dict]:
-    """Start the commands together; each prints one JSON object as its last line."""
+    """Start the commands together; each prints one JSON object as its last line. Each
+    result gains the whole process's wall time (start-up, imports and warm-up included) as
+    ``process_s``, and, with one command, its CPU time (user + system, every thread) as
+    ``process_cpu_s``."""
     envs = envs or [None] * len(cmds)
+    ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
     procs = [subprocess.Popen(c, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                               env=e) for c, e in zip(cmds, envs)]
     outs = []
@@ -161,7 +172,16 @@ def run_workers(cmds, envs=None) -> list[dict]:
             raise RuntimeError(f'worker failed ({p.returncode}): {" ".join(p.args)}\n'
                                f'{err[-2000:]}')
         outs.append(json.loads(out.strip().splitlines()[-1]))
+        outs[-1]['process_s'] = time.perf_counter() - t0
+    ru1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if len(cmds) == 1:
+        outs[0]['process_cpu_s'] = (ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)
     return outs
+
+
+def _cpu() -> dict:
+    from rpe_core.provenance import cpu
+    return {**cpu(), 'cores': os.cpu_count(), 'load_avg': list(os.getloadavg())}
 
 
 def _median(runs, key='steps_per_s') -> float:
@@ -199,6 +219,9 @@ def main(argv=None) -> int:
     ap.add_argument('--seed', type=int, default=0)
     ap.add_argument('--repeat', type=int, default=1, help='alternate ours/SB3 this many times '
                     'and report the medians (use on a noisy, shared machine)')
+    ap.add_argument('--hog', type=int, default=0, metavar='K',
+                    help='run K busy-looping processes beside every run (a loaded machine: '
+                         'the adaptive thread count must not collapse below one thread)')
     ap.add_argument('--worker', choices=['ours', 'sb3'], help=argparse.SUPPRESS)
     ap.add_argument('--algo', default='td3', help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -213,6 +236,18 @@ def main(argv=None) -> int:
                 '--measure', str(args.measure), '--device', args.device]
 
     sb3_modes = [False] + ([True] if args.sb3_passive else [])
+    hogs = [subprocess.Popen([sys.executable, '-c', 'while True: pass']) for _ in range(args.hog)]
+    try:
+        rows = _rows(args, cmd, sb3_modes)
+    finally:
+        for h in hogs:
+            h.kill()
+            h.wait()
+    _report(args, rows)
+    return 0
+
+
+def _rows(args, cmd, sb3_modes) -> list[dict]:
     rows = []
     for algo in ['td3'] + (['sac'] if args.sac else []):
         for th in args.threads:
@@ -232,16 +267,30 @@ def main(argv=None) -> int:
                              'ratio': round(_median(runs) / _median(ref), 3),
                              'cpu_ratio': round(_median(runs, 'steps_per_cpu_s')
                                                 / _median(ref, 'steps_per_cpu_s'), 3),
-                             'all': [round(x['steps_per_s'], 1) for x in runs]})
+                             'process_s': round(_median(runs, 'process_s'), 2),
+                             'process_cpu_s': round(_median(runs, 'process_cpu_s'), 2),
+                             # whole processes: SB3's time over ours (> 1: ours faster)
+                             'process_ratio': round(_median(ref, 'process_s')
+                                                    / _median(runs, 'process_s'), 3),
+                             'all': [round(x['steps_per_s'], 1) for x in runs],
+                             'all_process_s': [round(x['process_s'], 1) for x in runs],
+                             'thread_use': runs[0].get('thread_use')})
+    return rows
+
+
+def _report(args, rows) -> None:
     print(f'learner loop on {args.env}, {args.measure} measured steps after {args.warmup} '
           f'random + {args.settle} learning steps; device {args.device}; {args.repeat} '
-          f'interleaved repeat(s), medians; ratios against SB3 at the same thread setting')
-    print('| algo | threads | run | steps/s | vs SB3 | steps per CPU-s | vs SB3 | runs (steps/s) |')
-    print('| --- | --- | --- | --- | --- | --- | --- | --- |')
+          f'interleaved repeat(s), medians; ratios against SB3 at the same thread setting'
+          + (f'; {args.hog} busy-looping process(es) beside every run' if args.hog else ''))
+    print('| algo | threads | run | steps/s | vs SB3 | steps per CPU-s | vs SB3 | whole process s '
+          '(CPU-s) | vs SB3 | runs (steps/s) |')
+    print('| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |')
     for r in rows:
         print(f"| {r['algo']} | {r['threads']} ({r['torch_threads']}) | {r['run']} | "
               f"{r['steps_per_s']:.1f} | {r['ratio']:.2f}x | {r['steps_per_cpu_s']:.1f} | "
-              f"{r['cpu_ratio']:.2f}x | {r['all']} |")
+              f"{r['cpu_ratio']:.2f}x | {r['process_s']:.1f} ({r['process_cpu_s']:.1f}) | "
+              f"{r['process_ratio']:.2f}x | {r['all']} |")
     r0 = rows[0]
     b0 = next(r for r in rows if r['run'] == 'SB3' and r['threads'] == r0['threads']
               and r['algo'] == r0['algo'])
@@ -250,9 +299,9 @@ def main(argv=None) -> int:
               'cpu_ratio': r0['cpu_ratio'], 'threads': r0['threads'],
               'torch_threads': r0['torch_threads'], 'run': r0['run'], 'env': args.env,
               'device': args.device, 'repeat': args.repeat,
+              'process_ratio': r0['process_ratio'], 'cpu': _cpu(), 'hog': args.hog,
               'rows': [{k: v for k, v in r.items() if k != 'all'} for r in rows]}
     print(json.dumps(result))
-    return 0
 
 
 if __name__ == '__main__':

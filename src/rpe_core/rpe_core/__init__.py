@@ -3,17 +3,13 @@
 Plain Python + numpy + torch. The ROS nodes, the in-process trainer ``rpe-train``,
 the benchmarks and the tests all drive this same code.
 
-Importing rpe_core before torch makes OpenMP's idle threads sleep instead of spin
-(``OMP_WAIT_POLICY=PASSIVE`` unless the variable is already set). rpe-train runs one torch
-thread by default (``training.rng.default_threads``); with more, on a machine whose cores
-are also busy with other processes, spinning threads wait on each other at every parallel
-region -- a TD3 update on 2 spinning threads measured 5.8 updates/s under load against 144
-with passive waiting. It takes effect only if torch's OpenMP runtime is not loaded yet.
+Torch's thread count adapts while a run learns (``training/threads.py``): one thread, or
+all cores while they are free. OpenMP's idle threads keep their runtime's default of
+spinning for a short while (libgomp: 300,000 polls, a few milliseconds) before they sleep,
+which is what makes a second thread pay on a TD3 update; a loaded machine, where spinning
+threads wait on each other, is handled by falling back to one thread, not by making every
+wait a sleep. ``OMP_WAIT_POLICY`` and ``GOMP_SPINCOUNT`` set by the caller are kept.
 """
-import os as _os
-
-_os.environ.setdefault('OMP_WAIT_POLICY', 'PASSIVE')
-
 __version__ = '0.1.0'
 
 # The Python API (docs/python-api.md). Loaded on first use, so that importing a light module

@@ -36,9 +36,11 @@ run with a larger ``--steps`` starts a fresh episode there and is not bit-exact.
 Interrupting (Ctrl-C or a kill) writes nothing: ``--resume`` continues from the latest
 checkpoint and the rows logged after it are dropped and recomputed.
 
-Determinism: same seed + config + thread count + device on one machine -> the same eval.csv.
-Torch runs with a fixed thread count (``--threads``; default 1, see
-``rng.default_threads``; recorded as ``meta.torch_threads`` in config.yaml) and
+Determinism: same seed + config + pinned thread count + device on one machine -> the same
+eval.csv. Without ``--threads`` the count is adaptive (``threads.AdaptiveThreads``: one
+thread or all cores, whichever updates faster now), which is fast but not bit-reproducible;
+``--threads N`` pins it (recorded as ``meta.torch_threads`` in config.yaml, 'auto' when
+adaptive; summary.json's ``threads`` says how many updates ran at each count).
 ``torch.use_deterministic_algorithms(True, warn_only=True)``; on CUDA,
 ``CUBLAS_WORKSPACE_CONFIG`` is set when unset.
 """
@@ -86,6 +88,7 @@ def train_runs(runs: list[SeedRun], learner: SeedLearner, interrupt_at: int | No
     score_on_insert = r0.strategy.score_on_insert
     needs_log_prob = r0.strategy.needs_log_prob
     bar = _bar(runs, desc or f'{c.algo}/{c.buffer} {c.env}')
+    threads = r0.thread_policy
     _bar_postfix(bar, r0)
     bar_pending = 0
     t = r0.t
@@ -117,10 +120,12 @@ def train_runs(runs: list[SeedRun], learner: SeedLearner, interrupt_at: int | No
                 for r, i, p in zip(runs, idxs, learner.score(datas)):
                     r.buffer.update_priorities(i, p, r.buffer.inserts)
             if all(r.ready_to_learn() for r in runs):
+                t_upd = time.perf_counter()
                 for _ in range(ups):
                     results = learner.update([r.sample() for r in runs])
                     for r, res in zip(runs, results):
                         r.record(res)
+                threads.updated(time.perf_counter() - t_upd, ups)
             t = t + 1
             for r in runs:
                 r.advance()
@@ -150,6 +155,8 @@ def train_runs(runs: list[SeedRun], learner: SeedLearner, interrupt_at: int | No
             bar.update(bar_pending)
             bar.close()
     learner.export_all()
+    for r in runs:
+        r.thread_use = threads.use.to_dict()
     return [r.finish(interrupted) for r in runs]
 
 

@@ -126,6 +126,7 @@ class MultiSeedTrainer:
             self.close()
             raise
         self.config = config
+        self.thread_policy = self.runs[0].thread_policy     # the one the loop uses
 
     def train(self, interrupt_at: int | None = None) -> list[dict]:
         """Run every seed to ``config.steps``; returns the per-seed summaries."""

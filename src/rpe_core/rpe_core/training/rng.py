@@ -7,6 +7,8 @@ import random
 import numpy as np
 import torch
 
+from .threads import AUTO
+
 
 def available_cores() -> int:
     """The cores this process may run on (its affinity mask)."""
@@ -17,24 +19,21 @@ def available_cores() -> int:
 
 
 def default_threads() -> int:
-    """torch threads of a run: ``OMP_NUM_THREADS`` when set, else 1.
-
-    One thread per process, because a second one mostly waits (HalfCheetah-v5 TD3 update,
-    2 cores): 168 updates/s on 1 thread; on 2 threads 215-232 with OpenMP's spinning
-    waits but 5.8 while two other processes use the cores, and 101-112 with passive
-    waits (144 under that load). One thread is never far from the best and never
-    collapses; ``rpe-train --seeds`` uses the other cores with one process per core."""
+    """torch threads of a run without ``--threads``: ``OMP_NUM_THREADS`` when set (pinned),
+    else ``threads.AUTO`` (adaptive: one thread or all cores, whichever updates faster;
+    ``training/threads.py`` says why no fixed count is right)."""
     env = os.environ.get('OMP_NUM_THREADS', '').strip()
     if env.isdigit() and int(env) > 0:
         return int(env)
-    return 1
+    return AUTO
 
 
 def setup_determinism(threads: int | None = None) -> None:
-    """Fix torch's thread count (None or 0: ``default_threads()``) and deterministic kernels."""
+    """Deterministic kernels, and torch's thread count pinned to ``threads`` (None or 0:
+    ``default_threads()``; adaptive: one, where an adaptive run starts)."""
     os.environ.setdefault('CUBLAS_WORKSPACE_CONFIG', ':4096:8')
     if not threads or threads <= 0:
-        threads = default_threads()
+        threads = default_threads() or 1
     if torch.get_num_threads() != threads:
         torch.set_num_threads(int(threads))
     torch.use_deterministic_algorithms(True, warn_only=True)

@@ -31,7 +31,9 @@ from ..replay.strategies import option_sources
 from ..transport.collector import AgentPolicy, Collector, EpisodeEnd
 from .run_dir import KEEP_CHECKPOINTS, LOG_EVERY, STACK_MODE, RunDir, check_new_run
 from .factory import make_components
-from .rng import generator_state, python_rng_state, set_python_rng_state, setup_determinism
+from .rng import (available_cores, default_threads, generator_state, python_rng_state,
+                  set_python_rng_state, setup_determinism)
+from .threads import make_thread_policy
 from .stats import StatsWindow
 
 RESUMABLE_OVERRIDES = ('steps',)   # config fields that --resume may change
@@ -51,8 +53,13 @@ class SeedRun:
         self.keep = int(keep_checkpoints)
         # the seeds trained together with this one (rpe-train --seeds), None: alone
         self.seed_batch = None if seed_batch is None else list(seed_batch)
-        setup_determinism(threads)
-        self.threads = torch.get_num_threads()
+        # --threads N pins torch's thread count; unset, it adapts (threads.py), one policy
+        # per process: the loop uses the first run's
+        self.thread_policy = make_thread_policy(
+            default_threads() if threads is None else threads, available_cores())
+        setup_determinism(self.thread_policy.threads)
+        self.threads = 'auto' if self.thread_policy.use.mode == 'auto' else torch.get_num_threads()
+        self.thread_use = None       # summary.json's ``threads``, once the loop has run
 
         ckpt = None
         if resume:
@@ -352,6 +359,8 @@ class SeedRun:
         if self.seed_batch is not None:
             s['seed_batch'] = list(self.seed_batch)
         s['provenance'] = provenance(self.threads, self.seed_batch)
+        if self.thread_use is not None:
+            s['threads'] = self.thread_use
         return s
 
     def close(self) -> None:
