@@ -5,6 +5,7 @@ import array
 import copy
 import os
 import stat
+from pathlib import Path
 
 import pytest
 
@@ -59,6 +60,34 @@ def test_key_file_readable_by_others_is_refused(tmp_path):
     path.write_text('abcd\n')
     with pytest.raises(ValueError, match='hex digits'):
         auth.load_key(path)
+
+
+def test_key_file_must_be_the_owners_own_regular_file(tmp_path, monkeypatch):
+    """load_key opens without following a link and checks what it opened: a link, a
+    directory or a FIFO, or a file of another user is refused before anything is read."""
+    path = auth.make_key_file(tmp_path)
+    link = tmp_path / 'link.key'
+    link.symlink_to(path)
+    with pytest.raises(ValueError, match='symbolic link'):
+        auth.load_key(link)
+    with pytest.raises(ValueError, match='not a regular file'):
+        auth.load_key(tmp_path)
+    fifo = tmp_path / 'fifo.key'
+    os.mkfifo(fifo, 0o600)
+    with pytest.raises(ValueError, match='not a regular file'):   # and never blocks
+        auth.load_key(fifo)
+    monkeypatch.setattr(auth.os, 'geteuid', lambda: os.getuid() + 1)
+    with pytest.raises(ValueError, match='owned by uid'):
+        auth.load_key(path)
+
+
+def test_a_new_key_is_made_durably_with_its_directory(tmp_path, monkeypatch):
+    synced = []
+    monkeypatch.setattr(auth, 'fsync_dir', lambda d: synced.append(Path(d)))
+    auth.make_key_file(tmp_path)
+    assert synced == [tmp_path]
+    auth.make_key_file(tmp_path)          # --resume: nothing made, nothing to sync
+    assert synced == [tmp_path]
 
 
 def test_signed_message_verifies_once(key):
@@ -203,3 +232,34 @@ def test_real_messages_verify_after_the_wire(key):
     raw = serialize_message(sim.sign(msg))
     assert wire.peek_transitions_delivery(raw) == (RUN, '/rpe/x/sim', 4, 2, 7, 0)
     assert replay.check(deserialize_message(raw, Transitions), sender='/rpe/x/sim') is None
+
+
+def test_a_restarted_sender_is_newer_when_the_clock_stepped_back(tmp_path, monkeypatch):
+    """Epochs come from the run's counter beside the key, not the wall clock: a sender
+    restarted after the clock was stepped back is still newer than its previous process."""
+    path = auth.make_key_file(tmp_path)
+    clock = iter([2_000_000_000_000_000_000, 1_000_000_000_000_000_000])
+    monkeypatch.setattr(auth.time, 'time_ns', lambda: next(clock))
+    receiver = auth.Authenticator(auth.load_key(path), RUN, 'r', epoch=1)
+    first = auth.Authenticator.from_key_file(str(path), RUN, '/rpe/x/sim')
+    assert receiver.check(first.sign(transitions())) is None
+    restarted = auth.Authenticator.from_key_file(str(path), RUN, '/rpe/x/sim')
+    assert restarted.epoch > first.epoch
+    assert receiver.check(restarted.sign(transitions())) is None
+    assert receiver.unauthenticated == 0
+    counter = tmp_path / auth.EPOCH_FILE
+    assert int(counter.read_text()) == restarted.epoch        # kept durably in OUT
+    assert not [p for p in tmp_path.iterdir() if p.name.endswith('.tmp')]
+
+
+def test_epochs_are_distinct_across_processes_started_at_once(tmp_path):
+    import multiprocessing
+    with multiprocessing.get_context('spawn').Pool(4) as pool:
+        epochs = pool.map(auth.next_epoch, [tmp_path] * 16)
+    assert sorted(epochs) == list(range(1, 17))
+
+
+def test_a_damaged_epoch_counter_is_a_clear_error(tmp_path):
+    (tmp_path / auth.EPOCH_FILE).write_text('garbage\n')
+    with pytest.raises(ValueError, match='epoch counter .* not a count'):
+        auth.next_epoch(tmp_path)

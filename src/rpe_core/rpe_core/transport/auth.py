@@ -9,22 +9,28 @@ passes in (rclpy classes in the nodes, plain objects in unit tests).
   hex), reused by ``--resume``. Children find it through ``$RPE_RUN_KEY_FILE`` (a path,
   never the key, and never in argv); a node started by hand takes the ``key_file``
   parameter or the same variable. No key: the node signs nothing and checks nothing (an
-  unkeyed run, as before).
+  unkeyed run, as before); ``key_file:=none`` (``NO_KEY``) makes a node unkeyed even
+  where the variable is set.
 - **The MAC**: keyed BLAKE2b-256 over the run id, the message type and every field but
   ``header`` and ``mac``, each with its name and length (so no two messages encode alike).
-  Among the fields are ``auth_sender`` (the signer's node name), ``auth_epoch`` (new with
-  each signer process) and ``auth_seq`` (one more per message signed): a message of
+  Among the fields are ``auth_sender`` (the signer's node name), ``auth_epoch`` (one more
+  with each signer process: ``next_epoch``) and ``auth_seq`` (one more per message signed): a message of
   another run, another type, a forged sender or a tampered field does not verify.
   ``compute_mac_walking`` defines the bytes; ``compute_mac`` gives the same through an
   encoder built once per message class (``mac_encoding``).
 - **Replays**: ``Freshness`` accepts from each sender only a newer ``auth_seq`` within a
   known epoch, or an epoch newer than every one seen, so an old message sent again is
-  refused. A SampleBatch response is bound to its request's MAC.
+  refused. A SampleBatch response is bound to its request's MAC. Epochs come from a
+  counter kept beside the key (``OUT/run.epoch``), never from the wall clock: a clock
+  stepped back would make a restarted sender older than the process it replaces, and
+  refused for ever.
 - **Refusals** are counted (``Authenticator.unauthenticated``) and the message is ignored.
 """
 from __future__ import annotations
 
 import array
+import errno
+import fcntl
 import hashlib
 import hmac
 import os
@@ -34,10 +40,13 @@ import struct
 import time
 from pathlib import Path
 
+from ..integrity import fsync_dir, write_durably
 from .mac_encoding import MessageEncoder, Parts
 
 KEY_ENV = 'RPE_RUN_KEY_FILE'
 KEY_FILE = 'run.key'
+NO_KEY = 'none'   # a key_file value: unkeyed, $RPE_RUN_KEY_FILE ignored
+EPOCH_FILE = 'run.epoch'   # beside the key: the last signer epoch given out in this run
 KEY_BYTES = 32
 MAC_BYTES = 32
 SKIPPED_FIELDS = frozenset({'header', 'mac'})
@@ -56,10 +65,11 @@ class AuthError(ValueError):
 
 # ------------------------------------------------------------------------ the key
 def make_key_file(out) -> Path:
-    """``OUT/run.key``: made (mode 0600) when missing, else the run's own, checked."""
+    """``OUT/run.key``: made (mode 0600) when missing, else the run's own, checked. A new
+    key's directory is fsynced too, so the key survives a power cut with its run."""
     path = Path(out) / KEY_FILE
     try:
-        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o600)
     except FileExistsError:
         load_key(path)          # a resumed run: its key must still be sound
         return path
@@ -67,24 +77,42 @@ def make_key_file(out) -> Path:
         fh.write(secrets.token_hex(KEY_BYTES) + '\n')
         fh.flush()
         os.fsync(fh.fileno())
+    fsync_dir(path.parent)
     return path
 
 
 def load_key(path) -> bytes:
-    """The key in ``path``; ValueError (one line) when it is unreadable, malformed, or
-    readable by others than its owner."""
+    """The key in ``path``; ValueError (one line) when it is unreadable, malformed, a
+    symbolic link, not a regular file, not owned by this user, or readable by others than
+    its owner. What is checked is what is read: one descriptor, opened without following
+    a link, is checked (fstat) and read."""
     path = Path(path)
     try:
-        mode = path.stat().st_mode
-        text = path.read_text().strip()
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK)
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            raise ValueError(f'key file {path}: a symbolic link (give the file itself)') \
+                from None
+        raise ValueError(f'key file {path}: {exc.strerror or exc}') from None
+    try:
+        info = os.fstat(fd)
+        if not stat.S_ISREG(info.st_mode):
+            raise ValueError(f'key file {path}: not a regular file')
+        if info.st_uid != os.geteuid():
+            raise ValueError(f'key file {path}: owned by uid {info.st_uid}, not by this '
+                             f'user ({os.geteuid()})')
+        if info.st_mode & (stat.S_IRWXG | stat.S_IRWXO):
+            raise ValueError(f'key file {path}: mode {stat.S_IMODE(info.st_mode):04o}, '
+                             'must be 0600 (readable by its owner only)')
+        raw = os.read(fd, 4 * KEY_BYTES + 1)   # a key: 2 * KEY_BYTES hex digits, a newline
     except OSError as exc:
         raise ValueError(f'key file {path}: {exc.strerror or exc}') from None
-    if mode & (stat.S_IRWXG | stat.S_IRWXO):
-        raise ValueError(f'key file {path}: mode {stat.S_IMODE(mode):04o}, must be 0600 '
-                         '(readable by its owner only)')
+    finally:
+        os.close(fd)
     try:
-        key = bytes.fromhex(text)
-    except ValueError:
+        key = bytes.fromhex(raw.decode('ascii').strip()) if len(raw) <= 4 * KEY_BYTES \
+            else b''
+    except ValueError:     # UnicodeDecodeError included
         key = b''
     if len(key) != KEY_BYTES:
         raise ValueError(f'key file {path}: expected {2 * KEY_BYTES} hex digits')
@@ -93,8 +121,42 @@ def load_key(path) -> bytes:
 
 def key_file_from(parameter: str = '') -> str:
     """The key file a node uses: its ``key_file`` parameter, else ``$RPE_RUN_KEY_FILE``
-    ('' = none: an unkeyed node)."""
+    ('' = none: an unkeyed node). ``NO_KEY`` says unkeyed outright, whatever the
+    environment holds (``train --no-key``'s children)."""
+    if parameter == NO_KEY:
+        return ''
     return parameter or os.environ.get(KEY_ENV, '')
+
+
+def next_epoch(directory) -> int:
+    """The next signer epoch of the run whose key is in ``directory``: one more than the
+    last one given out, kept in ``directory/run.epoch`` (written durably before it is
+    used, under an exclusive lock, so processes starting at once get distinct epochs and
+    a restarted one always gets a larger epoch, whatever the wall clock says).
+    ValueError (one line) when the counter cannot be kept."""
+    directory = Path(directory)
+    path = directory / EPOCH_FILE
+    try:
+        lock = os.open(directory / f'.{EPOCH_FILE}.lock',
+                       os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o600)
+    except OSError as exc:
+        raise ValueError(f'epoch counter {path}: {exc.strerror or exc}') from None
+    try:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            text = path.read_text().strip()
+        except FileNotFoundError:
+            text = '0'
+        if not text.isdigit() or len(text) > 19:
+            raise ValueError(f'epoch counter {path}: {text[:40]!r} is not a count; remove '
+                             'the file only when no process of the run is alive')
+        epoch = int(text) + 1
+        write_durably(path, lambda tmp: Path(tmp).write_text(f'{epoch}\n'))
+        return epoch
+    except OSError as exc:
+        raise ValueError(f'epoch counter {path}: {exc.strerror or exc}') from None
+    finally:
+        os.close(lock)     # drops the lock
 
 
 # ------------------------------------------------------------------------ the MAC
@@ -217,6 +279,8 @@ class Authenticator:
     def __init__(self, key: bytes | None, run_id: str, sender: str,
                  epoch: int | None = None):
         self.key, self.run_id, self.sender = key, run_id, sender
+        # None: from the clock, for a signer alone (a test, a tool); the run's nodes take
+        # theirs from the run's counter (from_key_file)
         self.epoch = int(epoch) if epoch is not None else time.time_ns() & (2**63 - 1)
         self.seq = 0
         self.freshness = Freshness()
@@ -226,9 +290,13 @@ class Authenticator:
     @classmethod
     def from_key_file(cls, key_file: str, run_id: str, sender: str) -> 'Authenticator':
         """From a node's ``key_file`` parameter (or ``$RPE_RUN_KEY_FILE``); unkeyed
-        without either. A bad key file raises ValueError (the node exits 2)."""
+        without either. Keyed, its epoch is the run's next (``next_epoch``, beside the
+        key). A bad key file or counter raises ValueError (the node exits 2)."""
         path = key_file_from(key_file)
-        return cls(load_key(path) if path else None, run_id, sender)
+        if not path:
+            return cls(None, run_id, sender)
+        key = load_key(path)
+        return cls(key, run_id, sender, epoch=next_epoch(Path(path).parent))
 
     @property
     def keyed(self) -> bool:
