@@ -17,3 +17,25 @@ def test_a_flag_not_given_leaves_the_node_default():
     argv = ros_args('learner', {'torch_threads': args.threads, 'seed': 3, 'run_id': 'ab'})
     assert argv == ['--ros-args', '-r', '__node:=learner', '-p', 'seed:=3',
                     '-p', "run_id:='ab'"]
+
+
+def test_no_key_children_are_unkeyed_whatever_the_environment_says(tmp_path, monkeypatch):
+    """--no-key gives every child key_file:=none (unkeyed outright), and no child inherits
+    $RPE_RUN_KEY_FILE: a variable left in the shell (another run's key) keys nothing."""
+    from rpe_core.cli.train import config_from_args
+    from rpe_core.transport import auth
+    from rpe_learner_node.stack.args import build_stack_parser
+    from rpe_learner_node.stack.nodes import stack_nodes
+    from rpe_learner_node.stack.supervisor import child_environment
+
+    stray = auth.make_key_file(tmp_path)
+    monkeypatch.setenv(auth.KEY_ENV, str(stray))
+    args = build_stack_parser().parse_args(['--env', 'Pendulum-v1', '--no-key', '--out',
+                                            str(tmp_path / 'run')])
+    config, out, _ = config_from_args(args)
+    nodes = stack_nodes(config, args, out, 'r1', out / 'bag')
+    assert {n.parameters['key_file'] for n in nodes} == {auth.NO_KEY}
+    assert auth.key_file_from(auth.NO_KEY) == ''
+    assert auth.Authenticator.from_key_file(auth.NO_KEY, 'r1', 'sim').keyed is False
+    assert auth.KEY_ENV not in child_environment()
+    assert child_environment()['PYTHONUNBUFFERED'] == '1'

@@ -120,7 +120,8 @@ def env_option_values(config) -> dict:
 # The run's key (rpe_core.transport.auth): a path, never the key itself, so no argv holds it.
 KEY_FILE = Param('key_file', '', 'file with the run\'s key (OUT/run.key, mode 0600): sign '
                  'what this node sends, refuse what is not signed with it; \'\' = '
-                 '$RPE_RUN_KEY_FILE, else unkeyed')
+                 '$RPE_RUN_KEY_FILE, else unkeyed; \'none\' = unkeyed, whatever '
+                 '$RPE_RUN_KEY_FILE says')
 ALLOW_PARAM_CHANGES = Param('allow_param_changes', False, 'accept live changes of the '
                             'parameters marked changeable at run time (train: '
                             '--allow-param-changes)')

@@ -64,8 +64,9 @@ def stack_nodes(config, args, out: Path, run_id: str, bag: Path | None,
     c, a, restarts = config, args, restarts or {}
     if a.sims < 1:
         raise ValueError('--sims must be >= 1')
-    # The key's path (never the key): every node signs and checks with the run's key.
-    key = {'key_file': '' if a.no_key else str(out / auth.KEY_FILE)}
+    # The key's path (never the key): every node signs and checks with the run's key;
+    # --no-key says so outright (NO_KEY), so no node falls back on $RPE_RUN_KEY_FILE.
+    key = {'key_file': auth.NO_KEY if a.no_key else str(out / auth.KEY_FILE)}
     live = {'allow_param_changes': bool(a.allow_param_changes)}
     nodes = [NodeSpec('replay', 'rpe_replay_node', 'replay', {
         'env': c.env, 'buffer': c.buffer,

@@ -12,6 +12,7 @@ from pathlib import Path
 from ament_index_python.packages import PackageNotFoundError, get_package_prefix
 from rpe_core.children import die_with_parent
 from rpe_core.disk import EXIT_DISK_ERROR
+from rpe_core.transport import auth
 from rpe_graph import graph, one_name
 
 from .nodes import NodeSpec, bag_part, stack_nodes
@@ -44,6 +45,14 @@ def ros_args(node_name: str, params: dict) -> list[str]:
         args += ['-p', f'{key}:={value}']
     return args
 
+
+def child_environment() -> dict:
+    """A child's environment: the launcher's, unbuffered, without ``$RPE_RUN_KEY_FILE``
+    (each child is told its key file, or ``none``, as its ``key_file`` parameter: a
+    variable left in the shell must not key a ``--no-key`` child, or another run's)."""
+    env = {**os.environ, 'PYTHONUNBUFFERED': '1'}
+    env.pop(auth.KEY_ENV, None)
+    return env
 
 
 class Stack:
@@ -86,7 +95,7 @@ class Stack:
         proc = subprocess.Popen(self.commands[name](), stdout=log, stderr=subprocess.STDOUT,
                                 stdin=subprocess.DEVNULL, start_new_session=True,
                                 preexec_fn=die_with_parent,
-                                env={**os.environ, 'PYTHONUNBUFFERED': '1'})
+                                env=child_environment())
         self.children[name] = proc
         self.started_at[name] = time.monotonic()
 
