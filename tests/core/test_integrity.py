@@ -261,3 +261,58 @@ def test_counters_travel_with_the_snapshot(tmp_path):
     restored.restore_newest(str(path))
     assert restored.counters == server.counters
     assert restored.restored_counters == {'rejected_transitions': 3}
+
+
+def _rewrite_manifest(path, edit):
+    manifest = json.loads((path / 'manifest.json').read_text())
+    edit(manifest['sha256'])
+    (path / 'manifest.json').write_text(json.dumps(manifest))
+
+
+@pytest.mark.parametrize('edit, says', [
+    (lambda files: files.pop('agent.pt'), 'agent.pt not listed'),
+    (lambda files: files.update({'../escape': '0' * 64}), 'not a file of this directory'),
+])
+def test_a_manifest_must_list_exactly_the_checkpoints_files(tmp_path, edit, says):
+    """A manifest that leaves out agent.pt would leave the weights unchecked (here
+    replaced by other ones): refused like a checksum mismatch, and the previous one used."""
+    _save(tmp_path, 100, 1)
+    newest = _save(tmp_path, 200, 2)
+    torch.save({'w': torch.full((3,), 99.0)}, newest / 'agent.pt')
+    _rewrite_manifest(newest, edit)
+    refused = []
+    ckpt = load_checkpoint(tmp_path, on_refused=lambda exc, moved: refused.append(str(exc)))
+    assert ckpt.step == 100 and float(ckpt.agent_state['w'][0]) == 1.0
+    assert len(refused) == 1 and says in refused[0]
+
+
+@pytest.mark.parametrize('failure', [OSError(5, 'Input/output error'), MemoryError()])
+def test_a_failure_that_is_not_the_checkpoints_sets_nothing_aside(tmp_path, monkeypatch,
+                                                                  failure):
+    """A read error or no memory says nothing about the checkpoint: raised, naming it,
+    and every checkpoint stays where it is (none quarantined, none skipped)."""
+    import rpe_core.training.checkpoint as checkpoint
+    _save(tmp_path, 100, 1)
+    newest = _save(tmp_path, 200, 2)
+
+    def load(*args, **kwargs):
+        raise failure
+    monkeypatch.setattr(checkpoint.torch, 'load', load)
+    raised = checkpoint.CheckpointUnreadable if isinstance(failure, OSError) else MemoryError
+    with pytest.raises(raised, match=f'checkpoint {newest}') as info:
+        load_checkpoint(tmp_path)
+    assert not isinstance(info.value, FileNotFoundError)   # never "no checkpoint: start fresh"
+    assert [s for s, _ in list_checkpoints(tmp_path)] == [100, 200]
+    assert not list((tmp_path / 'checkpoints').glob('*.corrupt*'))
+
+
+def test_intact_bytes_of_another_format_are_refused(tmp_path):
+    _save(tmp_path, 100, 1)
+    newest = _save(tmp_path, 200, 2)
+    (newest / 'state.json').write_text('[1, 2]')          # JSON, but not a state
+    _rewrite_manifest(newest, lambda files: files.update(
+        {'state.json': integrity.sha256_file(newest / 'state.json')}))
+    refused = []
+    assert load_checkpoint(tmp_path, on_refused=lambda exc, moved: refused.append(moved)
+                           ).step == 100
+    assert [p.name for p in refused] == ['step_200.corrupt']

@@ -144,22 +144,41 @@ def write_dir_manifest(directory, step: int) -> None:
     fsync_dir(directory)
 
 
-def verify_dir(directory) -> dict:
-    """The manifest of ``directory`` once every file it lists matches; CorruptFile else."""
+def verify_dir(directory, required=(), optional=()) -> dict:
+    """The manifest of ``directory`` once every file it lists matches; CorruptFile else.
+    ``required``: names the manifest must list (each then checked), ``optional``: names
+    it may list besides; given either, any other name is refused, so a manifest cannot
+    leave out a file the loader reads, nor list one it does not expect. A manifest that
+    cannot be read for another cause than its absence or its content (EIO, ...) raises
+    that OSError: the file may be sound, the disk not."""
     directory = Path(directory)
     try:
         manifest = json.loads((directory / DIR_MANIFEST).read_text())
         files = manifest['sha256']
         int(manifest['step'])
-    except FileNotFoundError:
+        if not isinstance(files, dict):
+            raise TypeError('sha256 is not an object')
+        names = sorted(files)
+    except (FileNotFoundError, IsADirectoryError):
         raise CorruptFile(directory, f'no {DIR_MANIFEST}') from None
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise CorruptFile(directory / DIR_MANIFEST, f'unreadable ({exc})') from None
-    for name, digest in files.items():
+    except (ValueError, KeyError, TypeError, AttributeError) as exc:
+        raise CorruptFile(directory / DIR_MANIFEST, f'unreadable ({exc})'[:300]) from None
+    if required or optional:
+        missing = sorted(set(required) - set(names))
+        if missing:
+            raise CorruptFile(directory / DIR_MANIFEST, f'{missing[0]} not listed '
+                              f'(expected {", ".join(sorted(required))})')
+        unexpected = sorted(set(names) - set(required) - set(optional))
+        if unexpected:
+            raise CorruptFile(directory / DIR_MANIFEST,
+                              f'{unexpected[0]!r:.80} listed, not a file of this directory')
+    for name in names:
+        if not isinstance(name, str) or Path(name).name != name or name in ('', '.', '..'):
+            raise CorruptFile(directory / DIR_MANIFEST, f'{name!r:.80} is not a file name')
         p = directory / name
         if not p.is_file():
             raise CorruptFile(p, 'missing (listed in the manifest)')
-        if sha256_file(p) != digest:
+        if sha256_file(p) != files[name]:
             raise CorruptFile(p, 'checksum mismatch')
     return manifest
 

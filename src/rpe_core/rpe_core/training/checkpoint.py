@@ -20,16 +20,20 @@ rename that publishes it. Older checkpoints beyond ``keep`` are pruned.
 
 Nothing is trusted blindly: ``load_checkpoint`` of a run checks the manifest of the
 newest checkpoint first; one that fails (a file truncated or missing, a checksum
-mismatch, no manifest) is refused with an ERROR naming the file, set aside as
+mismatch, no manifest, a manifest that does not list exactly the files above, bytes
+that do not load) is refused with an ERROR naming the file, set aside as
 ``step_<N>.corrupt`` (never overwritten or pruned), and the previous one is used. When
 every checkpoint is refused it raises ``CorruptFile``, so a caller never starts fresh
-over a corrupt one.
+over a corrupt one. A failure that is not the checkpoint's (out of memory, a read error
+such as EIO) sets nothing aside: it is raised (``CheckpointUnreadable``, an OSError, or
+MemoryError) naming the checkpoint.
 """
 from __future__ import annotations
 
 import io
 import json
 import os
+import pickle
 import re
 import shutil
 import sys
@@ -43,6 +47,9 @@ from ..integrity import CorruptFile, fsync_dir, quarantine, verify_dir, write_di
 from .run_dir import CHECKPOINTS, KEEP_CHECKPOINTS
 
 LATEST = 'latest'
+# What a checkpoint holds: its manifest must list exactly these (buffer.npz: rpe-train's)
+CHECKPOINT_FILES = ('agent.pt', 'torch.pt', 'state.json')
+OPTIONAL_FILES = ('buffer.npz',)
 _STEP_RE = re.compile(r'^step_(\d+)$')
 
 
@@ -165,7 +172,7 @@ def save_checkpoint(run_path, step: int, agent_state: dict, buffer, state: dict,
             raise
     if final.exists():
         try:
-            verify_dir(final)
+            verify_dir(final, CHECKPOINT_FILES, OPTIONAL_FILES)
         except CorruptFile:   # never overwrite a refused checkpoint: set it aside
             quarantine(final)
     if final.exists():
@@ -195,17 +202,38 @@ def _report_refused(exc: CorruptFile, moved: Path) -> None:
     print(f'ERROR: checkpoint refused: {exc}; kept as {moved}', file=sys.stderr, flush=True)
 
 
+# Intact bytes that do not load as a checkpoint: a format mismatch, so the checkpoint is
+# refused and set aside. Anything else (no memory, a read error) says nothing about it.
+_FORMAT_ERRORS = (ValueError, KeyError, TypeError, AttributeError, EOFError, RuntimeError,
+                  pickle.UnpicklingError)
+
+
+class CheckpointUnreadable(OSError):
+    """A checkpoint that could not be read (EIO, ...): not refused, not set aside."""
+
+
 def _load_dir(path: Path, map_location) -> Checkpoint:
-    """One checkpoint directory, checked against its manifest first."""
-    verify_dir(path)
+    """One checkpoint directory, checked against its manifest first. CorruptFile for a
+    hash or format mismatch; a failure that is not the checkpoint's (out of memory, a
+    read error) is raised as CheckpointUnreadable or MemoryError naming it."""
     try:
+        verify_dir(path, CHECKPOINT_FILES, OPTIONAL_FILES)
         with open(path / 'state.json') as fh:
             state = json.load(fh)
         agent_state = torch.load(path / 'agent.pt', map_location=map_location,
                                  weights_only=True)
         torch_state = torch.load(path / 'torch.pt', map_location='cpu', weights_only=True)
         step = int(state['step'])
-    except Exception as exc:   # noqa: BLE001 - intact bytes that still do not load
+    except CorruptFile:
+        raise
+    except (MemoryError, torch.OutOfMemoryError) as exc:
+        raise MemoryError(f'checkpoint {path}: out of memory while loading it ({exc}); '
+                          'not set aside') from exc
+    except OSError as exc:
+        raise CheckpointUnreadable(exc.errno, f'checkpoint {path}: cannot be read '
+                                   f'({exc.strerror or exc}); not set aside: the disk may '
+                                   'be at fault, not the checkpoint') from exc
+    except _FORMAT_ERRORS as exc:   # intact bytes that still do not load
         raise CorruptFile(path, f'unloadable ({type(exc).__name__}: {exc})'[:300]) from None
     return Checkpoint(path=path, step=step, agent_state=agent_state,
                       torch_state=torch_state, state=state)
