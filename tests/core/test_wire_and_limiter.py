@@ -185,3 +185,17 @@ def test_peek_requires_the_plain_cdr_header(header):
     assert wire.peek_transitions_delivery(raw) == ('r1', '/ns/sim', 0, 1, 9, 0)
     with pytest.raises(wire.WireError, match='encapsulation header'):
         wire.peek_transitions_delivery(header + raw[4:])
+
+
+def test_policy_sizes_do_not_wrap_around():
+    """uint32 dims whose product wraps in int64: (2**32 - 1)**2 + 2 * (2**32 - 1) + 1
+    is 0 mod 2**64, so a layout of no data once passed. Sizes are Python ints, capped."""
+    from rpe_core.agents.policy import MAX_VALUES, validate_parameters
+    h = 2**32 - 1
+    params = PolicyParameters(
+        version=1, algorithm='td3', names=['layers.0.weight', 'layers.0.bias',
+                                           'layers.1.weight', 'layers.1.bias'],
+        shapes=[(h, h), (h,), (1, h), (1,)], data=np.zeros(0, np.float32), obs_dim=h,
+        act_dim=1)
+    with pytest.raises(ValueError, match=f'over {MAX_VALUES} values'):
+        validate_parameters(params)

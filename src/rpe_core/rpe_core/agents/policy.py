@@ -17,6 +17,10 @@ from dataclasses import dataclass
 import numpy as np
 
 _ALGORITHMS = ('td3', 'sac')
+# Values a parameter set may hold (1 GiB of float32), far above any actor. Sizes are
+# Python ints, checked against it: a product of uint32 dims wraps in int64 (two dims of
+# 2**32 - 1 gave a negative size, and a layout of no data passed).
+MAX_VALUES = 1 << 28
 _LAYER = re.compile(r'^layers\.(\d+)\.(weight|bias)$')
 
 
@@ -37,7 +41,7 @@ class PolicyParameters:
         validate_parameters(self)
         out, offset = {}, 0
         for name, shape in zip(self.names, self.shapes):
-            n = int(np.prod(shape, dtype=np.int64))
+            n = math.prod(int(s) for s in shape)
             out[name] = self.data[offset:offset + n].reshape(shape)
             offset += n
         return out
@@ -90,7 +94,9 @@ def validate_parameters(p: PolicyParameters) -> None:
     for name, shape in zip(p.names, p.shapes):
         if not all(isinstance(s, (int, np.integer)) and s > 0 for s in shape) or len(shape) not in (1, 2):
             _fail(f'{name}: bad shape {shape!r}')
-        sizes.append(int(np.prod(shape, dtype=np.int64)))
+        sizes.append(math.prod(int(s) for s in shape))
+        if sum(sizes) > MAX_VALUES:
+            _fail(f'shapes hold over {MAX_VALUES} values (the most a policy may have)')
     if sum(sizes) != data.size:
         _fail(f'shapes hold {sum(sizes)} values but data has {data.size}')
     if not np.all(np.isfinite(data)):
