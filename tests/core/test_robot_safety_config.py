@@ -97,3 +97,23 @@ def test_rpe_train_exits_2_with_one_line_on_a_nan_limit(tmp_path):
     lines = [x for x in result.stderr.splitlines() if x.strip()]
     assert result.returncode == 2 and len(lines) == 1, result.stderr
     assert 'safety.max_action_delta must be finite, got [nan]' in lines[0]
+
+
+def test_a_failed_safe_stop_at_exit_is_an_error_not_silence(caplog):
+    """The guard that makes the safe action the last command says so at ERROR when that
+    send fails (the robot was never closed, so it may still hold the policy's command)."""
+    import logging
+
+    from rpe_topic_env.safety import LastCommandGuard
+
+    def send_safe():
+        raise RuntimeError('context is not valid')
+    guard = LastCommandGuard(send_safe)
+    try:
+        with caplog.at_level(logging.ERROR):
+            guard._at_exit()
+    finally:
+        guard.release()
+    assert [r.levelno for r in caplog.records] == [logging.ERROR]
+    assert 'safe action could not be sent' in caplog.text
+    assert 'RuntimeError: context is not valid' in caplog.text

@@ -329,8 +329,13 @@ class LastCommandGuard:
     def _at_exit(self) -> None:
         try:
             self.send_safe()
-        except Exception:        # the context may be gone already: nothing to send with
-            pass
+        except Exception as exc:   # noqa: BLE001 - e.g. the context is gone already
+            # the robot was not closed (a close releases this guard), so it may still hold
+            # the last policy action: never silent
+            import logging
+            logging.getLogger(__name__).error(
+                'the safe action could not be sent at exit, the robot may still hold the '
+                'last command: %s: %s', type(exc).__name__, exc)
 
     def _on_sigterm(self, signum, frame) -> None:
         import os
