@@ -256,6 +256,36 @@ def test_bad_input_clear_messages(tmp_path):
     assert rep.loaded == 0 and "env 'Hopper-v5'" in next(iter(rep.reasons))
 
 
+@pytest.mark.parametrize('escape', ['absolute', 'dotdot', 'symlink'])
+def test_metadata_paths_outside_the_bag_are_refused(tmp_path, escape):
+    """metadata.yaml's relative_file_paths (and the .mcap files found) must stay in the
+    bag directory: a path out of it is a clear BagError, and nothing outside is read."""
+    import yaml
+    outside = tmp_path / 'other'
+    _write_bag(outside, n_msgs=5, k=1)
+    victim = next(outside.glob('*.mcap'))
+    bag = tmp_path / 'b'
+    _write_bag(bag, n_msgs=5, k=1)
+    meta_path = bag / 'metadata.yaml'
+    meta = yaml.safe_load(meta_path.read_text())
+    info = meta['rosbag2_bagfile_information']
+    if escape == 'absolute':
+        info['relative_file_paths'].append(str(victim))
+    elif escape == 'dotdot':
+        info['relative_file_paths'].append(f'../other/{victim.name}')
+    else:
+        (bag / 'more.mcap').symlink_to(victim)
+        info['relative_file_paths'].append('more.mcap')
+    meta_path.write_text(yaml.safe_dump(meta))
+    with pytest.raises(bags.BagError, match='not a path relative|outside the bag'):
+        bags.load_transitions(bag)
+    if escape == 'symlink':     # found by the glob too, when not listed
+        info['relative_file_paths'].remove('more.mcap')
+        meta_path.write_text(yaml.safe_dump(meta))
+        with pytest.raises(bags.BagError, match='outside the bag'):
+            bags.load_transitions(bag)
+
+
 def _reward_length_offset(payload: bytes) -> int:
     """Where the `reward` array's length prefix sits in a serialized Transitions."""
     from rpe_core.transport.wire import _Cursor

@@ -297,13 +297,14 @@ def bag_files(bag) -> tuple[list[pathlib.Path], list[str]]:
             raise BagError(f"{bag}: compression_mode '{meta.get('compression_mode')}' "
                            'is not supported (use storage-level chunk compression)')
         for rel in meta.get('relative_file_paths') or []:
-            p = bag / rel
+            p = _inside(bag, rel)
             if p.is_file():
                 files.append(p)
             else:
                 problems.append(f'{rel}: listed in metadata.yaml but missing')
     listed = set(files)
     for p in sorted(bag.glob('*.mcap'), key=_split_key):
+        _inside(bag, p.name)       # a link to a file elsewhere is refused too
         if p not in listed:
             if meta is not None:
                 problems.append(f'{p.name}: not listed in metadata.yaml, read anyway')
@@ -311,6 +312,21 @@ def bag_files(bag) -> tuple[list[pathlib.Path], list[str]]:
     if not files:
         raise BagError(f'{bag}: no .mcap file in the bag')
     return files, problems
+
+
+def _inside(bag: pathlib.Path, rel) -> pathlib.Path:
+    """``bag / rel``, a file of the bag: BagError when ``rel`` is not a relative path
+    that stays in the bag directory once resolved (absolute, ``..``, a symbolic link to
+    a file elsewhere), so metadata.yaml can never make a reader open another file."""
+    if not isinstance(rel, str) or not rel or pathlib.PurePath(rel).is_absolute():
+        raise BagError(f'{bag}: metadata.yaml lists {str(rel)[:120]!r}, not a path relative '
+                       'to the bag')
+    root = bag.resolve()
+    path = (bag / rel).resolve()
+    if path.parent != root and root not in path.parents:
+        raise BagError(f'{bag}: {rel[:120]!r} resolves to {str(path)[:200]}, outside the bag '
+                       'directory')
+    return bag / rel
 
 
 def _split_key(p: pathlib.Path):
