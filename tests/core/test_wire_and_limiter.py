@@ -199,3 +199,27 @@ def test_policy_sizes_do_not_wrap_around():
         act_dim=1)
     with pytest.raises(ValueError, match=f'over {MAX_VALUES} values'):
         validate_parameters(params)
+
+
+def test_refusal_reasons_are_bounded_however_long_the_senders_text():
+    """Reasons quote the sender's fields; stored in last_rejection / last_refusal and
+    published with the statistics, they are cut to REASON_CHARS."""
+    from rpe_core.agents.policy import validate_parameters
+    from rpe_core.reasons import REASON_CHARS
+    from rpe_core.transport import auth
+
+    huge = 'x' * 100_000
+    msg = wire.fill_priority_update(PriorityUpdate(), strategy=huge, generation=3,
+                                    indices=[1], priorities=[0.5])
+    with pytest.raises(wire.WireError) as info:
+        wire.read_priority_update(msg, strategy='per')
+    assert len(info.value.detail) <= REASON_CHARS and info.value.detail.endswith('...')
+    assert len(str(info.value)) <= REASON_CHARS + len('wrong_strategy: ')
+    params = PolicyParameters(version=1, algorithm=huge, names=[], shapes=[],
+                              data=np.zeros(0, np.float32), obs_dim=1, act_dim=1)
+    with pytest.raises(ValueError) as info:
+        validate_parameters(params)
+    assert len(str(info.value)) <= REASON_CHARS + len('invalid PolicyParameters: ')
+    receiver = auth.Authenticator(b'k' * 32, 'run', 'r')
+    receiver.refused(f'signed by {huge!r}')
+    assert len(receiver.last_refusal) <= REASON_CHARS

@@ -32,6 +32,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from rpe_core.transport import wire
+from rpe_core.reasons import bounded
 from rpe_core.transport.auth import Authenticator
 from rpe_core.envs import get_env_spec
 from rpe_core.disk import writing
@@ -284,7 +285,7 @@ class ReplayNode(Node):
         """Count a rejected input; ``log``: say so with this logger call instead of a
         throttled warning (False: say nothing)."""
         self.rejections[f'{what}:{reason}'] += 1
-        self.last_rejection = f'{what}: {reason}: {detail}'
+        self.last_rejection = bounded(f'{what}: {reason}: {detail}')
         if what == 'transitions':
             self.rejected_transitions += 1
         elif what == 'request':

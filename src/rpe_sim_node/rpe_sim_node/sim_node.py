@@ -36,6 +36,7 @@ import rclpy
 from rclpy.node import Node
 from rclpy.serialization import serialize_message
 from rpe_core.transport import wire
+from rpe_core.reasons import bounded
 from rpe_core.transport.auth import Authenticator
 from rpe_core.transport.collector import (Collector, EpisodeEnd, LatestPolicy, StreamingCollector,
                                 TransitionStream)
@@ -141,7 +142,7 @@ class SimNode(Node):
         def on_corrupt(reason: str, detail: str) -> None:
             self.rejected_policies += what == 'policy'
             self.corrupt += 1
-            self.last_rejection = f'{what}: {reason}: {detail}'
+            self.last_rejection = bounded(f'{what}: {reason}: {detail}')
             self.get_logger().warning(f'{what} ignored: {reason}: {detail}',
                                       throttle_duration_sec=5.0)
         return on_corrupt
@@ -164,7 +165,7 @@ class SimNode(Node):
                               updates=int(msg.updates))
         except ValueError as exc:
             self.rejected_policies += 1
-            self.last_rejection = str(exc)
+            self.last_rejection = bounded(exc)
             self.get_logger().warning(f'policy ignored: {exc}', throttle_duration_sec=2.0)
 
     def on_flow(self, msg: FlowControl) -> None:

@@ -16,6 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..reasons import bounded
+
 _ALGORITHMS = ('td3', 'sac')
 # Values a parameter set may hold (1 GiB of float32), far above any actor. Sizes are
 # Python ints, checked against it: a product of uint32 dims wraps in int64 (two dims of
@@ -68,7 +70,7 @@ def actor_to_parameters(actor, algorithm: str, version: int) -> PolicyParameters
 
 
 def _fail(reason: str):
-    raise ValueError(f'invalid PolicyParameters: {reason}')
+    raise ValueError(f'invalid PolicyParameters: {bounded(reason)}')   # quotes its names
 
 
 def validate_parameters(p: PolicyParameters) -> None:

@@ -41,6 +41,7 @@ import time
 from pathlib import Path
 
 from ..integrity import fsync_dir, write_durably
+from ..reasons import bounded
 from .mac_encoding import MessageEncoder, Parts
 
 KEY_ENV = 'RPE_RUN_KEY_FILE'
@@ -58,6 +59,7 @@ class AuthError(ValueError):
     """A message that does not verify; ``reason`` is a short key for statistics."""
 
     def __init__(self, reason: str, detail: str):
+        detail = bounded(detail)
         super().__init__(f'{reason}: {detail}')
         self.reason = reason
         self.detail = detail
@@ -351,7 +353,7 @@ class Authenticator:
 
     def refused(self, why: str) -> None:
         self.unauthenticated += 1
-        self.last_refusal = why
+        self.last_refusal = bounded(why)
 
     def _why(self, msg, sender_name: str | None, sender_id: str | None,
              again: bool = False) -> str | None:

@@ -13,6 +13,7 @@ import array
 import numpy as np
 
 from rpe_core.agents.policy import PolicyParameters
+from rpe_core.reasons import bounded
 from rpe_core.replay.api import SampledBatch, TransitionBatch
 
 
@@ -20,6 +21,7 @@ class WireError(ValueError):
     """A message that cannot be used; ``reason`` is a short key for statistics."""
 
     def __init__(self, reason: str, detail: str):
+        detail = bounded(detail)     # it quotes the sender's fields
         super().__init__(f'{reason}: {detail}')
         self.reason = reason
         self.detail = detail
