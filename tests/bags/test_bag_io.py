@@ -383,6 +383,41 @@ def test_priorities_restored_last_update_wins(tmp_path):
     assert np.isnan(pri[:6]).all() and pri[6:].tolist() == [3., 4., 1., 2.]
 
 
+def test_a_keyed_bag_takes_priorities_and_capacity_only_from_signed_messages(tmp_path):
+    """Given the run's key, the loader checks the MAC and signer of every PriorityUpdate
+    and ReplayStats it takes values from: unsigned, forged or wrongly signed ones are
+    counted and ignored (they once set the priorities and the ring's capacity)."""
+    from rpe_core.transport import auth
+    from rpe_interfaces.msg import PriorityUpdate, ReplayStats
+
+    key = auth.load_key(auth.make_key_file(tmp_path))
+    learner = auth.Authenticator(key, 'run1', '/rpe/x/learner', epoch=3)
+    replay = auth.Authenticator(key, 'run1', '/rpe/x/replay', epoch=4)
+    stranger = auth.Authenticator(b'k' * 32, 'run1', '/rpe/x/learner', epoch=5)
+    w = bags.BagWriter(tmp_path / 'w')
+    w.open()
+    tc = w.add_topic('/transitions', T)
+    for i in range(10):
+        w.write(tc, i, _serialize(make_msg(0, i, 1, 11, 3)))
+    sc = w.add_topic('/replay/stats', bags.REPLAY_STATS)
+    w.write(sc, 20, _serialize(replay.sign(ReplayStats(capacity=4, run_id='run1'))))
+    w.write(sc, 21, _serialize(ReplayStats(capacity=3, run_id='run1')))          # unsigned
+    pc = w.add_topic('/priority_updates', bags.PRIORITY_UPDATE)
+    w.write(pc, 22, _serialize(learner.sign(PriorityUpdate(
+        generation=10, indices=[0, 1, 2, 3], priorities=[1., 2., 3., 4.], run_id='run1'))))
+    w.write(pc, 23, _serialize(stranger.sign(PriorityUpdate(               # another key
+        generation=10, indices=[0], priorities=[99.], run_id='run1'))))
+    w.write(pc, 24, _serialize(replay.sign(PriorityUpdate(                 # not the learner
+        generation=10, indices=[1], priorities=[98.], run_id='run1'))))
+    w.close()
+    _, pri, rep = bags.load_transitions(tmp_path / 'w', key=key)
+    assert np.isnan(pri[:6]).all() and pri[6:].tolist() == [3., 4., 1., 2.]   # capacity 4
+    assert rep.unauthenticated == {bags.REPLAY_STATS: 1, bags.PRIORITY_UPDATE: 2}
+    assert 'unauthenticated (ignored): 2 PriorityUpdate, 1 ReplayStats' in rep.summary()
+    _, pri, rep = bags.load_transitions(tmp_path / 'w')      # no key: taken as they come
+    assert rep.unauthenticated == {} and 99. in pri.tolist()
+
+
 # --------------------------------------------------------------------------- export
 @pytest.mark.parametrize('suffix', ['.hdf5', '.npz'])
 def test_export_d4rl(tmp_path, suffix):

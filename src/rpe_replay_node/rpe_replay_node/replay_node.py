@@ -149,7 +149,7 @@ class ReplayNode(Node):
         try:
             arrays, priorities, report = load_transitions(
                 bag, obs_dim=dims[0] if dims else None, act_dim=dims[1] if dims else None,
-                env_id=self.env_id or None)
+                env_id=self.env_id or None, key=self.auth.key)
         except (OSError, ValueError) as exc:
             self.get_logger().error(f'preload_bag {bag!r} not loaded: {exc}')
             self._reject('preload_failed', str(exc), 'transitions')

@@ -36,6 +36,7 @@ class LoadReport:
     obs_dim: int = 0
     act_dim: int = 0
     priorities_restored: int = 0
+    unauthenticated: dict = field(default_factory=dict)   # msgtype -> messages refused (key)
 
     def add(self, reason: str, n: int):
         if n:
@@ -47,13 +48,61 @@ class LoadReport:
         if self.skipped:
             s += f'; skipped {self.skipped}: ' + ', '.join(
                 f'{v} {k}' for k, v in sorted(self.reasons.items(), key=lambda kv: -kv[1]))
+        if self.unauthenticated:
+            s += '; unauthenticated (ignored): ' + ', '.join(
+                f'{v} {k.rsplit("/", 1)[-1]}' for k, v in sorted(self.unauthenticated.items()))
         if self.problems:
             s += '; problems: ' + '; '.join(self.problems)
         return s
 
 
+# The signer each steering type must come from (rpe_core.transport.auth)
+SIGNERS = {PRIORITY_UPDATE: 'learner', REPLAY_STATS: 'replay'}
+
+
+def _bag_message_class(name: str, fields):
+    """A stand-in for the rclpy class of ``name`` (``rpe_interfaces/msg/X``): named ``X``,
+    with its fields in the bag schema's order and rosidl's kinds, so that
+    ``auth.compute_mac_walking`` encodes a message decoded from the bag as its signer's
+    rclpy message encoded."""
+    kinds = {}
+    for fname, (nodetype, detail) in fields:
+        base = detail[0] if nodetype == 1 else None
+        kinds[fname] = {'float32': 'float', 'float64': 'double'}.get(base, str(base))
+    return type(name.rsplit('/', 1)[-1], (), {
+        'get_fields_and_field_types': classmethod(lambda cls: dict(kinds))})
+
+
+def _as_signed(msg, cls, fields):
+    """The values of ``msg`` (rosbags) as rclpy holds them: a sequence of numbers as its
+    bytes (rclpy's array.array), of booleans as a list; everything else as it is."""
+    out = cls()
+    for fname, (nodetype, detail) in fields:
+        value = getattr(msg, fname)
+        if nodetype == 4 and isinstance(value, np.ndarray):
+            value = value.tolist() if value.dtype == np.bool_ else \
+                memoryview(np.ascontiguousarray(value)).cast('B')
+        setattr(out, fname, value)
+    return out
+
+
+def _verified(key: bytes, name: str, store, msg) -> bool:
+    """Whether ``msg`` of type ``name`` carries a valid MAC of the run's key, signed by
+    the node that sends this type (``SIGNERS``)."""
+    import hmac
+
+    from ..transport.auth import compute_mac_walking
+    fields = store.fielddefs[name][1]
+    mac = bytes(np.asarray(getattr(msg, 'mac', b''), np.uint8))
+    if not mac or str(getattr(msg, 'auth_sender', '')).rsplit('/', 1)[-1] != SIGNERS[name]:
+        return False
+    signed = _as_signed(msg, _bag_message_class(name, fields), fields)
+    return hmac.compare_digest(mac, compute_mac_walking(key, str(msg.run_id), signed))
+
+
 def load_transitions(bag_path, obs_dim: int | None = None, act_dim: int | None = None,
-                     env_id: str | None = None, topics=None, with_priorities: bool = True):
+                     env_id: str | None = None, topics=None, with_priorities: bool = True,
+                     key: bytes | None = None):
     """Load every valid transition of a bag.
 
     Returns ``(TransitionBatch, priorities or None, LoadReport)``: actions as recorded,
@@ -62,6 +111,10 @@ def load_transitions(bag_path, obs_dim: int | None = None, act_dim: int | None =
     from the bag's PriorityUpdate messages (see ``restore_priorities``), or None when the
     bag has none. Dims/env given: other messages are skipped with a reason; not given:
     the first valid message sets them. Raises BagError only when nothing is readable.
+    ``key``: the run's key (a keyed run's bag); the PriorityUpdate and ReplayStats messages
+    the priorities and the capacity come from must then carry its MAC, by the learner and
+    the replay: the others are counted (``report.unauthenticated``) and ignored.
+    (Transitions are checked before they are recorded.)
     """
     report = LoadReport()
     parts = []                     # (TransitionBatch, global transition indices)
@@ -119,6 +172,10 @@ def load_transitions(bag_path, obs_dim: int | None = None, act_dim: int | None =
                             msg = store.deserialize_cdr(scan.data(i), name)
                         except Exception:  # noqa: BLE001
                             report.problems.append(f'undecodable {name} message skipped')
+                            continue
+                        if key is not None and not _verified(key, name, store, msg):
+                            report.unauthenticated[name] = \
+                                report.unauthenticated.get(name, 0) + 1
                             continue
                         if target == 'p':
                             prio_msgs.append((int(scan.log_time[i]), int(msg.generation),
