@@ -256,6 +256,36 @@ def test_bad_input_clear_messages(tmp_path):
     assert rep.loaded == 0 and "env 'Hopper-v5'" in next(iter(rep.reasons))
 
 
+@pytest.mark.parametrize('escape', ['absolute', 'dotdot', 'symlink'])
+def test_metadata_paths_outside_the_bag_are_refused(tmp_path, escape):
+    """metadata.yaml's relative_file_paths (and the .mcap files found) must stay in the
+    bag directory: a path out of it is a clear BagError, and nothing outside is read."""
+    import yaml
+    outside = tmp_path / 'other'
+    _write_bag(outside, n_msgs=5, k=1)
+    victim = next(outside.glob('*.mcap'))
+    bag = tmp_path / 'b'
+    _write_bag(bag, n_msgs=5, k=1)
+    meta_path = bag / 'metadata.yaml'
+    meta = yaml.safe_load(meta_path.read_text())
+    info = meta['rosbag2_bagfile_information']
+    if escape == 'absolute':
+        info['relative_file_paths'].append(str(victim))
+    elif escape == 'dotdot':
+        info['relative_file_paths'].append(f'../other/{victim.name}')
+    else:
+        (bag / 'more.mcap').symlink_to(victim)
+        info['relative_file_paths'].append('more.mcap')
+    meta_path.write_text(yaml.safe_dump(meta))
+    with pytest.raises(bags.BagError, match='not a path relative|outside the bag'):
+        bags.load_transitions(bag)
+    if escape == 'symlink':     # found by the glob too, when not listed
+        info['relative_file_paths'].remove('more.mcap')
+        meta_path.write_text(yaml.safe_dump(meta))
+        with pytest.raises(bags.BagError, match='outside the bag'):
+            bags.load_transitions(bag)
+
+
 def _reward_length_offset(payload: bytes) -> int:
     """Where the `reward` array's length prefix sits in a serialized Transitions."""
     from rpe_core.transport.wire import _Cursor
@@ -351,6 +381,41 @@ def test_priorities_restored_last_update_wins(tmp_path):
     _, pri, _ = bags.load_transitions(tmp_path / 'w')
     # inserts 8, 9 sit in slots 0, 1; inserts 6, 7 in slots 2, 3
     assert np.isnan(pri[:6]).all() and pri[6:].tolist() == [3., 4., 1., 2.]
+
+
+def test_a_keyed_bag_takes_priorities_and_capacity_only_from_signed_messages(tmp_path):
+    """Given the run's key, the loader checks the MAC and signer of every PriorityUpdate
+    and ReplayStats it takes values from: unsigned, forged or wrongly signed ones are
+    counted and ignored (they once set the priorities and the ring's capacity)."""
+    from rpe_core.transport import auth
+    from rpe_interfaces.msg import PriorityUpdate, ReplayStats
+
+    key = auth.load_key(auth.make_key_file(tmp_path))
+    learner = auth.Authenticator(key, 'run1', '/rpe/x/learner', epoch=3)
+    replay = auth.Authenticator(key, 'run1', '/rpe/x/replay', epoch=4)
+    stranger = auth.Authenticator(b'k' * 32, 'run1', '/rpe/x/learner', epoch=5)
+    w = bags.BagWriter(tmp_path / 'w')
+    w.open()
+    tc = w.add_topic('/transitions', T)
+    for i in range(10):
+        w.write(tc, i, _serialize(make_msg(0, i, 1, 11, 3)))
+    sc = w.add_topic('/replay/stats', bags.REPLAY_STATS)
+    w.write(sc, 20, _serialize(replay.sign(ReplayStats(capacity=4, run_id='run1'))))
+    w.write(sc, 21, _serialize(ReplayStats(capacity=3, run_id='run1')))          # unsigned
+    pc = w.add_topic('/priority_updates', bags.PRIORITY_UPDATE)
+    w.write(pc, 22, _serialize(learner.sign(PriorityUpdate(
+        generation=10, indices=[0, 1, 2, 3], priorities=[1., 2., 3., 4.], run_id='run1'))))
+    w.write(pc, 23, _serialize(stranger.sign(PriorityUpdate(               # another key
+        generation=10, indices=[0], priorities=[99.], run_id='run1'))))
+    w.write(pc, 24, _serialize(replay.sign(PriorityUpdate(                 # not the learner
+        generation=10, indices=[1], priorities=[98.], run_id='run1'))))
+    w.close()
+    _, pri, rep = bags.load_transitions(tmp_path / 'w', key=key)
+    assert np.isnan(pri[:6]).all() and pri[6:].tolist() == [3., 4., 1., 2.]   # capacity 4
+    assert rep.unauthenticated == {bags.REPLAY_STATS: 1, bags.PRIORITY_UPDATE: 2}
+    assert 'unauthenticated (ignored): 2 PriorityUpdate, 1 ReplayStats' in rep.summary()
+    _, pri, rep = bags.load_transitions(tmp_path / 'w')      # no key: taken as they come
+    assert rep.unauthenticated == {} and 99. in pri.tolist()
 
 
 # --------------------------------------------------------------------------- export
