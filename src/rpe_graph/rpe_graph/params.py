@@ -233,7 +233,10 @@ LEARNER = (
     Param('out', '', 'run directory: checkpoints go to OUT/checkpoints/step_<N>/ as rpe-train '
           'writes them (\'\' = no checkpoints)'),
     Param('resume', False, 'continue from the latest checkpoint in out'),
-    Param('threads', 1, 'torch CPU threads; 0 = torch\'s default', 0, 1024),
+    Param('threads', 1, 'torch CPU threads, pinned; 0 = adaptive (one thread or max_threads, '
+          'whichever updates faster now; rpe_core.training.threads)', 0, 1024),
+    Param('max_threads', 0, 'the adaptive count\'s ceiling; 0 = the cores this process may '
+          'run on', 0, 1024),
     Param('requests_in_flight', 4, 'SampleBatch requests kept outstanding', 1, 256),
     Param('policy_period', 10, 'updates between policy publications', 1, INT_MAX, live=True),
     _seconds('stats_period', 1.0, 'between learner/stats messages'),

@@ -46,7 +46,9 @@ from rpe_core.envs import EnvSpec, env_options, get_env_spec
 from rpe_core.replay.api import ROLE_SCORE, SampledBatch, TransitionBatch
 from rpe_core.replay.strategies import make_strategy
 from rpe_core.training.factory import make_agent
+from rpe_core.training.rng import available_cores
 from rpe_core.training.run_dir import KEEP_CHECKPOINTS, STACK_MODE
+from rpe_core.training.threads import make_thread_policy
 from rpe_interfaces.msg import PolicyParameters, PriorityUpdate, ReplayStats, TrainingStats
 from rpe_interfaces.srv import SampleBatch
 from rpe_graph import env_spec, graph, params
@@ -102,8 +104,8 @@ class LearnerNode(Node):
         self.p = p
         self.config = load_train_config(p['config'], {
             '.'.join(key): p[name] for name, key in CONFIG_KEYS.items()})
-        if p['threads'] > 0:
-            torch.set_num_threads(int(p['threads']))
+        self.thread_policy = make_thread_policy(
+            p['threads'], p['max_threads'] or available_cores())
         torch.manual_seed(self.config.seed)
         self.run_id = p['run_id']
         self.auth = Authenticator.from_key_file(p['key_file'], self.run_id,
@@ -257,7 +259,9 @@ class LearnerNode(Node):
             self.get_logger().warning(f'bad batch ignored: {exc}', throttle_duration_sec=2.0)
             return
         batch, to_score = split_rows_to_score(batch)
+        t0 = time.perf_counter()
         result = self.agent.update(batch)
+        self.thread_policy.updated(time.perf_counter() - t0)
         poison = self.p['debug_poison_update']
         if poison and self.agent.updates == poison:
             with torch.no_grad():

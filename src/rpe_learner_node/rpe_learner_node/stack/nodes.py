@@ -21,7 +21,7 @@ from pathlib import Path
 import yaml
 from rpe_core.training.run_dir import CHECKPOINTS, LEDGER_FILE, REPLAY_FILE, RunDir
 from rpe_core.provenance import provenance
-from rpe_core.training.rng import default_threads
+from rpe_core.training.rng import available_cores, default_threads
 from rpe_core.transport import auth
 from rpe_core.usage import UsageError
 from rpe_graph import params
@@ -90,8 +90,10 @@ def stack_nodes(config, args, out: Path, run_id: str, bag: Path | None,
         'checkpoint_every': int(c.checkpoint_every),   # env steps, as in rpe-train
         'resume': resume_steps is not None or restarts.get('learner', 0) > 0,
         'requests_in_flight': a.requests_in_flight, 'policy_period': a.policy_period,
-        # --threads unset: rpe-train's default (one thread per core)
+        # --threads unset: rpe-train's default (adaptive), over the cores the sims and the
+        # replay leave free (each of them runs one thread: supervisor.child_environment)
         'threads': a.threads if a.threads is not None else default_threads(),
+        'max_threads': max(1, available_cores() - a.sims - 1),
         'run_id': run_id, 'stats_period': STATS_PERIOD,
         'on_divergence': a.on_divergence,
         'debug_poison_update': a.debug_poison_update or None, **key, **live}))
@@ -228,7 +230,7 @@ def launch_nodes(configurations: dict, probe_namespace: bool = True):
                         'run_id': run_id, 'bag': str(bag) if bag else None,
                         'provenance': provenance(
                             args.threads if args.threads is not None
-                            else default_threads(), None)}
+                            else default_threads() or 'auto', None)}
     with RunDir(out, tensorboard=False) as run:
         run.write_config(resolved)
     return namespace, nodes

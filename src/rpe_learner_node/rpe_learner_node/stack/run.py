@@ -86,7 +86,7 @@ def run_stack(args, config, out: Path, resume: bool) -> int:
                         'ros_domain_id': os.environ.get('ROS_DOMAIN_ID', '0'),
                         'provenance': provenance(
                             args.threads if args.threads is not None
-                            else default_threads(), None)}
+                            else default_threads() or 'auto', None)}
     run.write_config(resolved)
     stack = Stack(args, config, out, namespace, run_id, bag, spec,
                   restart_sims=sim_restarts_allowed(config))

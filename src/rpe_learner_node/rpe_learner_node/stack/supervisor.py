@@ -46,12 +46,16 @@ def ros_args(node_name: str, params: dict) -> list[str]:
     return args
 
 
-def child_environment() -> dict:
+def child_environment(name: str = '') -> dict:
     """A child's environment: the launcher's, unbuffered, without ``$RPE_RUN_KEY_FILE``
     (each child is told its key file, or ``none``, as its ``key_file`` parameter: a
-    variable left in the shell must not key a ``--no-key`` child, or another run's)."""
+    variable left in the shell must not key a ``--no-key`` child, or another run's).
+    Every child but the learner runs one torch thread (its learner parameters say how
+    many the learner takes)."""
     env = {**os.environ, 'PYTHONUNBUFFERED': '1'}
     env.pop(auth.KEY_ENV, None)
+    if name != 'learner':
+        env['OMP_NUM_THREADS'] = '1'
     return env
 
 
@@ -95,7 +99,7 @@ class Stack:
         proc = subprocess.Popen(self.commands[name](), stdout=log, stderr=subprocess.STDOUT,
                                 stdin=subprocess.DEVNULL, start_new_session=True,
                                 preexec_fn=die_with_parent,
-                                env=child_environment())
+                                env=child_environment(name))
         self.children[name] = proc
         self.started_at[name] = time.monotonic()
 
