@@ -148,7 +148,7 @@ def main(argv=None) -> int:
 
     if args.per_process:
         return per_process(args)
-    # No rpe_core import in this process: it would set OMP_WAIT_POLICY for the SB3 workers.
+    # The workers are separate processes, each with its own OpenMP and thread settings.
     S, cores = args.seeds, len(os.sched_getaffinity(0))
     one_process_threads = str(cores) if args.threads == 'cores' else args.threads
     # rpe-train --seeds out of the box: one process per core, each batching its share
