@@ -112,3 +112,27 @@ def test_bf16_runs_the_hidden_layers_in_bf16_and_the_output_layers_in_fp32():
         assert _off_bf16_grid(mixed) > 0.5, name
         assert not torch.equal(mixed, full), name      # the hidden layers did run in bf16
         assert torch.allclose(mixed, full, rtol=0.05, atol=0.05), name
+
+
+def test_auto_is_bf16_only_where_the_hardware_has_bf16_matmuls(tmp_path):
+    from rpe_core.agents.precision import resolve_precision
+    cpu = torch.device('cpu')
+    assert resolve_precision('auto', cpu, ['avx2', 'avx512f']) == 'fp32'
+    assert resolve_precision('auto', cpu, ['avx512f', 'avx512_bf16']) == 'bf16'
+    assert resolve_precision('auto', cpu, ['amx_tile', 'amx_bf16']) == 'bf16'
+    assert resolve_precision('auto', torch.device('cuda')) == 'bf16'
+    assert resolve_precision('fp32', cpu, ['amx_bf16']) == 'fp32'   # explicit stays
+    assert resolve_precision('bf16', cpu, []) == 'bf16'
+    # an agent built with auto runs (and the run records) what auto resolved to here
+    agent = TD3Agent(OBS, ACT, make_strategy('uniform', 64), AgentConfig(precision='auto'), 0)
+    assert agent.precision == resolve_precision('auto', cpu)
+    from rpe_core.config import TrainConfig
+    from rpe_core.training.loop import Trainer
+    import yaml
+    tr = Trainer(TrainConfig(env='Pendulum-v1', steps=10, start_steps=10, eval_every=10,
+                             eval_episodes=1, buffer_size=100, checkpoint_every=0,
+                             agent=AgentConfig(batch_size=16, precision='auto')),
+                 tmp_path / 'r', progress=False, threads=1)
+    tr.close()
+    meta = yaml.safe_load((tmp_path / 'r' / 'config.yaml').read_text())['meta']
+    assert meta['precision'] == agent.precision

@@ -83,5 +83,6 @@ FIELD_HELP = {
     'agent.xi_mode': 'EMCN loss scales xi2, xi3: fixed, or calibrate after the first update',
     'agent.xi': 'EMCN loss scales xi1 xi2 xi3',
     'agent.device': 'cpu | cuda | cuda:N | auto (cuda when available)',
-    'agent.precision': 'fp32 | bf16 (autocast matmuls; see precision.py)',
+    'agent.precision': 'fp32 | bf16 (autocast matmuls) | auto (bf16 on CUDA or a CPU with '
+                       'avx512_bf16 or AMX, else fp32); see precision.py',
 }

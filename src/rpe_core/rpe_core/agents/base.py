@@ -37,7 +37,7 @@ from .maths import (critic_scalars, emcn_loss, insert_priorities, model_errors, 
                     td_target, to_host)
 from .nets import TwinCritic
 from .policy import PolicyParameters, actor_to_parameters
-from .precision import autocast
+from .precision import autocast, resolve_precision
 
 
 def _mean_stats(steps: list[dict]) -> dict:
@@ -118,7 +118,8 @@ class _Agent:
         self.obs_dim, self.act_dim = int(obs_dim), int(act_dim)
         self.strategy, self.cfg, self.seed = strategy, config, int(seed)
         self.device = resolve_device(config.device)
-        self.autocast = lambda: autocast(self.device, config.precision)   # agent.precision
+        self.precision = resolve_precision(config.precision, self.device)  # agent.precision
+        self.autocast = lambda: autocast(self.device, self.precision)
         self.model_heads = bool(strategy.uses_model_heads)
         self.predicted_reward_target = bool(strategy.q_target_uses_predicted_reward)
         if self.predicted_reward_target and not self.model_heads:

@@ -175,7 +175,8 @@ class SeedBatchedAgents:
         self.model_heads, self.predicted_reward_target = a0.model_heads, a0.predicted_reward_target
         self.strategies = [ag.strategy for ag in agents]
         self.prioritised = bool(a0.strategy.prioritised)
-        self.autocast = lambda: autocast(self.device, self.cfg.precision)
+        self.precision = a0.precision
+        self.autocast = lambda: autocast(self.device, self.precision)
         self.critic = SeedCritics([ag.critic for ag in agents]).to(self.device)
         self.critic_target = SeedCritics([ag.critic_target for ag in agents]).to(self.device)
         self.critic_target.requires_grad_(False)

@@ -124,6 +124,7 @@ class SeedRun:
             'numpy_version': np.__version__,
             'env_spec': self.spec.to_dict(),
             'device': str(self.agent.device),
+            'precision': self.agent.precision,        # agent.precision resolved (auto)
             'torch_threads': self.threads,
             'eval_seed': self.config.seed + EVAL_SEED_OFFSET,
             'log_every': self.log_every,
