@@ -45,7 +45,7 @@ def play(bag, rate: float = 1.0, topics=None, loop: bool = False,
     from rclpy.duration import Duration
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-    from .recorder import _msg_class
+    from rpe_graph.messages import msg_class
 
     info = bags.bag_topics(bag)
     if topics:
@@ -61,7 +61,7 @@ def play(bag, rate: float = 1.0, topics=None, loop: bool = False,
     try:
         for topic, t in sorted(info.items()):
             try:
-                cls = _msg_class(t['type'])
+                cls = msg_class(t['type'])
             except Exception as exc:  # noqa: BLE001
                 log(f'[play] skipping {topic}: cannot load type {t["type"]!r} ({exc})')
                 continue

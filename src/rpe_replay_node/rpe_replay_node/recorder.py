@@ -41,7 +41,6 @@ once per second.
 """
 from __future__ import annotations
 
-import importlib
 import os
 import pathlib
 import sys
@@ -54,6 +53,7 @@ from rclpy.serialization import deserialize_message
 from rpe_interfaces.msg import Transitions
 from rpe_graph import graph, params
 from rpe_graph.helpers import diagnostic_array, diagnostic_status, foreign_run
+from rpe_graph.messages import msg_class
 
 from rpe_core.transport import wire
 from rpe_core.transport.auth import Authenticator
@@ -93,11 +93,6 @@ def qos_to_dict(q) -> dict:
             'liveliness': int(q.liveliness),
             'liveliness_lease_duration': _duration(q.liveliness_lease_duration),
             'avoid_ros_namespace_conventions': bool(q.avoid_ros_namespace_conventions)}
-
-
-def _msg_class(msgtype: str):
-    pkg, kind, name = msgtype.split('/')
-    return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
 
 
 class Recorder(Node):
@@ -211,7 +206,7 @@ class Recorder(Node):
             if not infos:
                 continue            # only subscribers so far: wait for a publisher's QoS
             try:
-                cls = _msg_class(msgtype)
+                cls = msg_class(msgtype)
                 bags.typestore().generate_msgdef(msgtype, ros_version=2)
             except Exception as exc:  # noqa: BLE001 - unknown type: skip, say so once
                 self.unknown.add((topic, msgtype))

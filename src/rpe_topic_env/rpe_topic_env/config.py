@@ -66,13 +66,14 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from rpe_graph.messages import msg_class
+
 # the type names and ObservationSource are re-exported: robot.py and users name them here
 from .actions import (ACTION_TYPES, FLOAT64_ARRAY, JOINT_TRAJECTORY, TWIST,  # noqa: F401
                       TWIST_STAMPED, check_action_names)
 from .clock import CLOCKS
 from .observation import (DEFAULT_FIELDS, FLOAT32_ARRAY, IMU, JOINT_STATE,  # noqa: F401
                           MULTI_ARRAYS, ODOMETRY, ObservationSource, parse_observation)
-from .messages import msg_class
 from .safety import SafetyConfig, parse_safety
 from .services import ServiceSpec, parse_service
 

@@ -18,8 +18,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from rpe_graph.messages import msg_class
+
 from .errors import TopicError
-from .messages import msg_class
 
 RESULT_OK = 1     # simulation_interfaces/msg/Result.RESULT_OK
 

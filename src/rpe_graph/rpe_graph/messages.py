@@ -1,4 +1,5 @@
-"""The one lookup from a ROS interface type name to its Python class."""
+"""The one lookup from a ROS interface type name to its Python class (the recorder, the bag
+player and the topic env all resolve ``pkg/msg/Name`` strings here)."""
 from __future__ import annotations
 
 import importlib
