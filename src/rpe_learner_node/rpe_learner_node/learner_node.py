@@ -43,7 +43,7 @@ from rpe_core.transport.auth import Authenticator
 from rpe_core.training.checkpoint import load_checkpoint, non_finite_tensors, save_checkpoint
 from rpe_core.config import TrainConfig, load_config
 from rpe_core.envs import EnvSpec, env_options, get_env_spec
-from rpe_core.replay.api import ROLE_SCORE, SampledBatch, TransitionBatch
+from rpe_core.replay.api import ROLE_SCORE, SampledBatch
 from rpe_core.replay.strategies import make_strategy
 from rpe_core.training.factory import make_agent
 from rpe_core.training.rng import available_cores
@@ -420,11 +420,8 @@ def split_rows_to_score(batch: SampledBatch):
         return batch, None
 
     def part(mask):
-        d = batch.data
         return SampledBatch(
-            data=TransitionBatch(d.obs[mask], d.action[mask], d.reward[mask], d.next_obs[mask],
-                                 d.terminated[mask], d.truncated[mask],
-                                 log_prob=None if d.log_prob is None else d.log_prob[mask]),
+            data=batch.data.take(mask),
             indices=batch.indices[mask], weights=batch.weights[mask], roles=batch.roles[mask],
             generation=batch.generation)
     return part(~score), part(score)

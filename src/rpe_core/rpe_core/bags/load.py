@@ -269,13 +269,9 @@ def load_transitions(bag_path, obs_dim: int | None = None, act_dim: int | None =
         order = None if np.all(gidx[1:] > gidx[:-1]) else np.argsort(gidx, kind='stable')
         if order is not None:
             gidx = gidx[order]
-
-        def cat(name):
-            arrays = [getattr(p, name) for p, _ in parts]
-            a = arrays[0] if len(arrays) == 1 else np.concatenate(arrays)
-            return a if order is None else a[order]
-        out = TransitionBatch(cat('obs'), cat('action'), cat('reward'), cat('next_obs'),
-                              cat('terminated'), cat('truncated'))
+        out = TransitionBatch.concat(p for p, _ in parts)
+        if order is not None:
+            out = out.take(order)
         # drop transitions with non-finite values: never feed NaN/inf silently
         finite = (np.isfinite(out.obs).all(1) & np.isfinite(out.next_obs).all(1)
                   & np.isfinite(out.action).all(1) & np.isfinite(out.reward))
@@ -285,9 +281,7 @@ def load_transitions(bag_path, obs_dim: int | None = None, act_dim: int | None =
                    int(np.count_nonzero(finite & ~flags_ok)))
         keep = finite & flags_ok
         if not keep.all():
-            out = TransitionBatch(*(getattr(out, n)[keep] for n in
-                                    ('obs', 'action', 'reward', 'next_obs', 'terminated',
-                                     'truncated')))
+            out = out.take(keep)
             gidx = gidx[keep]
     report.loaded = len(out)
     priorities = None

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from typing import ClassVar, Iterable, Mapping
 
 import numpy as np
 
@@ -38,8 +39,56 @@ class TransitionBatch:
     # unknown); None: not recorded. ``entropy_rpe`` prioritises by it.
     log_prob: np.ndarray | None = None
 
+    # The arrays every batch has, in field order (log_prob, optional, is not among them).
+    ROW_FIELDS: ClassVar[tuple[str, ...]] = ('obs', 'action', 'reward', 'next_obs',
+                                             'terminated', 'truncated')
+
     def __len__(self) -> int:
         return int(self.reward.shape[0])
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The ``ROW_FIELDS`` arrays by name (views, not copies)."""
+        return {'obs': self.obs, 'action': self.action, 'reward': self.reward,
+                'next_obs': self.next_obs, 'terminated': self.terminated,
+                'truncated': self.truncated}
+
+    @classmethod
+    def from_arrays(cls, arrays: Mapping[str, np.ndarray], prefix: str = '',
+                    log_prob: np.ndarray | None = None) -> TransitionBatch:
+        """The batch of ``arrays[prefix + name]`` for each of ``ROW_FIELDS`` (KeyError
+        naming the first one missing)."""
+        return cls(*(arrays[prefix + name] for name in cls.ROW_FIELDS), log_prob=log_prob)
+
+    def _map(self, fn) -> TransitionBatch:
+        lp = self.log_prob
+        return TransitionBatch(fn(self.obs), fn(self.action), fn(self.reward),
+                               fn(self.next_obs), fn(self.terminated), fn(self.truncated),
+                               log_prob=None if lp is None else fn(lp))
+
+    def slice(self, start: int | None = None, stop: int | None = None) -> TransitionBatch:
+        """Rows [start, stop) of every array, log_prob included (numpy views)."""
+        return self._map(lambda a: a[start:stop])
+
+    def take(self, rows: np.ndarray) -> TransitionBatch:
+        """The rows picked by ``rows`` (integer indices or a boolean mask) of every array,
+        log_prob included (copies, in the order of ``rows``)."""
+        return self._map(lambda a: a[rows])
+
+    @classmethod
+    def concat(cls, batches: Iterable[TransitionBatch]) -> TransitionBatch:
+        """The batches' rows one after another. log_prob is kept only when every batch has
+        it (None otherwise: unknown rows must not pass for recorded ones). One batch is
+        returned as it is (no copy); none is a ValueError."""
+        batches = list(batches)
+        if not batches:
+            raise ValueError('concat() needs at least one batch')
+        if len(batches) == 1:
+            return batches[0]
+        log_probs = [b.log_prob for b in batches]
+        return cls(*(np.concatenate([getattr(b, name) for b in batches])
+                     for name in cls.ROW_FIELDS),
+                   log_prob=None if any(lp is None for lp in log_probs)
+                   else np.concatenate(log_probs))
 
 
 @dataclass

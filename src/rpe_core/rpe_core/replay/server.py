@@ -35,7 +35,6 @@ from . import defaults, snapshot
 
 # Sample status codes (the same values as rpe_interfaces/srv/SampleBatch).
 OK, NOT_READY, BAD_SIZE, RATE_LIMITED, INTERNAL_ERROR = 0, 1, 2, 3, 4
-_FIELDS = ('obs', 'action', 'reward', 'next_obs', 'terminated', 'truncated')
 
 
 @dataclass
@@ -97,7 +96,7 @@ class ReplayServer:
         self.ledgers = Ledgers()
         self.counters = Counters()
         self.restored_counters: dict[str, int] = {}   # extra_counters of the last restore
-        self.staged: collections.deque = collections.deque()   # (TransitionBatch, log_prob)
+        self.staged: collections.deque = collections.deque()   # TransitionBatch, log_prob in it
         self.staged_count = 0
         # Algorithm 1 in the graph: stored rows not yet scored ride along with the next
         # batch (ROLE_SCORE), at most ``max_score_rows`` of them, for the learner to score.
@@ -140,6 +139,7 @@ class ReplayServer:
           (``declared_lost`` covers the gap), the message is discarded and the ledger
           stays put, so the sim sees its receipts stall and resends from the gap.
         Only call this with a batch that passed validation (``wire.read_transitions``).
+        ``log_prob`` (``wire.read_log_prob``), when given, replaces the batch's own.
         """
         n = len(batch)
         admission = self.ledgers.admit(source, int(seq), n, int(epoch), int(declared_lost))
@@ -153,12 +153,12 @@ class ReplayServer:
         self.counters.duplicate_transitions += admission.skip
         if admission.take == 0:
             return outcome
-        skip = admission.skip
-        if skip:
-            batch = TransitionBatch(*(getattr(batch, f)[skip:] for f in _FIELDS))
-            log_prob = None if log_prob is None else log_prob[skip:]
+        if log_prob is not None:
+            batch = dataclasses.replace(batch, log_prob=log_prob)
+        if admission.skip:
+            batch = batch.slice(admission.skip)
         self.ensure_buffer(batch.obs.shape[1], batch.action.shape[1])
-        self.staged.append((batch, log_prob))
+        self.staged.append(batch)
         self.staged_count += len(batch)
         outcome.stored = len(batch)
         self.store_staged()
@@ -175,22 +175,17 @@ class ReplayServer:
             room = allowed - self.buffer.inserts
             if room <= 0:
                 return
-            batch, log_prob = self.staged[0]
+            batch = self.staged[0]
             if len(batch) > room:   # store the part that fits, keep the rest staged
-                head = TransitionBatch(*(getattr(batch, f)[:room] for f in _FIELDS))
-                tail = TransitionBatch(*(getattr(batch, f)[room:] for f in _FIELDS))
-                self.staged[0] = (tail, None if log_prob is None else log_prob[room:])
-                batch, log_prob = head, None if log_prob is None else log_prob[:room]
+                self.staged[0] = batch.slice(room)
+                batch = batch.slice(0, room)
             else:
                 self.staged.popleft()
-            self._add(batch, log_prob)
+            self._add(batch)
             self.staged_count -= len(batch)
 
-    def _add(self, batch: TransitionBatch, log_prob) -> np.ndarray:
-        args = [getattr(batch, f) for f in _FIELDS]
-        if log_prob is not None:
-            return self.buffer.add(*args, log_prob=log_prob)
-        return self.buffer.add(*args)
+    def _add(self, batch: TransitionBatch) -> np.ndarray:
+        return self.buffer.add(**batch.arrays(), log_prob=batch.log_prob)
 
     # ------------------------------------------------------------------ sampling
     def sample(self, batch_size: int, actor_batch_size: int = 0) -> SampleResult:
@@ -231,15 +226,8 @@ class ReplayServer:
             return batch
         idx = np.arange(first, inserts, dtype=np.int64) % capacity
         new = self.buffer.storage.get(idx)
-        data = batch.data
-
-        def cat(a, b):
-            return None if a is None or b is None else np.concatenate([a, b])
-        merged = TransitionBatch(*(np.concatenate([getattr(data, f), getattr(new, f)])
-                                   for f in _FIELDS),
-                                 log_prob=cat(data.log_prob, new.log_prob))
         return SampledBatch(
-            data=merged, indices=np.concatenate([batch.indices, idx]),
+            data=TransitionBatch.concat([batch.data, new]), indices=np.concatenate([batch.indices, idx]),
             weights=np.concatenate([batch.weights, np.ones(len(idx), np.float32)]),
             roles=np.concatenate([batch.roles, np.full(len(idx), ROLE_SCORE, np.uint8)]),
             generation=batch.generation)
@@ -300,9 +288,9 @@ class ReplayServer:
             state[f'counters/{name}'] = np.array(int(value))
         for name, value in (extra_counters or {}).items():
             state[f'extra_counters/{name}'] = np.array(int(value))
-        if self.staged:
-            for f in _FIELDS:
-                state[f'staged/{f}'] = np.concatenate([getattr(b, f) for b, _ in self.staged])
+        if self.staged:     # the row arrays only: restored staged steps have no log_prob
+            staged = TransitionBatch.concat(self.staged).arrays()
+            state.update({f'staged/{name}': values for name, values in staged.items()})
         integrity.save_npz_keeping_previous(path, state, self.received)
         self.ledgers.mark_durable()
         return self.received
@@ -356,8 +344,8 @@ class ReplayServer:
         self.staged.clear()
         self.staged_count = 0
         if 'staged/reward' in state:
-            batch = TransitionBatch(*(state[f'staged/{f}'] for f in _FIELDS))
-            self.staged.append((batch, None))
+            batch = TransitionBatch.from_arrays(state, prefix='staged/')
+            self.staged.append(batch)
             self.staged_count = len(batch)
         self.scored_upto = self.buffer.inserts
 
@@ -369,8 +357,7 @@ class ReplayServer:
         rows are durable (in the bag). The strategy's insert rule gave them priorities.
         Returns the steps stored."""
         while self.staged:
-            batch, log_prob = self.staged.popleft()
-            self._add(batch, log_prob)
+            self._add(self.staged.popleft())
         self.staged_count = 0
         if self.buffer is None:
             return 0
