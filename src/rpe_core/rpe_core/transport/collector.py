@@ -34,6 +34,7 @@ import numpy as np
 
 from . import wire
 from .delivery import Outbox
+from ..agents.maths import explore as explore_with_noise
 from ..agents.policy import NumpyPolicy, PolicyParameters
 from ..envs import warmup_action_bounds
 from ..replay.api import TransitionBatch
@@ -147,9 +148,9 @@ class LatestPolicy:
             action, log_prob = self.actor.act(obs, deterministic=False, rng=rng,
                                               with_log_prob=True)
             return action, float(log_prob)
-        action = self.actor.act(obs)
-        noise = rng.normal(0.0, self.exploration_noise(), size=self.act_dim)
-        return np.clip(action + noise, -1.0, 1.0).astype(np.float32), float('nan')
+        action = self.actor.act(obs)     # TD3: the agents' own exploration rule, one seed
+        action = explore_with_noise(action[None], [rng], self.exploration_noise())[0]
+        return action.astype(np.float32), float('nan')
 
 
 class Collector:
