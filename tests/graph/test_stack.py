@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import csv
 import math
+import os
 import signal
 import subprocess
 
@@ -76,11 +77,25 @@ def test_train_command_end_to_end(spawn, tmp_path, listener):
                   '--out', str(out), '--bag', str(bag), '--no-progress', '--namespace', NS,
                   '--set', 'agent.batch_size=64', '--set', 'agent.hidden=[64,64]'],
                  name='train')
+    from diagnostic_msgs.msg import DiagnosticArray
     topic = f'{NS}/{graph.LEARNER_STATS}'
     listener.watch(TrainingStats, topic)
+    listener.watch(DiagnosticArray, graph.DIAGNOSTICS)
     listener.spin_until(lambda: topic in listener.latest and
                         listener.latest[topic].updates > 0, 240,
                         'learner statistics with updates > 0')
+
+    def learner_diagnostics():
+        for array in listener.history.get(graph.DIAGNOSTICS, []):
+            for status in array.status:
+                if status.hardware_id.startswith(NS) and status.name.endswith(': learner'):
+                    return {v.key: v.value for v in status.values}
+    listener.spin_until(learner_diagnostics, 30, "the learner's diagnostics")
+    # --threads unset: OMP_NUM_THREADS pins the learner's count (the suite sets it to 1);
+    # unset too, it adapts within the cores the others leave
+    pinned = os.environ.get('OMP_NUM_THREADS')
+    assert learner_diagnostics()['threads_mode'] == ('fixed' if pinned else 'auto')
+    assert learner_diagnostics()['threads'] == (pinned or learner_diagnostics()['threads'])
     echo = subprocess.run(['ros2', 'topic', 'echo', topic, '--once'],
                           capture_output=True, text=True, timeout=60)
     assert echo.returncode == 0, echo.stderr
@@ -90,6 +105,7 @@ def test_train_command_end_to_end(spawn, tmp_path, listener):
     config = yaml.safe_load((out / 'config.yaml').read_text())
     assert config['algo'] == 'td3' and config['buffer'] == 'rpe' and config['seed'] == 3
     assert config['agent']['batch_size'] == 64 and config['meta']['mode'] == 'ros2-stack'
+    assert config['meta']['provenance']['threads'] == (int(pinned) if pinned else 'auto')
     evals = read_csv(out / 'eval.csv')
     assert [int(r['step']) for r in evals] == [0, 1000, 2000], evals
     with np.load(out / 'evaluations.npz', allow_pickle=False) as every:   # SB3's layout

@@ -334,7 +334,11 @@ class LearnerNode(Node):
 
         values = {'updates': msg.updates, 'updates_per_s': f'{msg.updates_per_s:.1f}',
                   'policy_version': msg.policy_version, 'critic_loss': msg.critic_loss,
-                  'scored_on_insert': self.scored_on_insert}
+                  'scored_on_insert': self.scored_on_insert,
+                  # torch threads now, and how the adaptive count has spent the updates
+                  'threads': self.thread_policy.threads,
+                  'threads_mode': self.thread_policy.use.mode,
+                  'updates_at_threads': self.thread_policy.use.to_dict()['updates_at']}
         values.update({f'failed[{k}]': v for k, v in sorted(self.failed.items())})
         status = diagnostic_status(f'{self.get_name()}: learner', self.get_fully_qualified_name(),
                                    DiagnosticStatus.OK,
