@@ -63,13 +63,24 @@ def test_sim_counts_and_restarts_add_up_over_processes_and_sessions(ros_domain, 
 
     rclpy.init()
     try:
-        monitor = Monitor(RunDir(tmp_path / 'run'), 1, '/counts')
-        monitor.on_sim(SimStats(sim_id='/counts/sim', lost=4, rejected_policies=2))
+        # a resumed ros: run's train.csv said 5 clamps so far (its safety columns)
+        monitor = Monitor(RunDir(tmp_path / 'run'), 1, '/counts',
+                          safety_before={'delta_clamps': 5})
+        monitor.on_sim(SimStats(sim_id='/counts/sim', lost=4, rejected_policies=2,
+                                delta_clamps=7, estops=1))
         monitor.process_started('sim')          # train restarts it
-        monitor.on_sim(SimStats(sim_id='/counts/sim', lost=1, rejected_policies=0))
+        monitor.on_sim(SimStats(sim_id='/counts/sim', lost=1, rejected_policies=0,
+                                delta_clamps=3))
         assert monitor.sim_counts('lost') == {'sim': 5}
         assert monitor.sim_counts('rejected_policies') == {'sim': 2}
+        assert monitor.sim_counts('delta_clamps') == {'sim': 10}
+        assert monitor.safety_totals() == {'safety_holds': 0, 'estops': 1,
+                                           'limit_terminations': 0, 'delta_clamps': 15}
         monitor.destroy_node()
+        # an env without a safety layer: no such columns
+        plain = Monitor(RunDir(tmp_path / 'run2'), 1, '/counts')
+        assert plain.safety_totals() == {}
+        plain.destroy_node()
     finally:
         rclpy.try_shutdown()
     assert _added({'sim': 5, 'replay': 1}, {'sim': 2}) == {'sim': 7, 'replay': 1}

@@ -26,9 +26,9 @@ BAND = (SAFE - SCALE * 3.0, SAFE + SCALE * 3.0)
 EPS = 1e-9
 
 
-def robot_yaml(tmp_path: Path, **safety) -> Path:
+def robot_yaml(tmp_path: Path, mode: str = 'period', **safety) -> Path:
     d = yaml.safe_load((ROBOT_DIR / 'robot.yaml').read_text())
-    d.update(mode='period', control_period=PERIOD, max_age=0.5, max_episode_steps=40,
+    d.update(mode=mode, control_period=PERIOD, max_age=0.5, max_episode_steps=40,
              connect_timeout=60.0)
     d['safety'] = {'safe_action': [SAFE], 'max_action_delta': [DELTA],
                    'warmup_action_scale': SCALE, **safety}
@@ -38,10 +38,10 @@ def robot_yaml(tmp_path: Path, **safety) -> Path:
     return path
 
 
-def start_robot(spawn, tmp_path: Path):
+def start_robot(spawn, tmp_path: Path, mode: str = 'realtime'):
     log = tmp_path / 'commands.jsonl'
     spawn([sys.executable, str(ROBOT_DIR / 'pendulum_robot.py'), '--ros-args', '-p',
-           'mode:=realtime', '-p', f'command_log:={log}'], name='robot')
+           f'mode:={mode}', '-p', f'command_log:={log}'], name='robot')
     return log
 
 
@@ -233,3 +233,62 @@ def test_while_the_learner_is_stopped_the_robot_gets_the_safe_action(spawn, tmp_
     assert np.any(values[times > held_until] != SAFE)          # the policy again
     summary = json.loads((out / 'summary.json').read_text())
     assert summary['steps'] == steps and summary['lost_transitions'] == 0, summary
+    # the counters are train.csv columns too: the warm-up's uniform draws in the band
+    # (1.2 wide) jump by more than max_action_delta (0.3) most of the time
+    last = safety_rows(out)[-1]
+    assert last['delta_clamps'] > 0, last
+    assert last['delta_clamps'] == summary['sim_safety']['delta_clamps']['sim'], summary
+
+
+SAFETY_COLUMNS = ['safety_holds', 'estops', 'limit_terminations', 'delta_clamps']
+SLIDER_SPEED = 0.15   # observation_limits on the slider's velocity (observation[2])
+
+
+def safety_rows(out: Path) -> list[dict]:
+    """train.csv's rows, once its header is checked: the usual columns, then the safety
+    counters (docs/robots.md)."""
+    from rpe_core.training.run_dir import TRAIN_COLUMNS, read_csv
+    with open(out / 'train.csv') as fh:
+        header = fh.readline().strip().split(',')
+    assert header == TRAIN_COLUMNS + SAFETY_COLUMNS, header
+    rows = read_csv(out / 'train.csv')
+    assert rows, 'train.csv has no rows'
+    return rows
+
+
+def limited_robot_yaml(tmp_path: Path) -> Path:
+    return robot_yaml(tmp_path, mode='lockstep', observation_limits=[
+        {'joint': 'slider', 'field': 'velocity', 'low': -SLIDER_SPEED, 'high': SLIDER_SPEED}])
+
+
+@pytest.mark.parametrize('runner', ['stack', 'rpe-train'])
+def test_the_safety_counters_reach_train_csv(spawn, tmp_path, runner):
+    """Both ways to train a ros: env write the four counters as train.csv columns; the
+    warm-up leaves the observation limits and is clamped, so both counters move."""
+    start_robot(spawn, tmp_path, mode='lockstep')
+    yml, out, steps = limited_robot_yaml(tmp_path), tmp_path / 'run', 240
+    if runner == 'stack':
+        train = spawn(['ros2', 'run', 'rpe_learner_node', 'train', '--env', f'ros:{yml}',
+                       '--algo', 'td3', '--steps', str(steps), '--start-steps', str(steps),
+                       '--eval-every', str(steps), '--eval-episodes', '1', '--batch-size',
+                       '32', '--hidden', '32', '32', '--checkpoint-every', '0',
+                       '--no-record', '--no-progress', '--threads', '1', '--out', str(out)],
+                      name='train')
+        assert train.popen.wait(180) == 0, train.log()[-3000:]
+        sim_safety = json.loads((out / 'summary.json').read_text())['sim_safety']
+        rows = safety_rows(out)
+        for key in SAFETY_COLUMNS:       # train.csv's last row is summary.json's count
+            assert rows[-1][key] == sim_safety[key]['sim'], (rows[-1], sim_safety)
+    else:
+        from rpe_core.config import AgentConfig, TrainConfig
+        from rpe_core.training.loop import train
+        cfg = TrainConfig(algo='td3', buffer='uniform', env=f'ros:{yml}', steps=steps,
+                          start_steps=steps, eval_every=10 * steps, eval_episodes=1,
+                          checkpoint_every=0, agent=AgentConfig(batch_size=32, hidden=(32, 32)))
+        train(cfg, out, progress=False, threads=1, log_every=steps // 3)
+        rows = safety_rows(out)
+        assert len(rows) == 3, rows
+        for key in SAFETY_COLUMNS:       # totals since the run began
+            assert all(a[key] <= b[key] for a, b in zip(rows, rows[1:])), rows
+    assert rows[-1]['limit_terminations'] > 0 and rows[-1]['delta_clamps'] > 0, rows[-1]
+    assert rows[-1]['estops'] == rows[-1]['safety_holds'] == 0, rows[-1]

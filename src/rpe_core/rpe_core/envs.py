@@ -105,6 +105,11 @@ def env_options(config) -> dict:
 SAFETY_COUNTERS = ('safety_holds', 'estops', 'limit_terminations', 'delta_clamps')
 
 
+def has_safety_layer(env) -> bool:
+    """Whether ``env`` declares a safety layer's counters (a ros: robot)."""
+    return 'safety_counters' in type(env.unwrapped).__dict__
+
+
 def safety_counters(env) -> dict:
     """The counts of an env's safety layer, declared by a ``safety_counters()`` method of
     its class (a ros: robot); zeros for every other env."""

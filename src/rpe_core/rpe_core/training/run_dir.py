@@ -8,7 +8,8 @@ Layout of a run directory::
       evaluations.npz      every evaluation episode, as Stable-Baselines3's EvalCallback
                            writes it: timesteps (n_evals,), results and ep_lengths
                            (n_evals, n_episodes); rewritten atomically after each evaluation
-      train.csv            one row per logging interval (TRAIN_COLUMNS)
+      train.csv            one row per logging interval (TRAIN_COLUMNS, + SAFETY_COLUMNS
+                           for an env with a safety layer)
       tb/                  TensorBoard scalars (only when tensorboard is importable):
                            eval/* and train/* named as the CSV columns, and next to them
                            the tags Stable-Baselines3 users know (SB3_TRAIN_TAGS,
@@ -43,6 +44,7 @@ import numpy as np
 import yaml
 
 from ..disk import writing
+from ..envs import SAFETY_COUNTERS
 
 # eval_mode (rpe_core.envs.eval_mode): second_instance or training_env; older runs' files
 # have no such column (read as a second instance).
@@ -53,6 +55,24 @@ TRAIN_COLUMNS = ['step', 'updates', 'episodes', 'episode_return', 'episode_lengt
                  'q_loss', 'q_mean', 'td_abs_mean', 'rpe_mean', 'reward_loss', 'state_loss',
                  'alpha', 'entropy', 'xi2', 'xi3', 'priority_mean', 'priority_max',
                  'buffer_size', 'updates_per_s', 'steps_per_s', 'wall_time']
+# A run whose env has a safety layer (a ros: robot) adds its counters after these, each
+# the total since the run began, summed over the sims (rpe_core.envs.SAFETY_COUNTERS).
+SAFETY_COLUMNS = list(SAFETY_COUNTERS)
+
+
+def train_columns(safety: bool = False) -> list[str]:
+    """train.csv's header: TRAIN_COLUMNS, then SAFETY_COLUMNS where ``safety``."""
+    return TRAIN_COLUMNS + (SAFETY_COLUMNS if safety else [])
+
+
+def safety_totals(rows: list[dict]) -> dict[str, int]:
+    """The safety counters of the last of ``rows`` (train.csv's), zeros where it has none:
+    a resumed run's env starts its counters at 0 and the run counts on from these."""
+    last = rows[-1] if rows else {}
+    return {k: int(v) if isinstance(v, float) and math.isfinite(v) else 0
+            for k, v in ((k, last.get(k)) for k in SAFETY_COLUMNS)}
+
+
 # train.csv column -> the Stable-Baselines3 tag written next to ``train/<column>``. SB3's
 # rollout/* average its last 100 episodes; these average the episodes that ended in the
 # logging interval. The losses already carry SB3's names (train/critic_loss, ...).

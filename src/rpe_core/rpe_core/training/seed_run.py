@@ -25,11 +25,12 @@ from ..provenance import provenance
 from ..agents.torchscript import NORMALIZATION_KEY
 from ..obs_normalization import observation_stats
 from ..envs import (EVAL_SEED_OFFSET, env_options, env_spec, eval_mode,
-                    evaluate_with_lengths,
-                    get_env_rng_state, make_train_and_eval_envs, set_env_rng_state)
+                    evaluate_with_lengths, get_env_rng_state, has_safety_layer,
+                    make_train_and_eval_envs, safety_counters, set_env_rng_state)
 from ..replay.strategies import option_sources
 from ..transport.collector import AgentPolicy, Collector, EpisodeEnd
-from .run_dir import KEEP_CHECKPOINTS, LOG_EVERY, STACK_MODE, RunDir, check_new_run
+from .run_dir import (KEEP_CHECKPOINTS, LOG_EVERY, STACK_MODE, RunDir, check_new_run,
+                      safety_totals, train_columns)
 from .factory import make_components
 from .rng import (available_cores, default_threads, generator_state, python_rng_state,
                   set_python_rng_state, setup_determinism)
@@ -109,7 +110,14 @@ class SeedRun:
         wall_offset = self._restore(ckpt) if ckpt is not None else 0.0
         # the run directory is touched only once everything above succeeded
         # resuming without a checkpoint starts over: no logged row survives (-1)
-        self.run = RunDir(self.out, resume_step=(ckpt.step if ckpt else -1) if resume else None)
+        # an env with a safety layer (a ros: robot) logs its counters in train.csv too,
+        # counting on from the last row a resumed run kept (its env starts them at 0)
+        self.safety_envs = [e for e in (self.env, self.eval_env) if has_safety_layer(e)]
+        if self.shared_eval_env:
+            self.safety_envs = self.safety_envs[:1]
+        self.run = RunDir(self.out, resume_step=(ckpt.step if ckpt else -1) if resume else None,
+                          train_columns=train_columns(bool(self.safety_envs)))
+        self.safety_before = safety_totals(self.run.train_rows())
         self.run.set_wall_offset(wall_offset)
         self.run.write_config(self.resolved_config())
 
@@ -248,6 +256,9 @@ class SeedRun:
         row.update(self.window.episode_means())
         row.update(self.window.means())
         row.update(self.priority_stats())
+        for env in self.safety_envs:
+            for key, count in safety_counters(env).items():
+                row[key] = row.get(key, self.safety_before[key]) + count
         self.run.log_train(row)
         self.window = StatsWindow()
 

@@ -14,7 +14,7 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
-from rpe_core.envs import EVAL_SECOND_INSTANCE
+from rpe_core.envs import EVAL_SECOND_INSTANCE, SAFETY_COUNTERS
 from rpe_core.training.run_dir import RunDir
 from rpe_interfaces.msg import (EpisodeStats, EvaluationResult, ReplayStats, SimStats,
                                 TrainingStats)
@@ -26,7 +26,7 @@ class Monitor(Node):
 
     def __init__(self, run: RunDir, sims: int, namespace: str, episodes: int = 0,
                  eval_mode: str = EVAL_SECOND_INSTANCE, spec=None, run_id: str = '',
-                 auth=None):
+                 auth=None, safety_before: dict | None = None):
         super().__init__('train_monitor', namespace=namespace)
         params.guard_changes(self)   # it declares nothing, but rclpy's use_sim_time
         self.run = run
@@ -34,6 +34,9 @@ class Monitor(Node):
         self.eval_mode = eval_mode               # eval.csv's: where the sim evaluates
         self.episodes = episodes                 # training episodes ended, all sims
         self.episode_returns: list[float] = []   # their returns since the last train.csv row
+        # train.csv's safety columns of the run's earlier sessions (None: the env has no
+        # safety layer, and train.csv no such columns)
+        self.safety_before = safety_before
         self.replay: ReplayStats | None = None
         self.learner: TrainingStats | None = None
         self.sim_stats: dict[str, SimStats] = {}
@@ -136,7 +139,8 @@ class Monitor(Node):
         self.sim_stats[name] = msg
         self.heard[name] = time.monotonic()
 
-    SIM_COUNTS = ('lost', 'rejected_policies', 'resent', 'unauthenticated_messages')
+    SIM_COUNTS = ('lost', 'rejected_policies', 'resent', 'unauthenticated_messages',
+                  *SAFETY_COUNTERS)
 
     def process_started(self, name: str) -> None:
         """A new process of child ``name``: its sim counters so far are kept aside."""
@@ -152,6 +156,14 @@ class Monitor(Node):
         return {n: self.sim_before.get(n, {}).get(key, 0) +
                 (int(getattr(self.sim_stats[n], key)) if n in self.sim_stats else 0)
                 for n in sorted(names)}
+
+    def safety_totals(self) -> dict[str, int]:
+        """train.csv's safety columns: each counter over all sims, processes and sessions
+        ({} when the env has no safety layer)."""
+        if self.safety_before is None:
+            return {}
+        return {k: int(self.safety_before.get(k, 0)) + sum(self.sim_counts(k).values())
+                for k in SAFETY_COUNTERS}
 
     def progress(self) -> tuple:
         return (sum(int(m.env_steps) for m in self.sim_stats.values()), self.inserts,
@@ -217,4 +229,5 @@ def log_train_row(run: RunDir, monitor: Monitor, steps: int, t0: float,
         'priority_mean': r.priority_mean if r else None,
         'priority_max': r.priority_max if r else None,
         'buffer_size': r.size if r else None, 'updates_per_s': s.updates_per_s,
-        'steps_per_s': (steps - steps0) / elapsed})   # this session's rate
+        'steps_per_s': (steps - steps0) / elapsed,   # this session's rate
+        **monitor.safety_totals()})

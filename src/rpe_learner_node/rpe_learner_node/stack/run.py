@@ -15,10 +15,12 @@ import rclpy
 import yaml
 from rclpy.executors import SingleThreadedExecutor
 from rpe_core.disk import EXIT_DISK_ERROR, DiskError, is_disk_error
-from rpe_core.envs import EVAL_SEED_OFFSET, env_options, eval_mode, get_env_spec
+from rpe_core.envs import (EVAL_SEED_OFFSET, ROS_ENV_PREFIX, env_options, eval_mode,
+                           get_env_spec)
 from rpe_core.provenance import provenance
 from rpe_core.training.rng import default_threads
-from rpe_core.training.run_dir import LOG_EVERY, REPLAY_FILE, STACK_MODE, RunDir
+from rpe_core.training.run_dir import (LOG_EVERY, REPLAY_FILE, STACK_MODE, RunDir,
+                                      safety_totals, train_columns)
 from rpe_graph import graph
 
 from .monitor import Monitor, log_train_row
@@ -74,7 +76,9 @@ def run_stack(args, config, out: Path, resume: bool) -> int:
             raise ValueError(f'{out}: no checkpoints/{REPLAY_FILE} to resume from')
     namespace, run_id, bag = run_identity(args, out, previous, resume)
     check_namespace_free(namespace)
-    run = RunDir(out, resume_step=resume_steps)
+    # a ros: robot's safety counters are train.csv columns too
+    has_safety = config.env.startswith(ROS_ENV_PREFIX)
+    run = RunDir(out, resume_step=resume_steps, train_columns=train_columns(has_safety))
     resolved = config.to_dict()
     resolved['meta'] = {'mode': STACK_MODE, 'env_spec': spec.to_dict(),
                         'eval_seed': config.seed + EVAL_SEED_OFFSET,
@@ -107,7 +111,8 @@ def run_stack(args, config, out: Path, resume: bool) -> int:
     monitor = Monitor(run, args.sims, namespace,
                       episodes=int(episodes) if math.isfinite(episodes) else 0,
                       eval_mode=eval_mode(spec.single_instance), spec=spec, run_id=run_id,
-                      auth=monitor_auth(args, out, run_id))
+                      auth=monitor_auth(args, out, run_id),
+                      safety_before=safety_totals(rows) if has_safety else None)
     stack.on_start = monitor.process_started
     executor = SingleThreadedExecutor()
     executor.add_node(monitor)
