@@ -261,6 +261,43 @@ def limited_robot_yaml(tmp_path: Path) -> Path:
         {'joint': 'slider', 'field': 'velocity', 'low': -SLIDER_SPEED, 'high': SLIDER_SPEED}])
 
 
+def test_an_observation_outside_its_limits_ends_the_episode_and_sends_the_safe_action(
+        spawn, tmp_path):
+    """The robot's own state leaves ``observation_limits`` (the slider pushed along):
+    that step terminates, says which component left (info), and the robot's next command
+    is the safe action; each is counted in ``limit_terminations``. In lockstep nothing
+    else sends the safe action between a step and the next reset."""
+    from rpe_core.envs import make_env
+
+    log = start_robot(spawn, tmp_path, mode='lockstep')
+    env = make_env(f'ros:{limited_robot_yaml(tmp_path)}', seed=0)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    push, left = 1.0, 0
+    for _ in range(400):
+        # a push one way (the delta clamp ramps it up), reversed each episode
+        obs, _, terminated, truncated, info = env.step(
+            np.array([push * rng.uniform(0.5, 1.0)], dtype=np.float32))
+        outside = abs(float(obs[2])) > SLIDER_SPEED
+        assert bool(info.get('observation_limits')) == outside, (obs, info)
+        if outside:
+            left += 1
+            assert terminated, (obs, info)
+            assert info['observation_limits'].startswith('observation[2] = '), info
+            wait_for(lambda: commands(log)[1][-1] == SAFE, 2.0, 'the safe action')
+            _, values = commands(log)
+            assert values[-2] != SAFE, values[-3:]      # the step's own command, then safe
+        if terminated or truncated:
+            push = -push
+            env.reset()
+        if left >= 3:
+            break
+    counters = env.unwrapped.safety_counters()
+    env.close()
+    assert left >= 3, f'the slider left its limits {left} times only: the test shows nothing'
+    assert counters['limit_terminations'] == left, counters
+
+
 @pytest.mark.parametrize('runner', ['stack', 'rpe-train'])
 def test_the_safety_counters_reach_train_csv(spawn, tmp_path, runner):
     """Both ways to train a ros: env write the four counters as train.csv columns; the
