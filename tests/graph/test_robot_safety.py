@@ -322,10 +322,14 @@ def test_the_safety_counters_reach_train_csv(spawn, tmp_path, runner):
         cfg = TrainConfig(algo='td3', buffer='uniform', env=f'ros:{yml}', steps=steps,
                           start_steps=steps, eval_every=10 * steps, eval_episodes=1,
                           checkpoint_every=0, agent=AgentConfig(batch_size=32, hidden=(32, 32)))
-        train(cfg, out, progress=False, threads=1, log_every=steps // 3)
+        summary = train(cfg, out, progress=False, threads=1, log_every=steps // 3)
         rows = safety_rows(out)
         assert len(rows) == 3, rows
         for key in SAFETY_COLUMNS:       # totals since the run began
             assert all(a[key] <= b[key] for a, b in zip(rows, rows[1:])), rows
+        # summary.json has them too (the final evaluation may add to the last row's)
+        written = json.loads((out / 'summary.json').read_text())
+        assert written['safety'] == summary['safety'], written
+        assert all(written['safety'][k] >= rows[-1][k] for k in SAFETY_COLUMNS), written
     assert rows[-1]['limit_terminations'] > 0 and rows[-1]['delta_clamps'] > 0, rows[-1]
     assert rows[-1]['estops'] == rows[-1]['safety_holds'] == 0, rows[-1]

@@ -249,6 +249,14 @@ class SeedRun:
         ps = self.buffer.priority_stats()
         return {'priority_mean': ps['mean'], 'priority_max': ps['max']}
 
+    def safety_totals(self) -> dict[str, int]:
+        """The env's safety counters since the run began ({} without a safety layer)."""
+        totals = {}
+        for env in self.safety_envs:
+            for key, count in safety_counters(env).items():
+                totals[key] = totals.get(key, self.safety_before[key]) + count
+        return totals
+
     def log_train(self, steps_per_s: float, updates_per_s: float) -> None:
         row = {'step': self.t, 'updates': int(self.agent.updates), 'episodes': self.episodes,
                'buffer_size': int(self.buffer.size),
@@ -256,9 +264,7 @@ class SeedRun:
         row.update(self.window.episode_means())
         row.update(self.window.means())
         row.update(self.priority_stats())
-        for env in self.safety_envs:
-            for key, count in safety_counters(env).items():
-                row[key] = row.get(key, self.safety_before[key]) + count
+        row.update(self.safety_totals())
         self.run.log_train(row)
         self.window = StatsWindow()
 
@@ -367,6 +373,8 @@ class SeedRun:
             'wall_time': wall, 'interrupted': bool(interrupted),
             'resumed_from': self.resumed_from,
         }
+        if self.safety_envs:         # a ros: robot's safety layer, as train.csv's columns
+            s['safety'] = self.safety_totals()
         if self.seed_batch is not None:
             s['seed_batch'] = list(self.seed_batch)
         s['provenance'] = provenance(self.threads, self.seed_batch)
