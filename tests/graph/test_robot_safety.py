@@ -333,3 +333,55 @@ def test_the_safety_counters_reach_train_csv(spawn, tmp_path, runner):
         assert all(written['safety'][k] >= rows[-1][k] for k in SAFETY_COLUMNS), written
     assert rows[-1]['limit_terminations'] > 0 and rows[-1]['delta_clamps'] > 0, rows[-1]
     assert rows[-1]['estops'] == rows[-1]['safety_holds'] == 0, rows[-1]
+
+
+def test_a_stop_while_the_estop_holds_the_robot_is_graceful(spawn, ros_context, tmp_path):
+    """Ctrl-C of the stack's train while the e-stop holds the robot: the sim node's hold
+    ends at the stop, so it delivers its steps and exits in time (not killed after
+    STOP_S), nothing is lost, and the robot's last command is the safe action."""
+    import rclpy
+    from rpe_learner_node.stack.supervisor import STOP_S
+    from std_msgs.msg import Bool
+
+    log = start_robot(spawn, tmp_path)
+    node = rclpy.create_node('estop_test', context=ros_context)
+    estop = node.create_publisher(Bool, '/estop', 10)
+    state = {'estop': False}
+    node.create_timer(0.05, lambda: estop.publish(Bool(data=state['estop'])))
+    executor = rclpy.executors.SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    out, steps = tmp_path / 'run', 100000
+    train = spawn(['ros2', 'run', 'rpe_learner_node', 'train', '--env',
+                   f'ros:{robot_yaml(tmp_path, estop={"topic": "/estop"})}', '--algo', 'td3',
+                   '--steps', str(steps), '--start-steps', str(steps), '--eval-every',
+                   str(steps), '--batch-size', '32', '--hidden', '32', '32',
+                   '--checkpoint-every', '0', '--no-record', '--no-progress', '--threads',
+                   '1', '--out', str(out)], name='train')
+    sim_log = out / 'logs' / 'sim.log'
+
+    def spin_until(predicate, timeout, what):
+        deadline = time.monotonic() + timeout
+        while not predicate():
+            assert time.monotonic() < deadline, f'timed out waiting for {what}'
+            executor.spin_once(timeout_sec=0.02)
+
+    spin_until(lambda: np.sum(commands(log)[1] != SAFE) >= 20, 120, 'the first commands')
+    assert train.alive(), train.log()[-3000:]
+    state['estop'] = True
+    spin_until(lambda: 'holding the safe action' in sim_log.read_text(), 10, 'the hold')
+    t0 = time.monotonic()
+    os.kill(train.popen.pid, signal.SIGINT)
+    spin_until(lambda: not train.alive(), 3 * STOP_S, 'train to stop')   # e-stop still on
+    stopped_in = time.monotonic() - t0
+    rc = train.popen.wait(5)
+    node.destroy_node()
+    text = train.log()
+    assert rc == 130 and 'did not stop within' not in text, text[-3000:]
+    assert stopped_in < STOP_S, stopped_in
+    assert 'stopped holding (the process stops)' in sim_log.read_text()
+    assert commands(log)[1][-1] == SAFE
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['lost_transitions'] == 0 and sum(summary['sim_lost'].values()) == 0, summary
+    # the sim left its loop, delivered every step it had sent, and closed the robot
+    text = sim_log.read_text()
+    assert 'done: ' in text and 'not received by every consumer' not in text, text[-3000:]

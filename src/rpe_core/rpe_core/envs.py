@@ -118,6 +118,15 @@ def safety_counters(env) -> dict:
     return {k: int(counts.get(k, 0)) for k in SAFETY_COUNTERS}
 
 
+def stop_holding(env) -> None:
+    """Tell an env whose safety layer may hold a step (a ros: robot waiting for enable or
+    the e-stop) that the process is stopping: the hold ends, the step returns. Declared by a
+    ``stop_holding()`` method of its class; nothing for every other env."""
+    method = type(env.unwrapped).__dict__.get('stop_holding')
+    if method is not None:
+        method(env.unwrapped)
+
+
 def warmup_action_bounds(env) -> tuple[np.ndarray, np.ndarray]:
     """(low, high) that warm-up actions are drawn within, in ``env``'s action space (for
     an env made by :func:`make_env`: normalised). An env that drives hardware declares

@@ -42,7 +42,8 @@ from rpe_core.transport.collector import (Collector, EpisodeEnd, LatestPolicy, S
                                 TransitionStream)
 from rpe_core.transport.delivery import Outbox
 from rpe_core.envs import (EnvError, env_spec, evaluate_with_lengths,
-                           make_train_and_eval_envs, safety_counters)
+                           make_train_and_eval_envs, safety_counters,
+                           stop_holding)
 from rpe_interfaces.msg import (EpisodeStats, EvaluationResult, FlowControl, PolicyParameters,
                                 SimStats, Transitions)
 from rpe_graph import graph, one_name, params
@@ -199,8 +200,14 @@ class SimNode(Node):
                                       'skipped')
             return
         actor = self.policy.actor
+        holds = safety_counters(self.eval_env)['safety_holds']
         returns, lengths = evaluate_with_lengths(actor.act, self.env_id, self.seed,
                                                  self.p['eval_episodes'], env=self.eval_env)
+        if self.stop_requested and safety_counters(self.eval_env)['safety_holds'] > holds:
+            # a stop ended a hold (request_stop): the episodes after it did not wait
+            self.get_logger().warning(f'evaluation at step {self.steps} not published: '
+                                      'the stop came while the robot was held')
+            return
         mean, std = float(np.mean(returns)), float(np.std(returns))
         msg = EvaluationResult()
         msg.header.stamp = self.get_clock().now().to_msg()
@@ -257,8 +264,11 @@ class SimNode(Node):
     # ------------------------------------------------------------------ main loop
     def request_stop(self) -> None:
         """SIGINT/SIGTERM (graph.run_node, graceful): stop stepping, deliver what is in
-        flight, then exit."""
+        flight, then exit. A robot held by its safety layer (enable, e-stop) stops waiting:
+        the step returns, and the graceful stop does not wait for the hold to end."""
         self.stop_requested = True
+        for env in {id(e): e for e in (self.collector.collector.env, self.eval_env)}.values():
+            stop_holding(env)
 
     def running(self) -> bool:
         return rclpy.ok() and not self.stop_requested

@@ -72,6 +72,11 @@ def make_topic_env(path, **overrides):
                                       'delta_clamps'), 0)
             return self.robot.safety_counters()
 
+        def stop_holding(self) -> None:
+            """Declared for rpe_core.envs.stop_holding: no safety hold waits any more."""
+            if self.robot is not None:
+                self.robot.stop_holding()
+
         def close(self):
             if self.robot is not None:
                 self._closed_counters = self.robot.safety_counters()

@@ -160,6 +160,7 @@ class TopicRobot:
         self.last_changed = False          # the last step sent other than it was given
         self.held = False                  # the last step waited (enable, e-stop)
         self.limit_violation = ''          # the last step left the observation limits
+        self.holding_stopped = threading.Event()   # set: no hold waits (the process stops)
         from rclpy.qos import QoSProfile
         self._gate_subs = [self.node.create_subscription(msg_class(BOOL), topic, callback,
                                                          QoSProfile(depth=10))
@@ -398,11 +399,21 @@ class TopicRobot:
         t0 = time.monotonic()
         print(f'topic env: holding the safe action {self.safety.safe_action.tolist()}: '
               f'waiting for {why}', file=sys.stderr, flush=True)
-        while self.gate.blocked(time.monotonic()):
-            self.spin_until(lambda: not self.gate.blocked(time.monotonic()), 1.0)
-        print(f'topic env: resumed after {time.monotonic() - t0:.1f} s', file=sys.stderr,
+        def over():
+            return self.holding_stopped.is_set() or not self.gate.blocked(time.monotonic())
+        while not over():
+            self.spin_until(over, 1.0)
+        done = 'stopped holding (the process stops)' if self.holding_stopped.is_set() \
+            else 'resumed'
+        print(f'topic env: {done} after {time.monotonic() - t0:.1f} s', file=sys.stderr,
               flush=True)
         self.last_step = self.clock.now()
+
+    def stop_holding(self) -> None:
+        """End the hold in progress now and let no later one wait: the process is
+        stopping (a sim node's SIGTERM). The step that held still sends the safe action
+        and ends its episode (truncated). Safe to call from a signal handler."""
+        self.holding_stopped.set()
 
     def step(self, action) -> tuple[np.ndarray, float, bool]:
         """Send ``action`` (the robot's units, through the safety layer); the answering
