@@ -26,9 +26,9 @@ BAND = (SAFE - SCALE * 3.0, SAFE + SCALE * 3.0)
 EPS = 1e-9
 
 
-def robot_yaml(tmp_path: Path, **safety) -> Path:
+def robot_yaml(tmp_path: Path, mode: str = 'period', **safety) -> Path:
     d = yaml.safe_load((ROBOT_DIR / 'robot.yaml').read_text())
-    d.update(mode='period', control_period=PERIOD, max_age=0.5, max_episode_steps=40,
+    d.update(mode=mode, control_period=PERIOD, max_age=0.5, max_episode_steps=40,
              connect_timeout=60.0)
     d['safety'] = {'safe_action': [SAFE], 'max_action_delta': [DELTA],
                    'warmup_action_scale': SCALE, **safety}
@@ -38,10 +38,10 @@ def robot_yaml(tmp_path: Path, **safety) -> Path:
     return path
 
 
-def start_robot(spawn, tmp_path: Path):
+def start_robot(spawn, tmp_path: Path, mode: str = 'realtime'):
     log = tmp_path / 'commands.jsonl'
     spawn([sys.executable, str(ROBOT_DIR / 'pendulum_robot.py'), '--ros-args', '-p',
-           'mode:=realtime', '-p', f'command_log:={log}'], name='robot')
+           f'mode:={mode}', '-p', f'command_log:={log}'], name='robot')
     return log
 
 
@@ -233,3 +233,155 @@ def test_while_the_learner_is_stopped_the_robot_gets_the_safe_action(spawn, tmp_
     assert np.any(values[times > held_until] != SAFE)          # the policy again
     summary = json.loads((out / 'summary.json').read_text())
     assert summary['steps'] == steps and summary['lost_transitions'] == 0, summary
+    # the counters are train.csv columns too: the warm-up's uniform draws in the band
+    # (1.2 wide) jump by more than max_action_delta (0.3) most of the time
+    last = safety_rows(out)[-1]
+    assert last['delta_clamps'] > 0, last
+    assert last['delta_clamps'] == summary['sim_safety']['delta_clamps']['sim'], summary
+
+
+SAFETY_COLUMNS = ['safety_holds', 'estops', 'limit_terminations', 'delta_clamps']
+SLIDER_SPEED = 0.15   # observation_limits on the slider's velocity (observation[2])
+
+
+def safety_rows(out: Path) -> list[dict]:
+    """train.csv's rows, once its header is checked: the usual columns, then the safety
+    counters (docs/robots.md)."""
+    from rpe_core.training.run_dir import TRAIN_COLUMNS, read_csv
+    with open(out / 'train.csv') as fh:
+        header = fh.readline().strip().split(',')
+    assert header == TRAIN_COLUMNS + SAFETY_COLUMNS, header
+    rows = read_csv(out / 'train.csv')
+    assert rows, 'train.csv has no rows'
+    return rows
+
+
+def limited_robot_yaml(tmp_path: Path) -> Path:
+    return robot_yaml(tmp_path, mode='lockstep', observation_limits=[
+        {'joint': 'slider', 'field': 'velocity', 'low': -SLIDER_SPEED, 'high': SLIDER_SPEED}])
+
+
+def test_an_observation_outside_its_limits_ends_the_episode_and_sends_the_safe_action(
+        spawn, tmp_path):
+    """The robot's own state leaves ``observation_limits`` (the slider pushed along):
+    that step terminates, says which component left (info), and the robot's next command
+    is the safe action; each is counted in ``limit_terminations``. In lockstep nothing
+    else sends the safe action between a step and the next reset."""
+    from rpe_core.envs import make_env
+
+    log = start_robot(spawn, tmp_path, mode='lockstep')
+    env = make_env(f'ros:{limited_robot_yaml(tmp_path)}', seed=0)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    push, left = 1.0, 0
+    for _ in range(400):
+        # a push one way (the delta clamp ramps it up), reversed each episode
+        obs, _, terminated, truncated, info = env.step(
+            np.array([push * rng.uniform(0.5, 1.0)], dtype=np.float32))
+        outside = abs(float(obs[2])) > SLIDER_SPEED
+        assert bool(info.get('observation_limits')) == outside, (obs, info)
+        if outside:
+            left += 1
+            assert terminated, (obs, info)
+            assert info['observation_limits'].startswith('observation[2] = '), info
+            wait_for(lambda: commands(log)[1][-1] == SAFE, 2.0, 'the safe action')
+            _, values = commands(log)
+            assert values[-2] != SAFE, values[-3:]      # the step's own command, then safe
+        if terminated or truncated:
+            push = -push
+            env.reset()
+        if left >= 3:
+            break
+    counters = env.unwrapped.safety_counters()
+    env.close()
+    assert left >= 3, f'the slider left its limits {left} times only: the test shows nothing'
+    assert counters['limit_terminations'] == left, counters
+
+
+@pytest.mark.parametrize('runner', ['stack', 'rpe-train'])
+def test_the_safety_counters_reach_train_csv(spawn, tmp_path, runner):
+    """Both ways to train a ros: env write the four counters as train.csv columns; the
+    warm-up leaves the observation limits and is clamped, so both counters move."""
+    start_robot(spawn, tmp_path, mode='lockstep')
+    yml, out, steps = limited_robot_yaml(tmp_path), tmp_path / 'run', 240
+    if runner == 'stack':
+        train = spawn(['ros2', 'run', 'rpe_learner_node', 'train', '--env', f'ros:{yml}',
+                       '--algo', 'td3', '--steps', str(steps), '--start-steps', str(steps),
+                       '--eval-every', str(steps), '--eval-episodes', '1', '--batch-size',
+                       '32', '--hidden', '32', '32', '--checkpoint-every', '0',
+                       '--no-record', '--no-progress', '--threads', '1', '--out', str(out)],
+                      name='train')
+        assert train.popen.wait(180) == 0, train.log()[-3000:]
+        sim_safety = json.loads((out / 'summary.json').read_text())['sim_safety']
+        rows = safety_rows(out)
+        for key in SAFETY_COLUMNS:       # train.csv's last row is summary.json's count
+            assert rows[-1][key] == sim_safety[key]['sim'], (rows[-1], sim_safety)
+    else:
+        from rpe_core.config import AgentConfig, TrainConfig
+        from rpe_core.training.loop import train
+        cfg = TrainConfig(algo='td3', buffer='uniform', env=f'ros:{yml}', steps=steps,
+                          start_steps=steps, eval_every=10 * steps, eval_episodes=1,
+                          checkpoint_every=0, agent=AgentConfig(batch_size=32, hidden=(32, 32)))
+        summary = train(cfg, out, progress=False, threads=1, log_every=steps // 3)
+        rows = safety_rows(out)
+        assert len(rows) == 3, rows
+        for key in SAFETY_COLUMNS:       # totals since the run began
+            assert all(a[key] <= b[key] for a, b in zip(rows, rows[1:])), rows
+        # summary.json has them too (the final evaluation may add to the last row's)
+        written = json.loads((out / 'summary.json').read_text())
+        assert written['safety'] == summary['safety'], written
+        assert all(written['safety'][k] >= rows[-1][k] for k in SAFETY_COLUMNS), written
+    assert rows[-1]['limit_terminations'] > 0 and rows[-1]['delta_clamps'] > 0, rows[-1]
+    assert rows[-1]['estops'] == rows[-1]['safety_holds'] == 0, rows[-1]
+
+
+def test_a_stop_while_the_estop_holds_the_robot_is_graceful(spawn, ros_context, tmp_path):
+    """Ctrl-C of the stack's train while the e-stop holds the robot: the sim node's hold
+    ends at the stop, so it delivers its steps and exits in time (not killed after
+    STOP_S), nothing is lost, and the robot's last command is the safe action."""
+    import rclpy
+    from rpe_learner_node.stack.supervisor import STOP_S
+    from std_msgs.msg import Bool
+
+    log = start_robot(spawn, tmp_path)
+    node = rclpy.create_node('estop_test', context=ros_context)
+    estop = node.create_publisher(Bool, '/estop', 10)
+    state = {'estop': False}
+    node.create_timer(0.05, lambda: estop.publish(Bool(data=state['estop'])))
+    executor = rclpy.executors.SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    out, steps = tmp_path / 'run', 100000
+    train = spawn(['ros2', 'run', 'rpe_learner_node', 'train', '--env',
+                   f'ros:{robot_yaml(tmp_path, estop={"topic": "/estop"})}', '--algo', 'td3',
+                   '--steps', str(steps), '--start-steps', str(steps), '--eval-every',
+                   str(steps), '--batch-size', '32', '--hidden', '32', '32',
+                   '--checkpoint-every', '0', '--no-record', '--no-progress', '--threads',
+                   '1', '--out', str(out)], name='train')
+    sim_log = out / 'logs' / 'sim.log'
+
+    def spin_until(predicate, timeout, what):
+        deadline = time.monotonic() + timeout
+        while not predicate():
+            assert time.monotonic() < deadline, f'timed out waiting for {what}'
+            executor.spin_once(timeout_sec=0.02)
+
+    spin_until(lambda: np.sum(commands(log)[1] != SAFE) >= 20, 120, 'the first commands')
+    assert train.alive(), train.log()[-3000:]
+    state['estop'] = True
+    spin_until(lambda: 'holding the safe action' in sim_log.read_text(), 10, 'the hold')
+    t0 = time.monotonic()
+    os.kill(train.popen.pid, signal.SIGINT)
+    spin_until(lambda: not train.alive(), 3 * STOP_S, 'train to stop')   # e-stop still on
+    stopped_in = time.monotonic() - t0
+    rc = train.popen.wait(5)
+    node.destroy_node()
+    text = train.log()
+    assert rc == 130 and 'did not stop within' not in text, text[-3000:]
+    assert stopped_in < STOP_S, stopped_in
+    assert 'stopped holding (the process stops)' in sim_log.read_text()
+    assert commands(log)[1][-1] == SAFE
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['lost_transitions'] == 0 and sum(summary['sim_lost'].values()) == 0, summary
+    # the sim left its loop, delivered every step it had sent, and closed the robot
+    text = sim_log.read_text()
+    assert 'done: ' in text and 'not received by every consumer' not in text, text[-3000:]

@@ -105,12 +105,26 @@ def env_options(config) -> dict:
 SAFETY_COUNTERS = ('safety_holds', 'estops', 'limit_terminations', 'delta_clamps')
 
 
+def has_safety_layer(env) -> bool:
+    """Whether ``env`` declares a safety layer's counters (a ros: robot)."""
+    return 'safety_counters' in type(env.unwrapped).__dict__
+
+
 def safety_counters(env) -> dict:
     """The counts of an env's safety layer, declared by a ``safety_counters()`` method of
     its class (a ros: robot); zeros for every other env."""
     method = type(env.unwrapped).__dict__.get('safety_counters')
     counts = method(env.unwrapped) if method is not None else {}
     return {k: int(counts.get(k, 0)) for k in SAFETY_COUNTERS}
+
+
+def stop_holding(env) -> None:
+    """Tell an env whose safety layer may hold a step (a ros: robot waiting for enable or
+    the e-stop) that the process is stopping: the hold ends, the step returns. Declared by a
+    ``stop_holding()`` method of its class; nothing for every other env."""
+    method = type(env.unwrapped).__dict__.get('stop_holding')
+    if method is not None:
+        method(env.unwrapped)
 
 
 def warmup_action_bounds(env) -> tuple[np.ndarray, np.ndarray]:
