@@ -336,9 +336,12 @@ def test_the_safety_counters_reach_train_csv(spawn, tmp_path, runner):
 
 
 def test_a_stop_while_the_estop_holds_the_robot_is_graceful(spawn, ros_context, tmp_path):
-    """Ctrl-C of the stack's train while the e-stop holds the robot: the sim node's hold
-    ends at the stop, so it delivers its steps and exits in time (not killed after
-    STOP_S), nothing is lost, and the robot's last command is the safe action."""
+    """A hold longer than train's stall and hang timeouts is a pause, not a fault: the held
+    sim keeps sending its statistics (marked as a hold, with the e-stop counted), so no
+    stall ERROR and no hang kill. Then Ctrl-C of the stack's train while the e-stop holds
+    the robot: the sim node's hold ends at the stop, so it delivers its steps and exits in
+    time (not killed after STOP_S), nothing is lost, and the robot's last command is the
+    safe action."""
     import rclpy
     from rpe_learner_node.stack.supervisor import STOP_S
     from std_msgs.msg import Bool
@@ -356,7 +359,8 @@ def test_a_stop_while_the_estop_holds_the_robot_is_graceful(spawn, ros_context, 
                    '--steps', str(steps), '--start-steps', str(steps), '--eval-every',
                    str(steps), '--batch-size', '32', '--hidden', '32', '32',
                    '--checkpoint-every', '0', '--no-record', '--no-progress', '--threads',
-                   '1', '--out', str(out)], name='train')
+                   '1', '--stall-timeout', '4', '--hang-timeout', '8',
+                   '--out', str(out)], name='train')
     sim_log = out / 'logs' / 'sim.log'
 
     def spin_until(predicate, timeout, what):
@@ -369,6 +373,11 @@ def test_a_stop_while_the_estop_holds_the_robot_is_graceful(spawn, ros_context, 
     assert train.alive(), train.log()[-3000:]
     state['estop'] = True
     spin_until(lambda: 'holding the safe action' in sim_log.read_text(), 10, 'the hold')
+    held_from, before_hold = time.monotonic(), len(train.log())
+    spin_until(lambda: time.monotonic() - held_from > 12, 20, 'a hold past both timeouts')
+    assert train.alive(), train.log()[-3000:]
+    during = train.log()[before_hold:]     # (start-up may take longer than 4 s)
+    assert 'no progress for' not in during and 'hang-timeout' not in during, during
     t0 = time.monotonic()
     os.kill(train.popen.pid, signal.SIGINT)
     spin_until(lambda: not train.alive(), 3 * STOP_S, 'train to stop')   # e-stop still on
@@ -382,6 +391,8 @@ def test_a_stop_while_the_estop_holds_the_robot_is_graceful(spawn, ros_context, 
     assert commands(log)[1][-1] == SAFE
     summary = json.loads((out / 'summary.json').read_text())
     assert summary['lost_transitions'] == 0 and sum(summary['sim_lost'].values()) == 0, summary
+    estops = summary['sim_safety']['estops']
+    assert (sum(estops.values()) if isinstance(estops, dict) else estops) >= 1, estops
     # the sim left its loop, delivered every step it had sent, and closed the robot
     text = sim_log.read_text()
     assert 'done: ' in text and 'not received by every consumer' not in text, text[-3000:]

@@ -118,6 +118,15 @@ def safety_counters(env) -> dict:
     return {k: int(counts.get(k, 0)) for k in SAFETY_COUNTERS}
 
 
+def set_hold_callback(env, callback) -> None:
+    """Have an env whose safety layer may hold a step call ``callback(why)`` about once a
+    second while it holds (a ros: robot; declared by a ``set_hold_callback()`` method of
+    its class); nothing for every other env."""
+    method = type(env.unwrapped).__dict__.get('set_hold_callback')
+    if method is not None:
+        method(env.unwrapped, callback)
+
+
 def stop_holding(env) -> None:
     """Tell an env whose safety layer may hold a step (a ros: robot waiting for enable or
     the e-stop) that the process is stopping: the hold ends, the step returns. Declared by a

@@ -19,6 +19,9 @@ SIM_STATS = 'sim/stats'                # rpe_interfaces/msg/SimStats
 EPISODES = 'episodes'                  # rpe_interfaces/msg/EpisodeStats
 EVALUATION = 'evaluation'              # rpe_interfaces/msg/EvaluationResult
 DIAGNOSTICS = '/diagnostics'           # diagnostic_msgs/msg/DiagnosticArray
+# SimStats.waiting_for of a sim whose robot is held by its safety layer (enable, e-stop):
+# a pause the operator chose, which train's watchdog counts as progress, not a stall
+SAFETY_HOLD = 'safety hold: '
 RECORDER_STATUS = 'recorder/status'    # diagnostic_msgs/msg/DiagnosticArray (1 Hz)
 ENV_SPEC = 'env_spec'                  # std_msgs/msg/String (JSON, latched)  sim -> replay, learner
 

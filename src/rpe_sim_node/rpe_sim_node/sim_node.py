@@ -43,7 +43,7 @@ from rpe_core.transport.collector import (Collector, EpisodeEnd, LatestPolicy, S
 from rpe_core.transport.delivery import Outbox
 from rpe_core.envs import (EnvError, env_spec, evaluate_with_lengths,
                            make_train_and_eval_envs, safety_counters,
-                           stop_holding)
+                           set_hold_callback, stop_holding)
 from rpe_interfaces.msg import (EpisodeStats, EvaluationResult, FlowControl, PolicyParameters,
                                 SimStats, Transitions)
 from rpe_graph import graph, one_name, params
@@ -115,6 +115,11 @@ class SimNode(Node):
                              auth=self.auth),
             wait_for_consumers=p['wait_for_replay'], min_subscribers=p['min_subscribers'])
         self._rate_mark = (time.monotonic(), 0)
+        # A step held by the safety layer (enable off, e-stop on) keeps the statistics
+        # coming, marked as a hold: the run pauses, and the supervisor sees a live node.
+        self.holding, self._hold_seen = '', 0.0
+        for e in {id(x): x for x in (env, self.eval_env)}.values():
+            set_hold_callback(e, self.on_hold)
 
         self.episode_pub = self.create_publisher(EpisodeStats, graph.EPISODES, graph.STATS_QOS)
         self.eval_pub = self.create_publisher(EvaluationResult, graph.EVALUATION,
@@ -236,8 +241,13 @@ class SimNode(Node):
         if end is not None:
             self.publish_episode(end)
 
+    def on_hold(self, why: str) -> None:
+        self.holding, self._hold_seen = why, time.monotonic()
+        self.publish_stats()
+
     def publish_stats(self) -> None:
         now = time.monotonic()
+        holding = self.holding if now - self._hold_seen < 2.5 else ''
         t0, s0 = self._rate_mark
         self._rate_mark = (now, self.steps)
         msg = SimStats()
@@ -248,10 +258,10 @@ class SimNode(Node):
         msg.policy_version = self.policy.version
         msg.steps_per_s = (self.steps - s0) / max(now - t0, 1e-6)
         msg.warming_up = self.collector.warming_up
-        msg.paused = self.paused
+        msg.paused = self.paused or bool(holding)
         msg.rejected_policies = self.rejected_policies
         msg.last_rejection = self.last_rejection
-        msg.waiting_for = self.waiting.what
+        msg.waiting_for = graph.SAFETY_HOLD + holding if holding else self.waiting.what
         msg.in_flight = self.outbox.in_flight_steps('replay')
         msg.retained = self.outbox.retained_steps
         msg.resent = self.outbox.resent

@@ -41,6 +41,7 @@ def make_topic_env(path, **overrides):
             super().reset(seed=seed)
             if self.robot is None:
                 self.robot = TopicRobot(config)
+                self.robot.on_hold = self.on_hold
             self._steps = 0
             return self.robot.reset().astype(np.float32), {}
 
@@ -71,6 +72,15 @@ def make_topic_env(path, **overrides):
                 return dict.fromkeys(('safety_holds', 'estops', 'limit_terminations',
                                       'delta_clamps'), 0)
             return self.robot.safety_counters()
+
+        on_hold = None      # on_hold(why), about once a second while a step is held
+
+        def set_hold_callback(self, callback) -> None:
+            """Declared for rpe_core.envs.set_hold_callback: ``callback(why)`` is called
+            about once a second while a step waits for enable or the e-stop."""
+            self.on_hold = callback
+            if self.robot is not None:
+                self.robot.on_hold = callback
 
         def stop_holding(self) -> None:
             """Declared for rpe_core.envs.stop_holding: no safety hold waits any more."""

@@ -161,6 +161,7 @@ class TopicRobot:
         self.held = False                  # the last step waited (enable, e-stop)
         self.limit_violation = ''          # the last step left the observation limits
         self.holding_stopped = threading.Event()   # set: no hold waits (the process stops)
+        self.on_hold = None                # on_hold(why) about once a second while held
         from rclpy.qos import QoSProfile
         self._gate_subs = [self.node.create_subscription(msg_class(BOOL), topic, callback,
                                                          QoSProfile(depth=10))
@@ -396,12 +397,16 @@ class TopicRobot:
         """Send the safe action and wait until the gate opens (said once, counted)."""
         self.send_safe()
         self.safety_holds += 1
+        if self.holding_stopped.is_set():   # the process stops: said once already
+            return
         t0 = time.monotonic()
         print(f'topic env: holding the safe action {self.safety.safe_action.tolist()}: '
               f'waiting for {why}', file=sys.stderr, flush=True)
         def over():
             return self.holding_stopped.is_set() or not self.gate.blocked(time.monotonic())
         while not over():
+            if self.on_hold is not None:   # the sim node's heartbeat: held, not hung
+                self.on_hold(why)
             self.spin_until(over, 1.0)
         done = 'stopped holding (the process stops)' if self.holding_stopped.is_set() \
             else 'resumed'

@@ -43,6 +43,7 @@ class Monitor(Node):
         # Counts of a sim's earlier processes (a restart starts its counters at 0).
         self.sim_before: dict[str, dict[str, int]] = {}
         self.heard: dict[str, float] = {}
+        self.hold_beats = 0       # sim statistics sent while a robot is held (progress)
         self.evaluations: list[EvaluationResult] = []
         self.last_eval = None
         self.auth = auth if auth is not None and auth.keyed else None
@@ -138,6 +139,8 @@ class Monitor(Node):
         name = msg.sim_id.rsplit('/', 1)[-1]
         self.sim_stats[name] = msg
         self.heard[name] = time.monotonic()
+        if msg.waiting_for.startswith(graph.SAFETY_HOLD):
+            self.hold_beats += 1
 
     SIM_COUNTS = ('lost', 'rejected_policies', 'resent', 'unauthenticated_messages',
                   *SAFETY_COUNTERS)
@@ -166,8 +169,10 @@ class Monitor(Node):
                 for k in SAFETY_COUNTERS}
 
     def progress(self) -> tuple:
+        """(env steps, inserts, updates, safety-hold heartbeats): a robot held by its
+        safety layer is a pause the operator chose, never a stall."""
         return (sum(int(m.env_steps) for m in self.sim_stats.values()), self.inserts,
-                int(self.learner.updates) if self.learner else 0)
+                int(self.learner.updates) if self.learner else 0, self.hold_beats)
 
     def diagnosis(self, names) -> str:
         """Which node waits for what, from their last stats (and how stale they are)."""

@@ -1,4 +1,5 @@
-"""The watchdog: progress is any of env steps, inserts and updates moving. When none has
+"""The watchdog: progress is any of env steps, inserts and updates moving, or a robot held
+by its safety layer still saying so (an operator's pause is not a stall). When none has
 moved for ``--stall-timeout`` s it says (ERROR) which node waits for what, again every
 ``--stall-timeout`` s; after ``--stall-exit`` s it gives the reason to stop the run
 (exit 3)."""
@@ -25,7 +26,8 @@ class Watchdog:
         if stalled >= self.stall_timeout and stalled - self.reported >= self.stall_timeout:
             self.reported = stalled
             print(f'\ntrain: ERROR: no progress for {stalled:.0f} s (steps, inserts, '
-                  f'updates = {progress}): {diagnosis()}', file=sys.stderr)
+                  f'updates, safety-hold heartbeats = {progress}): {diagnosis()}',
+                  file=sys.stderr)
         if stalled >= self.stall_exit:
             return f'no progress for {stalled:.0f} s; stopping: {diagnosis()}'
         return None
