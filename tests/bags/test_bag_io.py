@@ -300,6 +300,15 @@ def _reward_length_offset(payload: bytes) -> int:
     return c.pos
 
 
+def _writer_with_ten_transitions(path):
+    """An open bag writer holding ten K = 1 transitions (steps 0-9) on /transitions."""
+    w = bags.BagWriter(path)
+    w.open()
+    tc = w.add_topic('/transitions', T)
+    for i in range(10):
+        w.write(tc, i, _serialize(make_msg(0, i, 1, 11, 3)))
+    return w
+
 def test_corrupt_messages_unknown_types_nan_skipped_and_counted(tmp_path):
     good = _serialize(make_msg(0, 0, 4, 11, 3))
 
@@ -367,11 +376,7 @@ def test_priorities_restored_last_update_wins(tmp_path):
     assert pri[[0, 1, 2, 70, 79]].tolist() == [5., 9., 7., 3., 1.]
     assert np.isnan(pri[3])
     # with a wrapped ring buffer (capacity from ReplayStats): slot s at generation g
-    w = bags.BagWriter(tmp_path / 'w')
-    w.open()
-    tc = w.add_topic('/transitions', T)
-    for i in range(10):
-        w.write(tc, i, _serialize(make_msg(0, i, 1, 11, 3)))
+    w = _writer_with_ten_transitions(tmp_path / 'w')
     sc = w.add_topic('/replay/stats', bags.REPLAY_STATS)
     w.write(sc, 20, _serialize(ReplayStats(capacity=4)))
     pc = w.add_topic('/priority_updates', bags.PRIORITY_UPDATE)
@@ -394,11 +399,7 @@ def test_a_keyed_bag_takes_priorities_and_capacity_only_from_signed_messages(tmp
     learner = auth.Authenticator(key, 'run1', '/rpe/x/learner', epoch=3)
     replay = auth.Authenticator(key, 'run1', '/rpe/x/replay', epoch=4)
     stranger = auth.Authenticator(b'k' * 32, 'run1', '/rpe/x/learner', epoch=5)
-    w = bags.BagWriter(tmp_path / 'w')
-    w.open()
-    tc = w.add_topic('/transitions', T)
-    for i in range(10):
-        w.write(tc, i, _serialize(make_msg(0, i, 1, 11, 3)))
+    w = _writer_with_ten_transitions(tmp_path / 'w')
     sc = w.add_topic('/replay/stats', bags.REPLAY_STATS)
     w.write(sc, 20, _serialize(replay.sign(ReplayStats(capacity=4, run_id='run1'))))
     w.write(sc, 21, _serialize(ReplayStats(capacity=3, run_id='run1')))          # unsigned
