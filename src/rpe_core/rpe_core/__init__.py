@@ -5,7 +5,7 @@ the benchmarks and the tests all drive this same code.
 
 Torch's thread count adapts while a run learns (``training/threads.py``): one thread, or
 all cores while they are free. OpenMP's idle threads keep their runtime's default of
-spinning for a short while (libgomp: 300,000 polls, a few milliseconds) before they sleep,
+spinning for a short while (libgomp: 300,000 polls) before they sleep,
 which is what makes a second thread pay on a TD3 update; a loaded machine, where spinning
 threads wait on each other, is handled by falling back to one thread, not by making every
 wait a sleep. ``OMP_WAIT_POLICY`` and ``GOMP_SPINCOUNT`` set by the caller are kept.
