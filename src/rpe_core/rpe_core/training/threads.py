@@ -7,11 +7,12 @@ more than it saves). With another process on the cores the same spinning threads
 on each other at every barrier and the rate collapses (SB3's two spinning threads beside
 one busy loop, 2-vCPU AMD EPYC: 23 steps/s against 83 on one thread; docs/benchmarks.md).
 No fixed count is right on both an idle and a loaded machine, so the run measures: it
-times ``probe_updates`` updates on one thread and on N, keeps the faster (N only if ``margin`` times faster), watches the rate while it runs on N, and
-falls back to one thread as soon as N gets slower than the one-thread rate. It probes
-again ``reprobe_min`` updates after N lost (a probe or a fallback), doubling that wait
-each time N loses again up to ``reprobe_updates``, the wait while N keeps winning: a
-passing load costs little, a lasting one is probed rarely.
+times ``probe_updates`` updates on one thread and on N, keeps the faster (N only if
+``margin`` times faster), watches the rate while it runs on N, and falls back to one
+thread as soon as N gets slower than the one-thread rate. It probes again
+``reprobe_min`` updates after N lost (a probe or a fallback), doubling that wait each
+time N loses again up to ``reprobe_updates``, the wait while N keeps winning: a passing
+load costs little, a lasting one is probed rarely.
 
 Only the update is timed (sampling, ``agent.update``, the priorities written back):
 evaluations, checkpoints and episode resets land in whichever window they fall in and
