@@ -222,7 +222,7 @@ def test_stack_tasks_each_hold_their_own_ros_domain(tmp_path, monkeypatch):
     probe = [sys.executable, '-c', 'import os; print("domain", os.environ["ROS_DOMAIN_ID"], '
              'os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"])']
     import fcntl
-    (tmp_path / 'locks').mkdir()
+    (tmp_path / 'locks').mkdir(mode=0o700)   # a lock directory must be private
     held = open(tmp_path / 'locks' / '1.lock', 'w')
     fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)   # domain 1 is taken by someone else
     res = sweeps.execute(probe, str(tmp_path / 'run' / 'sweep.log'), stack=True)
