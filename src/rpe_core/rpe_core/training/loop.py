@@ -94,12 +94,12 @@ def train_runs(runs: list[SeedRun], learner: SeedLearner, interrupt_at: int | No
     t = r0.t
     t_win, t_win_step, t_win_upd = time.perf_counter(), t, learner.updates
     interrupted = False
-    if t == 0 and all(r.last_eval_step < 0 for r in runs):
-        learner.export_all()       # the untrained policy: every curve starts at step 0
-        for r in runs:
-            r.evaluate()
-        _bar_postfix(bar, r0)
     try:
+        if t == 0 and all(r.last_eval_step < 0 for r in runs):
+            learner.export_all()   # the untrained policy: every curve starts at step 0
+            for r in runs:         # (inside the try: a Ctrl-C here stops cleanly too)
+                r.evaluate()
+            _bar_postfix(bar, r0)
         while t < c.steps:
             if interrupt_at is not None and t >= interrupt_at:
                 interrupted = True
