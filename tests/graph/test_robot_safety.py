@@ -168,7 +168,12 @@ def test_enable_and_estop_hold_the_safe_action_within_one_period_and_the_run_res
     text = train.log()
     assert 'waiting for e-stop /estop to be false' in text
     assert 'waiting for enable /enable to be true (younger than 1 s)' in text
-    assert text.count('topic env: resumed after') == 2
+    # The run's first step may come before the first enable message has arrived: it holds
+    # too (nothing moves before enable is heard), so two or three holds, each resumed.
+    holds = [line for line in text.splitlines() if line.startswith('topic env: holding')]
+    assert len(holds) in (2, 3), text[-3000:]
+    assert text.count('topic env: resumed after') == len(holds), text[-3000:]
+    assert 'e-stop' in holds[-2] and 'enable' in holds[-1], holds
     summary = json.loads((out / 'summary.json').read_text())
     assert summary['steps'] == steps, summary                         # nothing lost
     node.destroy_node()
