@@ -43,6 +43,9 @@ class ThreadUse:
     fallbacks: int = 0                              # N -> 1 while running, rate collapsed
     last_probe: dict = field(default_factory=dict)  # thread count -> seconds per update
 
+    def count(self, threads: int, updates: int) -> None:
+        self.updates_at[threads] = self.updates_at.get(threads, 0) + updates
+
     def to_dict(self) -> dict:
         return {'mode': self.mode, 'max_threads': self.max_threads,
                 'updates_at': {str(k): v for k, v in sorted(self.updates_at.items())},
@@ -60,7 +63,7 @@ class FixedThreads:
         self.use = ThreadUse('fixed', self.threads)
 
     def updated(self, seconds: float, updates: int = 1) -> None:
-        self.use.updates_at[self.threads] = self.use.updates_at.get(self.threads, 0) + updates
+        self.use.count(self.threads, updates)
 
 
 class AdaptiveThreads:
@@ -106,7 +109,7 @@ class AdaptiveThreads:
         self._switch(n)
 
     def updated(self, seconds: float, updates: int = 1) -> None:
-        self.use.updates_at[self.threads] = self.use.updates_at.get(self.threads, 0) + updates
+        self.use.count(self.threads, updates)
         if self.max_threads == 1:
             return
         if self._skip > 0:                 # a new count's first updates warm its threads
