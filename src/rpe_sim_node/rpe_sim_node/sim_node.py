@@ -118,7 +118,9 @@ class SimNode(Node):
         # A step held by the safety layer (enable off, e-stop on) keeps the statistics
         # coming, marked as a hold: the run pauses, and the supervisor sees a live node.
         self.holding, self._hold_seen = '', 0.0
-        for e in {id(x): x for x in (env, self.eval_env)}.values():
+        # the training env and the eval env, once each (one robot is both)
+        self.envs = list({id(x): x for x in (env, self.eval_env)}.values())
+        for e in self.envs:
             set_hold_callback(e, self.on_hold)
 
         self.episode_pub = self.create_publisher(EpisodeStats, graph.EPISODES, graph.STATS_QOS)
@@ -277,7 +279,7 @@ class SimNode(Node):
         flight, then exit. A robot held by its safety layer (enable, e-stop) stops waiting:
         the step returns, and the graceful stop does not wait for the hold to end."""
         self.stop_requested = True
-        for env in {id(e): e for e in (self.collector.collector.env, self.eval_env)}.values():
+        for env in self.envs:
             stop_holding(env)
 
     def running(self) -> bool:
